@@ -1,0 +1,284 @@
+"""Typed configuration for every layer, with units, and validation that names the field.
+
+Each dataclass checks itself in ``__post_init__`` so that a bad value fails where it is made (the CLI,
+a preset, a test), with the field name and the allowed range, instead of deep inside a kernel.
+Presets (``clothfling.presets``) are values of these classes, not copies of code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+
+class ConfigError(ValueError):
+    """A configuration value outside its allowed range; the message names the field."""
+
+
+def check_range(
+    name: str,
+    value: float,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> None:
+    """Raise ``ConfigError`` naming ``name`` unless ``lo (<|<=) value (<|<=) hi``."""
+    ok = isinstance(value, (int, float)) and math.isfinite(value)
+    if ok and lo is not None:
+        ok = value > lo if lo_open else value >= lo
+    if ok and hi is not None:
+        ok = value < hi if hi_open else value <= hi
+    if not ok:
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        left = "(" if lo_open or lo is None else "["
+        right = ")" if hi_open or hi is None else "]"
+        interval = f"{left}{lo_s}, {hi_s}{right}"
+        raise ConfigError(f"{name} = {value!r} is out of range; allowed {interval}")
+
+
+def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    """Raise ``ConfigError`` naming ``name`` unless ``value`` is one of ``choices``."""
+    if value not in choices:
+        raise ConfigError(f"{name} = {value!r} is not allowed; choose one of {', '.join(choices)}")
+
+
+def check_device(name: str, device: str) -> None:
+    """Accept ``cpu``, ``cuda`` or ``cuda:N``."""
+    if device in ("cpu", "cuda") or (device.startswith("cuda:") and device[5:].isdigit()):
+        return
+    raise ConfigError(f"{name} = {device!r} is not a device; allowed cpu, cuda, cuda:N")
+
+
+@dataclass(frozen=True)
+class ClothCfg:
+    """Cloth geometry and material (SI units). Defaults: light cotton (see ``sim.materials``)."""
+
+    width: float = 0.7
+    """Cloth width along the grasped edge (world y) [m]."""
+    length_min: float = 0.45
+    """Shortest cloth length drawn (world x once laid) [m]."""
+    length_max: float = 0.70
+    """Longest cloth length drawn [m]."""
+    spacing: float = 0.035
+    """Target particle spacing [m]; 0.7 m / 0.035 m gives 21 particles across."""
+    areal_density: float = 0.2
+    """Mass per area [kg/m^2]; 0.2 is a light cotton sheet."""
+    stretch_compliance: float = 1e-8
+    """XPBD compliance of structural (edge) constraints [m/N]; ~0 is inextensible."""
+    shear_compliance: float = 1e-6
+    """XPBD compliance of diagonal (shear) constraints [m/N]."""
+    bend_compliance: float = 1e-3
+    """XPBD compliance of skip-one (bending) constraints [m/N]."""
+    damping: float = 0.2
+    """Velocity damping rate [1/s]: v <- v * exp(-damping * dt)."""
+    thickness: float = 0.004
+    """Cloth thickness = contact distance to the ground and between layers [m]."""
+    friction: float = 0.5
+    """Coulomb friction coefficient against the ground (cloth-on-table is 0.3-0.6)."""
+    drag: float = 1.2
+    """Aerodynamic drag coefficient on the normal velocity component (flat plate C_d ~ 1.2)."""
+    lift: float = 0.3
+    """Aerodynamic lift/tangential coefficient."""
+    air_density: float = 1.2
+    """Air density [kg/m^3]; 0 switches aerodynamics off."""
+    self_contact: bool = True
+    """Cloth-cloth repulsion within ``thickness`` so folded layers never pass through each other."""
+
+    def __post_init__(self) -> None:
+        check_range("cloth.width", self.width, 0.0, 5.0, lo_open=True)
+        check_range("cloth.length_min", self.length_min, 0.0, 5.0, lo_open=True)
+        check_range("cloth.length_max", self.length_max, self.length_min, 5.0)
+        check_range("cloth.spacing", self.spacing, 0.005, min(self.width, self.length_min) / 2)
+        check_range("cloth.areal_density", self.areal_density, 0.0, 10.0, lo_open=True)
+        for name in ("stretch_compliance", "shear_compliance", "bend_compliance"):
+            check_range(f"cloth.{name}", getattr(self, name), 0.0, 1.0)
+        check_range("cloth.damping", self.damping, 0.0, 100.0)
+        check_range("cloth.thickness", self.thickness, 0.0, 0.05, lo_open=True)
+        check_range("cloth.friction", self.friction, 0.0, 2.0)
+        check_range("cloth.drag", self.drag, 0.0, 5.0)
+        check_range("cloth.lift", self.lift, 0.0, 5.0)
+        check_range("cloth.air_density", self.air_density, 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class SimCfg:
+    """How the cloth is integrated and where."""
+
+    backend: Literal["xpbd", "vbd"] = "xpbd"
+    """Cloth backend: our batched grid XPBD (fast) or Newton's SolverVBD (reference)."""
+    device: str = "cpu"
+    """Warp/torch device: cpu, cuda or cuda:N."""
+    frame_dt: float = 1.0 / 120.0
+    """Control frame [s]; the paper steps at 120 Hz."""
+    substeps: int = 16
+    """Physics substeps per control frame (small-steps XPBD)."""
+    iterations: int = 1
+    """Constraint iterations per substep."""
+    gravity: float = -9.81
+    """Gravity along world z [m/s^2]."""
+    max_speed: float = 30.0
+    """Divergence guard: any particle faster than this [m/s] flags its env."""
+    max_stretch: float = 1.5
+    """Divergence guard: any structural edge longer than this ratio of rest length flags its env."""
+
+    def __post_init__(self) -> None:
+        check_choice("sim.backend", self.backend, ("xpbd", "vbd"))
+        check_device("sim.device", self.device)
+        check_range("sim.frame_dt", self.frame_dt, 0.0, 0.1, lo_open=True)
+        check_range("sim.substeps", self.substeps, 1, 1000)
+        check_range("sim.iterations", self.iterations, 1, 100)
+        check_range("sim.gravity", self.gravity, -100.0, 0.0)
+        check_range("sim.max_speed", self.max_speed, 0.0, 1e4, lo_open=True)
+        check_range("sim.max_stretch", self.max_stretch, 1.0, 100.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class DmpCfg:
+    """Planar DMP (paper Eq. 5-8) and the map from the policy's raw output to physical ranges."""
+
+    n_weights: int = 25
+    """RBF kernels per axis (M)."""
+    alpha_z: float = 25.0
+    """Spring gain alpha_z; beta_z = alpha_z / 4 (critical damping)."""
+    alpha_x: float = math.log(100.0)
+    """Phase decay: x(tau) = exp(-alpha_x) = 0.01, the movement_primitives convention."""
+    x_range: tuple[float, float] = (-0.20, 0.35)
+    """Workspace of the absolute frame's x for start and goal [m] (world)."""
+    z_range: tuple[float, float] = (0.03, 0.95)
+    """Workspace of the absolute frame's z for start and goal [m] (world)."""
+    weight_scale: float = 100.0
+    """Weights are ``weight_scale * tanh(raw)``: bounded forcing terms."""
+    tau_range: tuple[float, float] = (0.6, 2.5)
+    """DMP duration tau [s]; tau plus the approach must fit in the 3 s episode."""
+    approach_s: float = 0.4
+    """Time for the smooth move from the current absolute position to y0 [s]."""
+    integration_substeps: int = 4
+    """Integrator substeps per 1/120 s frame."""
+
+    def __post_init__(self) -> None:
+        check_range("dmp.n_weights", self.n_weights, 1, 200)
+        check_range("dmp.alpha_z", self.alpha_z, 0.0, 1000.0, lo_open=True)
+        check_range("dmp.alpha_x", self.alpha_x, 0.0, 100.0, lo_open=True)
+        for name in ("x_range", "z_range", "tau_range"):
+            lo, hi = getattr(self, name)
+            check_range(f"dmp.{name}[1]", hi, lo, None, lo_open=True)
+        check_range("dmp.z_range[0]", self.z_range[0], 0.0, None)
+        check_range("dmp.tau_range[0]", self.tau_range[0], 0.0, None, lo_open=True)
+        check_range("dmp.weight_scale", self.weight_scale, 0.0, 1e5)
+        check_range("dmp.approach_s", self.approach_s, 0.0, 3.0)
+        check_range("dmp.integration_substeps", self.integration_substeps, 1, 100)
+
+
+@dataclass(frozen=True)
+class ProbeCfg:
+    """The scripted probing motion (Section IV-D): a vertical dip plus a horizontal shake."""
+
+    duration: float = 3.0
+    """Probing length [s]."""
+    n_samples: int = 8
+    """Samples of the absolute pose and free corners (2.5 Hz over 3 s gives 8)."""
+    dip_amplitude: float = 0.10
+    """Vertical dip amplitude [m]."""
+    shake_amplitude: float = 0.10
+    """Horizontal (x) shake amplitude [m]."""
+    shake_hz: float = 1.0
+    """Shake frequency [Hz]."""
+
+    def __post_init__(self) -> None:
+        check_range("probe.duration", self.duration, 0.0, 30.0, lo_open=True)
+        check_range("probe.n_samples", self.n_samples, 1, 1000)
+        check_range("probe.dip_amplitude", self.dip_amplitude, 0.0, 0.3)
+        check_range("probe.shake_amplitude", self.shake_amplitude, 0.0, 0.3)
+        check_range("probe.shake_hz", self.shake_hz, 0.0, 5.0)
+
+
+@dataclass(frozen=True)
+class RewardCfg:
+    """Terminal reward weights (paper Eq. 16) and the safety penalty."""
+
+    w_area: float = 1.0
+    w_height: float = 1.0
+    w_corner_x: float = 10.0
+    w_direction: float = 15.0
+    safety_penalty: float = 5.0
+    """Subtracted once if any control step breaks the gripper-distance band or min height."""
+    gripper_distance_band: tuple[float, float] = (0.65, 0.75)
+    """Allowed distance between the two TCPs [m]."""
+    gripper_min_height: float = 0.02
+    """Lowest allowed TCP height above the ground [m]."""
+    divergence_penalty: float = 10.0
+    """Reward given instead of r_T to an env whose simulation diverged (then it is reset)."""
+    x_origin: float = 0.0
+    """x of the robot base frame used by corner-x and direction rewards [m] (world)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "w_area",
+            "w_height",
+            "w_corner_x",
+            "w_direction",
+            "safety_penalty",
+            "divergence_penalty",
+        ):
+            check_range(f"reward.{name}", getattr(self, name), 0.0, 1e4)
+        lo, hi = self.gripper_distance_band
+        check_range("reward.gripper_distance_band[1]", hi, lo, None, lo_open=True)
+        check_range("reward.gripper_min_height", self.gripper_min_height, 0.0, 0.5)
+
+
+@dataclass(frozen=True)
+class CoverageCfg:
+    """Top-down coverage raster."""
+
+    cell: float = 0.0025
+    """Raster cell size [m] (<= 5 mm)."""
+    ground_band: float = 0.015
+    """A triangle counts as on the ground if all its vertices are below this height [m]."""
+
+    def __post_init__(self) -> None:
+        check_range("coverage.cell", self.cell, 0.0005, 0.005)
+        check_range("coverage.ground_band", self.ground_band, 0.0, 0.2, lo_open=True)
+
+
+Method = Literal["full", "static-start", "single-length"]
+METHODS: tuple[str, ...] = ("full", "static-start", "single-length")
+
+
+@dataclass(frozen=True)
+class EnvCfg:
+    """FlingEnv: one step is one whole placement episode."""
+
+    num_envs: int = 64
+    method: Method = "full"
+    """full (varying lengths + probing), static-start (zero probing obs), single-length (0.7 x 0.7)."""
+    probe_mode: Literal["once", "resample"] = "once"
+    """once: lengths and probing obs fixed at the start (the paper); resample: redraw every K episodes."""
+    resample_every: int = 50
+    """K for probe_mode=resample [episodes]."""
+    episode_s: float = 3.0
+    """Placement episode length [s]."""
+    release: bool = True
+    """Open the grippers at the end of the trajectory and let the cloth settle."""
+    settle_s: float = 0.5
+    """Settling time after release [s]."""
+    seed: int = 0
+    """Seed for cloth lengths and everything random in the env."""
+    cloth: ClothCfg = field(default_factory=ClothCfg)
+    sim: SimCfg = field(default_factory=SimCfg)
+    dmp: DmpCfg = field(default_factory=DmpCfg)
+    probe: ProbeCfg = field(default_factory=ProbeCfg)
+    reward: RewardCfg = field(default_factory=RewardCfg)
+    coverage: CoverageCfg = field(default_factory=CoverageCfg)
+
+    def __post_init__(self) -> None:
+        check_range("env.num_envs", self.num_envs, 1, 1 << 20)
+        check_choice("env.method", self.method, METHODS)
+        check_choice("env.probe_mode", self.probe_mode, ("once", "resample"))
+        check_range("env.resample_every", self.resample_every, 1, 1 << 30)
+        check_range("env.episode_s", self.episode_s, 0.0, 30.0, lo_open=True)
+        check_range("env.settle_s", self.settle_s, 0.0, 10.0)
+        check_range("env.seed", self.seed, 0, 2**31 - 1)

@@ -1,0 +1,41 @@
+"""Config validation: bad values fail with the field name and the allowed range."""
+
+import pytest
+
+from clothfling.cli import main
+from clothfling.config import ClothCfg, ConfigError, EnvCfg, SimCfg
+from clothfling.presets import PRESETS, env_preset
+
+
+@pytest.mark.parametrize(
+    ("make", "field"),
+    [
+        (lambda: ClothCfg(width=-0.7), "cloth.width"),
+        (lambda: ClothCfg(length_min=0.8, length_max=0.7), "cloth.length_max"),
+        (lambda: SimCfg(substeps=0), "sim.substeps"),
+        (lambda: SimCfg(backend="bullet"), "sim.backend"),
+        (lambda: SimCfg(device="tpu"), "sim.device"),
+        (lambda: EnvCfg(num_envs=0), "env.num_envs"),
+        (lambda: EnvCfg(method="half"), "env.method"),
+        (lambda: ClothCfg(friction=float("nan")), "cloth.friction"),
+    ],
+)
+def test_bad_values_name_the_field(make, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")) as err:
+        make()
+    assert "allowed" in str(err.value)
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_presets_are_valid(name):
+    assert env_preset(name).num_envs >= 1
+
+
+def test_unknown_preset():
+    with pytest.raises(ConfigError, match="preset"):
+        env_preset("huge")
+
+
+def test_cli_reports_config_error(capsys):
+    assert main(["config", "--preset", "ci"]) == 0
+    assert '"num_envs": 4' in capsys.readouterr().out
