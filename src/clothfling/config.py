@@ -138,7 +138,12 @@ class SimCfg:
 
 @dataclass(frozen=True)
 class DmpCfg:
-    """Planar DMP (paper Eq. 5-8) and the map from the policy's raw output to physical ranges."""
+    """Planar DMP (paper Eq. 5-8) and the map from the policy's raw output to physical ranges.
+
+    The raw action a (55,) is mapped as ``y0, g = lo + (hi - lo) * sigmoid(raw)`` inside the workspace box,
+    ``w = weight_scale * tanh(raw)`` and ``tau = tau_lo + (tau_hi - tau_lo) * sigmoid(raw)``, so every finite
+    vector is a defined motion and the zero vector is the box centre with zero weights and mid tau.
+    """
 
     n_weights: int = 25
     """RBF kernels per axis (M)."""
@@ -146,72 +151,98 @@ class DmpCfg:
     """Spring gain alpha_z; beta_z = alpha_z / 4 (critical damping)."""
     alpha_x: float = math.log(100.0)
     """Phase decay: x(tau) = exp(-alpha_x) = 0.01, the movement_primitives convention."""
+    basis_overlap: float = 0.8
+    """Value of each RBF at its neighbour's centre (movement_primitives uses 0.8); sets the widths."""
     x_range: tuple[float, float] = (-0.20, 0.35)
     """Workspace of the absolute frame's x for start and goal [m] (world)."""
     z_range: tuple[float, float] = (0.03, 0.95)
-    """Workspace of the absolute frame's z for start and goal [m] (world)."""
+    """Workspace of the absolute frame's z for start and goal [m] (world); z_range[0] is also the floor."""
     weight_scale: float = 100.0
-    """Weights are ``weight_scale * tanh(raw)``: bounded forcing terms."""
+    """Weights are ``weight_scale * tanh(raw)``: bounded forcing terms (paper scaling, times g - y0)."""
     tau_range: tuple[float, float] = (0.6, 2.5)
-    """DMP duration tau [s]; tau plus the approach must fit in the 3 s episode."""
-    approach_s: float = 0.4
-    """Time for the smooth move from the current absolute position to y0 [s]."""
+    """DMP duration tau [s]; approach_s + tau_range[1] must fit in the episode."""
+    approach_s: float = 0.5
+    """Minimum-jerk move from the current absolute position to y0 [s]. Peak speed is 1.875 d / approach_s
+    and peak acceleration 5.77 d / approach_s^2 for a distance d: 0.5 s keeps the zero action's move
+    (0.37 m) inside the Panda's 1.7 m/s and 13 m/s^2; far corners of the box exceed them."""
+    z_floor_softness: float = 0.02
+    """Width of the C1 soft floor that keeps z above z_range[0] when the DMP overshoots [m]."""
     integration_substeps: int = 4
-    """Integrator substeps per 1/120 s frame."""
+    """RK4 substeps per control frame (1/120 s gives h = 1/480 s)."""
 
     def __post_init__(self) -> None:
-        check_range("dmp.n_weights", self.n_weights, 1, 200)
+        check_range("dmp.n_weights", self.n_weights, 2, 200)
         check_range("dmp.alpha_z", self.alpha_z, 0.0, 1000.0, lo_open=True)
         check_range("dmp.alpha_x", self.alpha_x, 0.0, 100.0, lo_open=True)
+        check_range("dmp.basis_overlap", self.basis_overlap, 0.0, 1.0, lo_open=True, hi_open=True)
         for name in ("x_range", "z_range", "tau_range"):
             lo, hi = getattr(self, name)
+            check_range(f"dmp.{name}[0]", lo, None, None)
             check_range(f"dmp.{name}[1]", hi, lo, None, lo_open=True)
         check_range("dmp.z_range[0]", self.z_range[0], 0.0, None)
         check_range("dmp.tau_range[0]", self.tau_range[0], 0.0, None, lo_open=True)
         check_range("dmp.weight_scale", self.weight_scale, 0.0, 1e5)
-        check_range("dmp.approach_s", self.approach_s, 0.0, 3.0)
+        check_range("dmp.approach_s", self.approach_s, 0.0, 3.0, lo_open=True)
+        check_range("dmp.z_floor_softness", self.z_floor_softness, 0.0, 0.2, lo_open=True)
         check_range("dmp.integration_substeps", self.integration_substeps, 1, 100)
 
 
 @dataclass(frozen=True)
 class ProbeCfg:
-    """The scripted probing motion (Section IV-D): a vertical dip plus a horizontal shake."""
+    """The scripted probing motion (Section IV-D): a vertical dip plus a horizontal shake.
+
+    Offset from the start (``motion.probing``): x = shake_amplitude sin(2 pi shake_hz t) e(t),
+    z = -dip_amplitude sin^2(pi t / duration) e(t), with e(t) a quintic-smoothstep envelope that ramps
+    up over ramp_s and down over the last ramp_s, so the motion starts and ends at rest (zero velocity
+    and acceleration) at the start position.
+    """
 
     duration: float = 3.0
     """Probing length [s]."""
     n_samples: int = 8
     """Samples of the absolute pose and free corners (2.5 Hz over 3 s gives 8)."""
+    sample_hz: float = 2.5
+    """Sampling rate of the observation [Hz]; samples are end-aligned: the last is at ``duration``."""
     dip_amplitude: float = 0.10
-    """Vertical dip amplitude [m]."""
+    """Vertical dip depth [m]."""
     shake_amplitude: float = 0.10
     """Horizontal (x) shake amplitude [m]."""
     shake_hz: float = 1.0
     """Shake frequency [Hz]."""
+    ramp_s: float = 0.5
+    """Envelope ramp-up and ramp-down time [s]."""
 
     def __post_init__(self) -> None:
         check_range("probe.duration", self.duration, 0.0, 30.0, lo_open=True)
         check_range("probe.n_samples", self.n_samples, 1, 1000)
+        check_range("probe.sample_hz", self.sample_hz, 0.0, 1000.0, lo_open=True)
+        check_range("probe.n_samples", self.n_samples, 1, 1 + self.duration * self.sample_hz + 1e-9)
         check_range("probe.dip_amplitude", self.dip_amplitude, 0.0, 0.3)
         check_range("probe.shake_amplitude", self.shake_amplitude, 0.0, 0.3)
         check_range("probe.shake_hz", self.shake_hz, 0.0, 5.0)
+        check_range("probe.ramp_s", self.ramp_s, 0.0, self.duration / 2, lo_open=True)
 
 
 @dataclass(frozen=True)
 class RewardCfg:
-    """Terminal reward weights (paper Eq. 16) and the safety penalty."""
+    """Terminal reward weights (paper Eq. 16: 1, 1, 10, 15) and the safety penalty (``task.rewards``)."""
 
     w_area: float = 1.0
+    """gamma_a: weight of r_area, the sum of the 6 corner-to-corner distances (Eq. 12)."""
     w_height: float = 1.0
+    """gamma_h: weight of r_height = 1 / (1 + mean particle height [m]) (Eq. 13)."""
     w_corner_x: float = 10.0
+    """gamma_x: weight of r_corner-x, the free corners' mean x beyond x_origin [m] (Eq. 14)."""
     w_direction: float = 15.0
+    """gamma_d: weight of r_direction, free minus grasped corners' mean x [m] (Eq. 15)."""
     safety_penalty: float = 5.0
     """Subtracted once if any control step breaks the gripper-distance band or min height."""
     gripper_distance_band: tuple[float, float] = (0.65, 0.75)
-    """Allowed distance between the two TCPs [m]."""
+    """Allowed distance between the two TCPs [m] (inclusive); the cloth is 0.7 m wide."""
     gripper_min_height: float = 0.02
-    """Lowest allowed TCP height above the ground [m]."""
+    """Lowest allowed TCP height above the ground [m]; a Panda's fingertips reach ~1-2 cm."""
     divergence_penalty: float = 10.0
-    """Reward given instead of r_T to an env whose simulation diverged (then it is reset)."""
+    """Reward given instead of r_T to an env whose simulation diverged (then it is reset): -this."""
     x_origin: float = 0.0
     """x of the robot base frame used by corner-x and direction rewards [m] (world)."""
 
@@ -226,22 +257,29 @@ class RewardCfg:
         ):
             check_range(f"reward.{name}", getattr(self, name), 0.0, 1e4)
         lo, hi = self.gripper_distance_band
-        check_range("reward.gripper_distance_band[1]", hi, lo, None, lo_open=True)
+        check_range("reward.gripper_distance_band[0]", lo, 0.0, 5.0)
+        check_range("reward.gripper_distance_band[1]", hi, lo, 5.0, lo_open=True)
         check_range("reward.gripper_min_height", self.gripper_min_height, 0.0, 0.5)
+        check_range("reward.x_origin", self.x_origin, -10.0, 10.0)
 
 
 @dataclass(frozen=True)
 class CoverageCfg:
-    """Top-down coverage raster."""
+    """Top-down coverage raster (``clothfling.task.coverage``)."""
 
     cell: float = 0.0025
-    """Raster cell size [m] (<= 5 mm)."""
+    """Raster cell size [m] (<= 5 mm); outline error <= perimeter * cell / 2: ~0.7 % at 0.7 x 0.45 m."""
     ground_band: float = 0.015
-    """A triangle counts as on the ground if all its vertices are below this height [m]."""
+    """A triangle counts as on the ground if all its vertices are at z <= this [m]. ~4 cloth thicknesses
+    (4 mm): a resting sheet sits at ~1 thickness, a fold's upper layer at ~2-3, wrinkles add a few mm.
+    Keep it below ``RewardCfg.gripper_min_height`` (20 mm) so a still-held edge is not counted."""
+    max_extent: float = 8.0
+    """Largest raster extent per env and axis [m]; only a diverged cloth spans more (then it is clipped)."""
 
     def __post_init__(self) -> None:
         check_range("coverage.cell", self.cell, 0.0005, 0.005)
         check_range("coverage.ground_band", self.ground_band, 0.0, 0.2, lo_open=True)
+        check_range("coverage.max_extent", self.max_extent, 0.1, 100.0)
 
 
 Method = Literal["full", "static-start", "single-length"]

@@ -1,0 +1,318 @@
+"""Top-down cloth coverage by rasterising triangles, plus two orientation diagnostics.
+
+Coverage is the union area of the cloth's triangles seen from above, divided by the flat cloth's nominal
+area W x L. The union comes from rasterising every counted triangle onto a per-env occupancy grid whose
+origin and extent follow that env's cloth (its bounding box), so nothing is clipped wherever the cloth
+lands; a cell counts when its centre lies inside (or on the edge of) any counted triangle.
+
+- Height-aware (default, what we optimise and report): only triangles whose three vertices are all
+  within ``ground_band`` of the ground (z <= band) count, i.e. cloth that lies on the table.
+- Projected (``height_aware=False``): height ignored, the FlingBot/SoftGym kind, for peers.
+
+Rasterisation error is at most half a cell along the outline: <= perimeter * cell / 2 / area, i.e.
+<= 0.7 % for a 0.7 x 0.45 m cloth at the 2.5 mm default.
+
+Implementation: one Warp thread per (env, triangle) fills its covered cells row by row (an exact
+scanline interval per cell row, not a per-cell test), then one thread per (env, grid row) counts.
+Degenerate triangles (the zero-area padding rows of ``sim.base.collapse_padding``) and triangles with
+non-finite vertices are skipped, so they contribute nothing. Works on cpu and cuda tensors.
+
+Orientation convention ("up"): ``sim.base.grid_triangles`` winds every triangle so that the cloth laid
+flat as after a good fling -- row 0 (grasped edge) at small x, rows increasing toward +x, col 0 at
+y = -W/2 -- has its right-handed normal (v1 - v0) x (v2 - v0) along +z. A triangle whose normal points
+down (n_z < 0) is flipped: that part of the cloth lies upside down.
+"""
+
+from __future__ import annotations
+
+import torch
+import warp as wp
+
+from clothfling.config import CoverageCfg, check_range
+
+__all__ = ["covered_area", "coverage", "flipped_fraction", "overlap_ratio", "triangle_areas"]
+
+_DEGENERATE = 1e-12
+"""Twice the projected area [m^2] below which a triangle is treated as degenerate (a 35 mm cell has ~1e-3)."""
+_EDGE_TOL = 1e-7
+"""[m] Slack on every edge so that cell centres on a shared edge are never lost to round-off."""
+_MAX_CELLS_PER_CHUNK = 1 << 28
+"""Occupancy cells (bytes) rasterised at once; envs are processed in chunks above this."""
+
+
+@wp.kernel
+def _raster_kernel(
+    verts: wp.array2d(dtype=wp.vec3),  # (E, N) [m] world
+    tris: wp.array2d(dtype=wp.int32),  # (F, 3)
+    origin: wp.array(dtype=wp.vec2),  # (E,) [m] grid corner (bbox min)
+    nx: wp.array(dtype=wp.int32),  # (E,) cells along x
+    ny: wp.array(dtype=wp.int32),  # (E,) cells along y
+    offset: wp.array(dtype=wp.int32),  # (E,) first cell of each env in ``grid``
+    cell: float,
+    band: float,
+    height_aware: int,
+    grid: wp.array(dtype=wp.uint8),  # (sum nx*ny,) occupancy
+):
+    e, f = wp.tid()
+    a = verts[e, tris[f, 0]]
+    b = verts[e, tris[f, 1]]
+    c = verts[e, tris[f, 2]]
+    if not (wp.isfinite(a) and wp.isfinite(b) and wp.isfinite(c)):
+        return
+    if height_aware != 0 and (a[2] > band or b[2] > band or c[2] > band):
+        return
+    o = origin[e]
+    p0 = wp.vec2(a[0] - o[0], a[1] - o[1])
+    p1 = wp.vec2(b[0] - o[0], b[1] - o[1])
+    p2 = wp.vec2(c[0] - o[0], c[1] - o[1])
+    cross = (p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0])
+    if wp.abs(cross) <= _DEGENERATE:
+        return
+    if cross < 0.0:  # make counter-clockwise: inside = left of every edge
+        tmp = p1
+        p1 = p2
+        p2 = tmp
+    xlo = wp.min(p0[0], wp.min(p1[0], p2[0])) - _EDGE_TOL
+    xhi = wp.max(p0[0], wp.max(p1[0], p2[0])) + _EDGE_TOL
+    ylo = wp.min(p0[1], wp.min(p1[1], p2[1])) - _EDGE_TOL
+    yhi = wp.max(p0[1], wp.max(p1[1], p2[1])) + _EDGE_TOL
+    w = nx[e]
+    j0 = wp.max(int(wp.ceil(ylo / cell - 0.5)), 0)
+    j1 = wp.min(int(wp.floor(yhi / cell - 0.5)), ny[e] - 1)
+    base = offset[e]
+    for j in range(j0, j1 + 1):
+        yc = (float(j) + 0.5) * cell
+        xl = xlo
+        xr = xhi
+        empty = wp.int32(0)
+        for k in range(3):
+            p = p0
+            q = p1
+            if k == 1:
+                p = p1
+                q = p2
+            elif k == 2:
+                p = p2
+                q = p0
+            ex = q[0] - p[0]
+            ey = q[1] - p[1]
+            rhs = ex * (yc - p[1])  # inside: ey * (x - px) <= ex * (yc - py)
+            if ey > 0.0:
+                xr = wp.min(xr, p[0] + rhs / ey + _EDGE_TOL)
+            elif ey < 0.0:
+                xl = wp.max(xl, p[0] + rhs / ey - _EDGE_TOL)
+            elif rhs < -_EDGE_TOL * wp.abs(ex):
+                empty = 1
+        if empty == 0 and xl <= xr:
+            i0 = wp.max(int(wp.ceil(xl / cell - 0.5)), 0)
+            i1 = wp.min(int(wp.floor(xr / cell - 0.5)), w - 1)
+            for i in range(i0, i1 + 1):
+                grid[base + j * w + i] = wp.uint8(1)
+
+
+@wp.kernel
+def _count_kernel(
+    nx: wp.array(dtype=wp.int32),  # (E,)
+    ny: wp.array(dtype=wp.int32),  # (E,)
+    offset: wp.array(dtype=wp.int32),  # (E,)
+    grid: wp.array(dtype=wp.uint8),  # (sum nx*ny,)
+    count: wp.array(dtype=wp.int32),  # (E,) occupied cells, accumulated
+):
+    e, j = wp.tid()
+    if j >= ny[e]:
+        return
+    w = nx[e]
+    start = offset[e] + j * w
+    s = wp.int32(0)
+    for i in range(w):
+        s += int(grid[start + i])
+    if s > 0:
+        wp.atomic_add(count, e, s)
+
+
+def _check_mesh(vertices: torch.Tensor, triangles: torch.Tensor) -> None:
+    """Clear errors for bad shapes and out-of-range triangle indices (Warp would read out of bounds)."""
+    if vertices.ndim != 3 or vertices.shape[2] != 3:
+        raise ValueError(f"vertices must be (E, N, 3) [m]; got shape {tuple(vertices.shape)}")
+    if triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise ValueError(f"triangles must be (F, 3) int; got shape {tuple(triangles.shape)}")
+    if triangles.dtype.is_floating_point or triangles.dtype == torch.bool:
+        raise ValueError(f"triangles must be an integer tensor; got {triangles.dtype}")
+    n = vertices.shape[1]
+    if triangles.numel() and (int(triangles.min()) < 0 or int(triangles.max()) >= n):
+        raise ValueError(f"triangles indices must lie in [0, {n - 1}] (N = vertices.shape[1])")
+
+
+def _grid_layout(
+    xy: torch.Tensor, valid: torch.Tensor, cell: float, max_extent: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-env grid origin (E, 2) [m] and size (E,) nx, ny from the bbox of the valid vertices.
+
+    Extents are capped at ``max_extent`` so a diverged env cannot allocate an unbounded grid.
+    """
+    inf = torch.tensor(float("inf"), device=xy.device, dtype=xy.dtype)
+    lo = torch.where(valid.unsqueeze(2), xy, inf).amin(dim=1)  # (E, 2) [m]
+    hi = torch.where(valid.unsqueeze(2), xy, -inf).amax(dim=1)  # (E, 2) [m]
+    any_valid = valid.any(dim=1)  # (E,)
+    lo = torch.where(any_valid.unsqueeze(1), lo, torch.zeros_like(lo))
+    ext = torch.where(any_valid.unsqueeze(1), (hi - lo).clamp(0.0, max_extent), torch.zeros_like(lo))
+    n = (torch.floor(ext.double() / cell) + 1).to(torch.int32)  # (E, 2)
+    n = torch.where(any_valid.unsqueeze(1), n, torch.zeros_like(n))
+    return lo.contiguous(), n[:, 0].contiguous(), n[:, 1].contiguous()
+
+
+def _wp_stream(device: torch.device):
+    """Launch on torch's current CUDA stream so no extra synchronisation is needed."""
+    return wp.stream_from_torch(device) if device.type == "cuda" else None
+
+
+def _occupied_cells(
+    verts: torch.Tensor,  # (E, N, 3) float32 [m]
+    tris: torch.Tensor,  # (F, 3) int32
+    origin: torch.Tensor,  # (E, 2) [m]
+    nx: torch.Tensor,  # (E,) int32
+    ny: torch.Tensor,  # (E,) int32
+    cell: float,
+    band: float,
+    height_aware: bool,
+) -> torch.Tensor:
+    """(E,) int32 occupied cells of one chunk of envs."""
+    e = verts.shape[0]
+    cells = nx.long() * ny.long()  # (E,)
+    offset = (torch.cumsum(cells, 0) - cells).to(torch.int32)  # (E,)
+    total = int(cells.sum())
+    count = torch.zeros(e, dtype=torch.int32, device=verts.device)  # (E,)
+    if total == 0 or tris.shape[0] == 0:
+        return count
+    grid = torch.zeros(total, dtype=torch.uint8, device=verts.device)  # (sum nx*ny,)
+    wp.init()  # idempotent; Warp needs it before device lookups
+    device = wp.device_from_torch(verts.device)
+    stream = _wp_stream(verts.device)
+    wv = wp.from_torch(verts, dtype=wp.vec3)
+    wt = wp.from_torch(tris)
+    wo = wp.from_torch(origin, dtype=wp.vec2)
+    wnx, wny, woff = wp.from_torch(nx), wp.from_torch(ny), wp.from_torch(offset)
+    wg, wc = wp.from_torch(grid), wp.from_torch(count)
+    inputs = [wv, wt, wo, wnx, wny, woff, float(cell), float(band), int(height_aware), wg]
+    wp.launch(_raster_kernel, dim=(e, tris.shape[0]), inputs=inputs, device=device, stream=stream)
+    ny_max = int(ny.max())
+    wp.launch(_count_kernel, dim=(e, ny_max), inputs=[wnx, wny, woff, wg, wc], device=device, stream=stream)
+    return count
+
+
+def covered_area(
+    vertices: torch.Tensor,
+    triangles: torch.Tensor,
+    *,
+    height_aware: bool = True,
+    cell: float = CoverageCfg.cell,
+    ground_band: float = CoverageCfg.ground_band,
+    max_extent: float = CoverageCfg.max_extent,
+) -> torch.Tensor:
+    """(E,) [m^2] top-down union area of the counted triangles.
+
+    vertices (E, N, 3) [m] world (ground z = 0); triangles (F, 3) int local indices shared by all envs.
+    """
+    check_range("coverage.cell", cell, 0.0005, 0.005)
+    check_range("coverage.ground_band", ground_band, 0.0, 0.2, lo_open=True)
+    check_range("coverage.max_extent", max_extent, 0.1, 100.0)
+    _check_mesh(vertices, triangles)
+    verts = vertices.detach().to(torch.float32).contiguous()  # (E, N, 3) [m] world
+    tris = triangles.to(device=verts.device, dtype=torch.int32).contiguous()  # (F, 3)
+    used = torch.zeros(verts.shape[1], dtype=torch.bool, device=verts.device)  # (N,) in some triangle
+    used[tris.reshape(-1).long()] = True
+    valid = torch.isfinite(verts).all(dim=2) & used.unsqueeze(0)  # (E, N)
+    if height_aware:
+        valid &= verts[..., 2] <= ground_band
+    origin, nx, ny = _grid_layout(verts[..., :2], valid, cell, max_extent)  # (E, 2), (E,), (E,)
+    cells = nx.long() * ny.long()  # (E,)
+    chunk_id = (torch.cumsum(cells, 0) - cells) // _MAX_CELLS_PER_CHUNK  # (E,) envs grouped by memory
+    count = torch.zeros(verts.shape[0], dtype=torch.int64, device=verts.device)  # (E,)
+    for cid in torch.unique(chunk_id).tolist():
+        idx = torch.nonzero(chunk_id == cid).squeeze(1)  # (E_c,) contiguous env range
+        sl = slice(int(idx[0]), int(idx[-1]) + 1)
+        count[sl] = _occupied_cells(
+            verts[sl].contiguous(), tris, origin[sl], nx[sl], ny[sl], cell, ground_band, height_aware
+        ).long()
+    return count.to(torch.float64 if vertices.dtype == torch.float64 else torch.float32) * cell**2
+
+
+def coverage(
+    vertices: torch.Tensor,
+    triangles: torch.Tensor,
+    nominal_area: torch.Tensor,
+    *,
+    height_aware: bool = True,
+    cell: float = CoverageCfg.cell,
+    ground_band: float = CoverageCfg.ground_band,
+    max_extent: float = CoverageCfg.max_extent,
+) -> torch.Tensor:
+    """(E,) covered fraction: top-down union area / nominal (flat) area W x L, in [0, 1] up to raster error.
+
+    vertices (E, N, 3) [m] world, ground at z = 0; triangles (F, 3) int; nominal_area (E,) [m^2] > 0.
+    ``height_aware`` counts only cloth on the ground (all vertices z <= ``ground_band``); False gives the
+    projected (FlingBot/SoftGym) coverage. Not clipped: values above 1 only come from raster error.
+    """
+    nominal_area = torch.as_tensor(nominal_area, device=vertices.device)
+    if nominal_area.shape != (vertices.shape[0],):
+        raise ValueError(
+            f"nominal_area must be (E,) = ({vertices.shape[0]},) [m^2]; got {tuple(nominal_area.shape)}"
+        )
+    if not bool((torch.isfinite(nominal_area) & (nominal_area > 0)).all()):
+        raise ValueError("nominal_area must be finite and > 0 [m^2] for every env")
+    area = covered_area(
+        vertices,
+        triangles,
+        height_aware=height_aware,
+        cell=cell,
+        ground_band=ground_band,
+        max_extent=max_extent,
+    )  # (E,) [m^2]
+    return area / nominal_area.to(area.dtype)
+
+
+def _normals(vertices: torch.Tensor, triangles: torch.Tensor) -> torch.Tensor:
+    """(E, F, 3) [m^2] un-normalised triangle normals (v1 - v0) x (v2 - v0); |n| = twice the area."""
+    _check_mesh(vertices, triangles)
+    t = triangles.to(device=vertices.device, dtype=torch.long)  # (F, 3)
+    v0, v1, v2 = vertices[:, t[:, 0]], vertices[:, t[:, 1]], vertices[:, t[:, 2]]  # (E, F, 3) [m]
+    return torch.linalg.cross(v1 - v0, v2 - v0, dim=-1)
+
+
+def triangle_areas(
+    vertices: torch.Tensor, triangles: torch.Tensor, *, projected: bool = False
+) -> torch.Tensor:
+    """(E, F) [m^2] triangle areas in 3-D, or of their top-down projection if ``projected``."""
+    n = _normals(vertices, triangles)  # (E, F, 3)
+    a = n[..., 2].abs() if projected else torch.linalg.vector_norm(n, dim=-1)
+    return 0.5 * torch.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+def flipped_fraction(vertices: torch.Tensor, triangles: torch.Tensor) -> torch.Tensor:
+    """(E,) share of the cloth's (3-D) area whose normal points down (n_z < 0): the cloth lies upside down.
+
+    'Up' is the winding of ``grid_triangles`` for the cloth laid flat as after a good fling (module
+    docstring). Zero-area triangles weigh nothing; an env with no area gives 0.
+    """
+    n = _normals(vertices, triangles)  # (E, F, 3)
+    area = 0.5 * torch.nan_to_num(torch.linalg.vector_norm(n, dim=-1), nan=0.0, posinf=0.0)  # (E, F)
+    down = (n[..., 2] < 0).to(area.dtype)  # (E, F)
+    total = area.sum(dim=1)  # (E,) [m^2]
+    return torch.where(total > 0, (area * down).sum(dim=1) / total.clamp_min(1e-30), torch.zeros_like(total))
+
+
+def overlap_ratio(
+    vertices: torch.Tensor,
+    triangles: torch.Tensor,
+    *,
+    cell: float = CoverageCfg.cell,
+    max_extent: float = CoverageCfg.max_extent,
+) -> torch.Tensor:
+    """(E,) sum of projected triangle areas / their top-down union area: 1 = no overlap, 2 = folded once.
+
+    Height ignored. An env whose projection has no area gives 1. Raster error as for coverage.
+    """
+    summed = triangle_areas(vertices, triangles, projected=True).sum(dim=1)  # (E,) [m^2]
+    union = covered_area(vertices, triangles, height_aware=False, cell=cell, max_extent=max_extent)  # (E,)
+    union = union.to(summed.dtype)
+    return torch.where(union > 0, summed / union.clamp_min(1e-30), torch.ones_like(summed))
