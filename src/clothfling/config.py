@@ -137,6 +137,57 @@ class SimCfg:
 
 
 @dataclass(frozen=True)
+class RobotCfg:
+    """Two Pandas facing each other across the cloth, and the dual-arm IK (``clothfling.robot``).
+
+    Layout (world z = 0 is the table; the fling goes toward +x; the frame diagram is in
+    ``clothfling.robot.dual_arm``): arm 1's base sits at (0, -base_y, base_z) with its x axis along
+    world +y, arm 2's at (0, +base_y, base_z) rotated 180 deg about z from arm 1. Both base origins
+    have world x = 0, the ``x_origin`` of the rewards.
+    """
+
+    base_y: float = 0.80
+    """|y| of each base origin [m] (world); the grippers hold the cloth at y = -+grip_separation/2."""
+    base_z: float = 0.40
+    """Height of each base origin (pedestal top) above the table [m] (world)."""
+    grip_separation: float = 0.7
+    """Distance between the TCPs along world y [m]: the relative channel, equal to the cloth width."""
+    home_xz: tuple[float, float] = (0.0, 0.85)
+    """Absolute-frame (TCP midpoint) position of the start posture [m] (world x, z)."""
+    ik_damping: float = 0.01
+    """DLS damping lambda [m or rad]; J^T (J J^T + lambda^2 I)^-1."""
+    ik_iterations: int = 2
+    """DLS iterations per 120 Hz step while tracking (warm-started from the previous step)."""
+    start_iterations: int = 60
+    """DLS iterations for ``start_posture`` (cold start from the rest posture)."""
+    null_gain: float = 0.1
+    """Null-space pull toward the start posture per iteration [1]."""
+    joint_margin: float = 0.01
+    """IK clamps joints this far inside the Panda's position limits [rad]."""
+    max_pos_residual: float = 0.005
+    """Feasibility: largest allowed TCP position tracking error [m]."""
+    max_rot_residual: float = 0.05
+    """Feasibility: largest allowed orientation tracking error [rad]."""
+    dtype: Literal["float32", "float64"] = "float64"
+    """Precision of the IK; float64 costs little here because the small-batch loop is op-bound."""
+
+    def __post_init__(self) -> None:
+        check_range("robot.base_y", self.base_y, self.grip_separation / 2, 2.0, lo_open=True)
+        check_range("robot.base_z", self.base_z, 0.0, 1.5)
+        check_range("robot.grip_separation", self.grip_separation, 0.1, 1.2)
+        check_range("robot.home_xz[0]", self.home_xz[0], -1.0, 1.0)
+        check_range("robot.home_xz[1]", self.home_xz[1], 0.0, 2.0, lo_open=True)
+        check_range("robot.ik_damping", self.ik_damping, 0.0, 1.0)
+        check_range("robot.ik_iterations", self.ik_iterations, 1, 50)
+        check_range("robot.start_iterations", self.start_iterations, 1, 10000)
+        check_range("robot.null_gain", self.null_gain, 0.0, 1.0)
+        check_range("robot.joint_margin", self.joint_margin, 0.0, 0.2)
+        check_range("robot.max_pos_residual", self.max_pos_residual, 0.0, 1.0, lo_open=True)
+        check_range("robot.max_rot_residual", self.max_rot_residual, 0.0, math.pi, lo_open=True)
+        check_choice("robot.dtype", self.dtype, ("float32", "float64"))
+
+
+@dataclass(frozen=True)
 class DmpCfg:
     """Planar DMP (paper Eq. 5-8) and the map from the policy's raw output to physical ranges.
 

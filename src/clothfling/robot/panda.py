@@ -1,0 +1,175 @@
+"""Franka Emika Panda: batched forward kinematics, geometric Jacobian and limits, in PyTorch.
+
+Written from Franka's published modified (Craig) DH table; no asset files. Frame ``i`` (1..7) is joint
+``i``'s frame, whose z axis is that joint's axis. The flange adds d = 0.107 m, the hand is rotated
+-pi/4 about the flange z, and the TCP (between the fingertips) lies 0.1034 m further along the hand z.
+
+Why hand-written instead of pytorch_kinematics or Newton's articulation FK: the model is eight
+constant-coefficient transforms. Writing each as ``C0 + cos(q) C1 + sin(q) C2`` builds all of them in
+one einsum, so FK plus Jacobian is ~20 tensor ops for any batch, on cpu or cuda. pytorch_kinematics
+needs a URDF and walks a frame tree in Python per call; Newton's FK runs as single-threaded Warp
+kernels on the CPU and hands back maximal coordinates we would still have to differentiate. Inside
+the IK loop (hundreds of sequential calls per episode) the op count is what costs.
+
+Every function takes joint angles of shape ``(..., 7)`` [rad] and is batched over the leading dims.
+Optional ``base`` (..., 4, 4) and ``tool`` (..., 4, 4) transforms are broadcast against them, so a
+dual-arm caller can get both arms' poses straight in the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+# Modified DH, joints 1..7 then the flange: a_{i-1} [m], d_i [m], alpha_{i-1} [rad].
+DH_A = (0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088, 0.0)
+DH_D = (0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0, 0.107)
+DH_ALPHA = (0.0, -math.pi / 2, math.pi / 2, math.pi / 2, -math.pi / 2, math.pi / 2, math.pi / 2, 0.0)
+HAND_ANGLE = -math.pi / 4
+"""Hand rotation about the flange z [rad]."""
+TCP_OFFSET = 0.1034
+"""TCP distance from the flange along the hand z [m]."""
+
+Q_READY = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
+"""Franka's ready pose [rad]; TCP at ~(0.307, 0, 0.487) m in the base frame, pointing down."""
+Q_MIN = (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973)
+Q_MAX = (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973)
+QD_MAX = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+QDD_MAX = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
+JERK_MAX = (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0)
+CART_SPEED_MAX = 1.7
+"""TCP translation speed limit [m/s]."""
+CART_ACC_MAX = 13.0
+"""TCP translation acceleration limit [m/s^2]."""
+
+MIRROR_SIGN = (-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
+MIRROR_OFFSET = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -2 * HAND_ANGLE)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Joint limits as (7,) tensors: position [rad], velocity [rad/s], acceleration, jerk."""
+
+    q_min: torch.Tensor
+    q_max: torch.Tensor
+    qd_max: torch.Tensor
+    qdd_max: torch.Tensor
+    jerk_max: torch.Tensor
+
+
+def limits(device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64) -> Limits:
+    """The Panda's published joint limits on ``device``."""
+
+    def t(x: tuple[float, ...]) -> torch.Tensor:
+        return torch.tensor(x, device=device, dtype=dtype)
+
+    return Limits(t(Q_MIN), t(Q_MAX), t(QD_MAX), t(QDD_MAX), t(JERK_MAX))
+
+
+def _dh_coefficients(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """(3, 8, 4, 4) constants C0, C1, C2 with T_i(theta) = C0 + cos(theta) C1 + sin(theta) C2.
+
+    Craig's T = RotX(alpha) TransX(a) RotZ(theta) TransZ(d) is affine in (cos theta, sin theta).
+    """
+    a = torch.tensor(DH_A, dtype=torch.float64)
+    d = torch.tensor(DH_D, dtype=torch.float64)
+    ca, sa = torch.cos(torch.tensor(DH_ALPHA, dtype=torch.float64)), torch.sin(
+        torch.tensor(DH_ALPHA, dtype=torch.float64)
+    )
+    c = torch.zeros(3, 8, 4, 4, dtype=torch.float64)
+    c[0, :, 0, 3], c[0, :, 1, 2], c[0, :, 1, 3] = a, -sa, -d * sa
+    c[0, :, 2, 2], c[0, :, 2, 3], c[0, :, 3, 3] = ca, d * ca, 1.0
+    c[1, :, 0, 0], c[1, :, 1, 1], c[1, :, 2, 1] = 1.0, ca, sa  # cos(theta) terms
+    c[2, :, 0, 1], c[2, :, 1, 0], c[2, :, 2, 0] = -1.0, ca, sa  # sin(theta) terms
+    return c.to(device=device, dtype=dtype)
+
+
+_COEF_CACHE: dict[tuple[torch.device, torch.dtype], torch.Tensor] = {}
+
+
+def _coefficients(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    key = (device, dtype)
+    if key not in _COEF_CACHE:
+        _COEF_CACHE[key] = _dh_coefficients(device, dtype)
+    return _COEF_CACHE[key]
+
+
+def _check_q(q: torch.Tensor) -> None:
+    if q.ndim < 1 or q.shape[-1] != 7:
+        raise ValueError(f"q must have shape (..., 7) [rad]; got {tuple(q.shape)}")
+    if not q.is_floating_point():
+        raise ValueError(f"q must be a floating-point tensor; got {q.dtype}")
+
+
+def frames(
+    q: torch.Tensor, base: torch.Tensor | None = None, tool: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Joint frames (..., 7, 4, 4) and the TCP pose (..., 4, 4), in the base frame (or ``base @ ...``).
+
+    ``tool`` (..., 4, 4) is an extra transform after the TCP (e.g. a rotation about the TCP z).
+    """
+    _check_q(q)
+    coef = _coefficients(q.device, q.dtype)  # (3, 8, 4, 4)
+    theta = torch.cat([q, q.new_full(q.shape[:-1] + (1,), HAND_ANGLE)], -1)  # (..., 8)
+    local = coef[0] + torch.einsum("...mk,mkij->...kij", torch.stack([theta.cos(), theta.sin()], -2), coef[1:])
+    # (..., 8, 4, 4): the flange row also gets the TCP offset (translation along its z commutes).
+    local[..., 7, :3, 3] += TCP_OFFSET * local[..., 7, :3, 2]
+    t = local[..., 0, :, :] if base is None else base @ local[..., 0, :, :]
+    joint = [t]
+    for i in range(1, 8):
+        t = t @ local[..., i, :, :]
+        joint.append(t)
+    tcp = joint.pop() if tool is None else joint.pop() @ tool
+    return torch.stack(joint, -3), tcp
+
+
+def _jacobian_from_frames(joint: torch.Tensor, tcp: torch.Tensor) -> torch.Tensor:
+    """(..., 6, 7) geometric Jacobian [v; omega] at the TCP point, in the frames' reference frame."""
+    z = joint[..., :3, 2]  # (..., 7, 3) joint axes
+    r = tcp[..., None, :3, 3] - joint[..., :3, 3]  # (..., 7, 3) joint origin -> TCP
+    return torch.cat([torch.linalg.cross(z, r, dim=-1), z], -1).transpose(-1, -2)
+
+
+def tcp_pose(q: torch.Tensor, base: torch.Tensor | None = None, tool: torch.Tensor | None = None) -> torch.Tensor:
+    """q (E, 7) [rad] -> (E, 4, 4) TCP pose [m] in the arm's base frame (or the frame of ``base``)."""
+    return frames(q, base, tool)[1]
+
+
+def jacobian(q: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
+    """q (E, 7) [rad] -> (E, 6, 7) geometric Jacobian of the TCP, rows [v (m/s); omega (rad/s)]."""
+    return _jacobian_from_frames(*frames(q, base))
+
+
+def pose_and_jacobian(
+    q: torch.Tensor, base: torch.Tensor | None = None, tool: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """TCP pose (..., 4, 4) and Jacobian (..., 6, 7) from one FK pass (what the IK loop calls)."""
+    joint, tcp = frames(q, base, tool)
+    return tcp, _jacobian_from_frames(joint, tcp)
+
+
+def mirror(q: torch.Tensor) -> torch.Tensor:
+    """Joint angles (..., 7) of the arm reflected across its base x-z plane (y -> -y).
+
+    tcp_pose(mirror(q)) = M tcp_pose(q) M with M = diag(1, -1, 1, 1): the twisting joints 1, 3, 5, 7
+    flip sign, and joint 7 is shifted so that the -pi/4 hand offset is reflected too.
+    """
+    _check_q(q)
+    sign = q.new_tensor(MIRROR_SIGN)
+    return q * sign + q.new_tensor(MIRROR_OFFSET)
+
+
+__all__ = [
+    "CART_ACC_MAX",
+    "CART_SPEED_MAX",
+    "Limits",
+    "Q_READY",
+    "frames",
+    "jacobian",
+    "limits",
+    "mirror",
+    "pose_and_jacobian",
+    "tcp_pose",
+]
