@@ -251,8 +251,10 @@ def coverage(
 
     vertices (E, N, 3) [m] world, ground at z = 0; triangles (F, 3) int; nominal_area (E,) [m^2] > 0.
     ``height_aware`` counts only cloth on the ground (all vertices z <= ``ground_band``); False gives the
-    projected (FlingBot/SoftGym) coverage. Not clipped: values above 1 only come from raster error.
+    projected (FlingBot/SoftGym) coverage. Not clipped: values above 1 only come from raster error on
+    an intact cloth (a diverged, over-stretched one can exceed 1; the env flags those separately).
     """
+    _check_mesh(vertices, triangles)
     nominal_area = torch.as_tensor(nominal_area, device=vertices.device)
     if nominal_area.shape != (vertices.shape[0],):
         raise ValueError(
