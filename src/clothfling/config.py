@@ -67,12 +67,12 @@ class ClothCfg:
     """Target particle spacing [m]; 0.7 m / 0.035 m gives 21 particles across."""
     areal_density: float = 0.2
     """Mass per area [kg/m^2]; 0.2 is a light cotton sheet."""
-    stretch_compliance: float = 1e-8
-    """XPBD compliance of structural (edge) constraints [m/N]; ~0 is inextensible."""
-    shear_compliance: float = 1e-6
-    """XPBD compliance of diagonal (shear) constraints [m/N]."""
-    bend_compliance: float = 1e-3
-    """XPBD compliance of skip-one (bending) constraints [m/N]."""
+    stretch_compliance: float = 1e-6
+    """XPBD compliance of structural (edge) constraints [m/N]; 1/k of the paper's stretch 1e6."""
+    shear_compliance: float = 5e-3
+    """XPBD compliance of diagonal (shear) constraints [m/N]; 1/k of the paper's shear 200."""
+    bend_compliance: float = 1.0
+    """XPBD compliance of skip-one (bending) constraints [m/N]; why not 1/500: ``sim.materials``."""
     damping: float = 0.2
     """Velocity damping rate [1/s]: v <- v * exp(-damping * dt)."""
     thickness: float = 0.004
@@ -95,7 +95,7 @@ class ClothCfg:
         check_range("cloth.spacing", self.spacing, 0.005, min(self.width, self.length_min) / 2)
         check_range("cloth.areal_density", self.areal_density, 0.0, 10.0, lo_open=True)
         for name in ("stretch_compliance", "shear_compliance", "bend_compliance"):
-            check_range(f"cloth.{name}", getattr(self, name), 0.0, 1.0)
+            check_range(f"cloth.{name}", getattr(self, name), 0.0, 100.0)
         check_range("cloth.damping", self.damping, 0.0, 100.0)
         check_range("cloth.thickness", self.thickness, 0.0, 0.05, lo_open=True)
         check_range("cloth.friction", self.friction, 0.0, 2.0)
@@ -218,8 +218,8 @@ class DmpCfg:
     (0.37 m) inside the Panda's 1.7 m/s and 13 m/s^2; far corners of the box exceed them."""
     z_floor_softness: float = 0.02
     """Width of the C1 soft floor that keeps z above z_range[0] when the DMP overshoots [m]."""
-    integration_substeps: int = 4
-    """RK4 substeps per control frame (1/120 s gives h = 1/480 s)."""
+    integration_substeps: int = 2
+    """RK4 substeps per control frame (h = 1/240 s at 120 Hz; 7.5e-7 of the range from a 16-substep run)."""
 
     def __post_init__(self) -> None:
         check_range("dmp.n_weights", self.n_weights, 2, 200)

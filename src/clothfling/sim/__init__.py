@@ -1,0 +1,25 @@
+"""Cloth simulation: the backend interface and a factory that picks the backend from ``SimCfg``."""
+
+from __future__ import annotations
+
+import torch
+
+from clothfling.config import ClothCfg, SimCfg
+from clothfling.sim.base import ClothBackend, ClothState, collapse_padding, grid_triangles
+
+
+def make_cloth(cloth: ClothCfg, sim: SimCfg, lengths: torch.Tensor, grasp_w: torch.Tensor) -> ClothBackend:
+    """Build the backend named by ``sim.backend`` for lengths (E,) [m] hanging from grasp_w (E, 2, 3) [m].
+
+    Heavy imports stay inside the branches, so importing ``clothfling.sim`` loads no kernels.
+    """
+    if sim.backend == "vbd":
+        from clothfling.sim.vbd import VbdCloth
+
+        return VbdCloth(cloth, sim, lengths, grasp_w)
+    from clothfling.sim.cloth import XpbdCloth
+
+    return XpbdCloth(cloth, sim, lengths, grasp_w)
+
+
+__all__ = ["ClothBackend", "ClothState", "collapse_padding", "grid_triangles", "make_cloth"]

@@ -1,0 +1,283 @@
+"""Warp kernels of the grid-cloth XPBD: one thread per env runs a whole control frame.
+
+Why one thread per env: Warp runs CPU kernels on a single scalar thread with ~35 us launch overhead, so
+colour-batched launches (about 15 per substep) cost more in launches than in maths at RL batch sizes.
+One launch per frame, a sequential Gauss-Seidel sweep over the implicit grid constraints (no index
+arrays: neighbours follow from ``row * cols + col``) and envs that never share memory make the batch
+bitwise equal to each cloth run alone. The same kernel runs on CUDA, one thread per env.
+
+Layout: flat arrays of length ``E * n_max``, env ``e`` at ``e * n_max + row * cols + col``; only rows
+``0 .. rows[e] - 1`` are touched. ``w`` is the inverse mass with held corners zeroed (kinematic).
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+# forward only: no adjoints to compile (halves the first-use compile time)
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def _project(
+    x: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), i: int, j: int, rest: float, alpha_t: float
+):
+    """One XPBD distance-constraint projection (single iteration, lambda starts at 0)."""
+    wsum = w[i] + w[j]
+    d = x[i] - x[j]
+    length = wp.length(d)
+    if wsum > 0.0 and length > 1.0e-9:
+        dl = (rest - length) / (wsum + alpha_t)
+        n = d / length
+        x[i] = x[i] + (w[i] * dl) * n
+        x[j] = x[j] - (w[j] * dl) * n
+
+
+@wp.func
+def _aero_triangle(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    f: wp.array(dtype=wp.vec3),
+    i0: int,
+    i1: int,
+    i2: int,
+    k_drag: float,
+    k_lift: float,
+):
+    """Drag on the normal relative velocity and lift across it, as in FleX/PhysX cloth; 1/3 per vertex.
+
+    k_drag = rho C_d / 2, k_lift = rho C_l / 2 [kg/m^3]. Both terms are even in the normal's sign, so
+    the triangle winding does not matter. Still air: v_rel = v.
+    """
+    nrm = wp.cross(x[i1] - x[i0], x[i2] - x[i0])
+    n_len = wp.length(nrm)
+    vr = (v[i0] + v[i1] + v[i2]) / 3.0
+    speed = wp.length(vr)
+    if n_len > 1.0e-12 and speed > 1.0e-9:
+        area = 0.5 * n_len
+        n = nrm / n_len
+        vn = wp.dot(vr, n)
+        vhat = vr / speed
+        cos_a = vn / speed
+        drag = (-k_drag * area * speed * vn) * n
+        lift = (-k_lift * area * speed * speed * cos_a) * (n - cos_a * vhat)
+        fi = (drag + lift) / 3.0
+        f[i0] = f[i0] + fi
+        f[i1] = f[i1] + fi
+        f[i2] = f[i2] + fi
+
+
+@wp.func
+def _aero_env(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    f: wp.array(dtype=wp.vec3),
+    base: int,
+    rows: int,
+    cols: int,
+    k_drag: float,
+    k_lift: float,
+):
+    """Aerodynamic force (E*n_max,) [N] of one env, over the two triangles of every grid cell."""
+    for k in range(rows * cols):
+        f[base + k] = wp.vec3(0.0)
+    for r in range(rows - 1):
+        for c in range(cols - 1):
+            i00 = base + r * cols + c
+            i01 = i00 + 1
+            i10 = i00 + cols
+            i11 = i10 + 1
+            _aero_triangle(x, v, f, i00, i10, i11, k_drag, k_lift)
+            _aero_triangle(x, v, f, i00, i11, i01, k_drag, k_lift)
+
+
+@wp.func
+def _constraints_env(
+    x: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=float),
+    base: int,
+    rows: int,
+    cols: int,
+    dx: float,
+    dy: float,
+    a_stretch: float,
+    a_shear: float,
+    a_bend: float,
+):
+    """One row-major Gauss-Seidel sweep: skip-one bending, shear diagonals, then structural last.
+
+    Structural last, so the stiff edges have the final word in each substep (measured: peak stretch
+    at a jerked corner 10 % instead of 14 %). Alternating the sweep direction per substep was tried
+    and made it worse (odd/even jitter at one iteration).
+    """
+    diag = wp.sqrt(dx * dx + dy * dy)
+    for r in range(rows):
+        for c in range(cols):
+            i = base + r * cols + c
+            if c + 2 < cols:
+                _project(x, w, i, i + 2, 2.0 * dx, a_bend)
+            if r + 2 < rows:
+                _project(x, w, i, i + 2 * cols, 2.0 * dy, a_bend)
+    for r in range(rows - 1):
+        for c in range(cols - 1):
+            i = base + r * cols + c
+            _project(x, w, i, i + cols + 1, diag, a_shear)
+            _project(x, w, i + 1, i + cols, diag, a_shear)
+    for r in range(rows):
+        for c in range(cols):
+            i = base + r * cols + c
+            if c + 1 < cols:
+                _project(x, w, i, i + 1, dx, a_stretch)
+            if r + 1 < rows:
+                _project(x, w, i, i + cols, dy, a_stretch)
+
+
+@wp.func
+def _ground(x: wp.array(dtype=wp.vec3), x0: wp.vec3, i: int, thickness: float, mu: float):
+    """Push particle ``i`` to z >= thickness; position-based Coulomb friction on the substep's slide.
+
+    The tangential displacement is cancelled up to mu * depth (static) and shortened by it otherwise
+    (dynamic), which decelerates a sliding particle by mu * g (Macklin et al. 2014, Sec. 6.1).
+    """
+    p = x[i]
+    depth = thickness - p[2]
+    if depth > 0.0:
+        dxt = wp.vec3(p[0] - x0[0], p[1] - x0[1], 0.0)
+        scale = wp.min(1.0, mu * depth / wp.max(wp.length(dxt), 1.0e-12))
+        x[i] = wp.vec3(p[0] - scale * dxt[0], p[1] - scale * dxt[1], thickness)
+
+
+@wp.kernel
+def frame_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    x_prev: wp.array(dtype=wp.vec3),
+    f: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=float),
+    rows_arr: wp.array(dtype=int),
+    rest: wp.array(dtype=wp.vec2),
+    grasp_from: wp.array(dtype=wp.vec3),
+    grasp_to: wp.array(dtype=wp.vec3),
+    held: wp.array(dtype=int),
+    flags: wp.array(dtype=int),
+    cols: int,
+    n_max: int,
+    substeps: int,
+    iterations: int,
+    dt: float,
+    gravity: float,
+    decay: float,
+    a_stretch: float,
+    a_shear: float,
+    a_bend: float,
+    k_drag: float,
+    k_lift: float,
+    thickness: float,
+    mu: float,
+):
+    """Advance env ``tid`` by one control frame of ``substeps`` small XPBD steps.
+
+    Compliances ``a_*`` arrive already divided by dt^2 (alpha-tilde). Flagged envs are frozen.
+    """
+    e = wp.tid()
+    if flags[e] != 0:
+        return
+    base = e * n_max
+    rows = rows_arr[e]
+    n = rows * cols
+    dx = rest[e][0]
+    dy = rest[e][1]
+    g = wp.vec3(0.0, 0.0, gravity)
+    c0 = base
+    c1 = base + cols - 1
+    for s in range(substeps):
+        if k_drag > 0.0 or k_lift > 0.0:
+            _aero_env(x, v, f, base, rows, cols, k_drag, k_lift)
+        for k in range(n):
+            i = base + k
+            x_prev[i] = x[i]
+            if w[i] > 0.0:
+                vi = v[i] * decay + dt * (g + f[i] * w[i])
+                x[i] = x[i] + dt * vi
+        # kinematic corners: linear from the frame's start to its target across the substeps
+        t = float(s + 1) / float(substeps)
+        if held[2 * e] != 0:
+            x[c0] = grasp_from[2 * e] + t * (grasp_to[2 * e] - grasp_from[2 * e])
+        if held[2 * e + 1] != 0:
+            x[c1] = grasp_from[2 * e + 1] + t * (grasp_to[2 * e + 1] - grasp_from[2 * e + 1])
+        for _it in range(iterations):
+            _constraints_env(x, w, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend)
+        for k in range(n):
+            i = base + k
+            if w[i] > 0.0:
+                _ground(x, x_prev[i], i, thickness, mu)
+            v[i] = (x[i] - x_prev[i]) / dt
+    for k in range(2):
+        grasp_from[2 * e + k] = grasp_to[2 * e + k]
+
+
+@wp.func
+def _particle_bad(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    i: int,
+    r: int,
+    c: int,
+    rows: int,
+    cols: int,
+    dx: float,
+    dy: float,
+    max_speed: float,
+    max_stretch: float,
+) -> int:
+    """1 if particle ``i`` is non-finite, too fast, or its right/lower structural edge overstretched."""
+    p = x[i]
+    if not (wp.isfinite(p) and wp.isfinite(v[i])):
+        return 1
+    if wp.length(v[i]) > max_speed:
+        return 1
+    # nested ifs on purpose: Warp evaluates both sides of ``and``, which would read past the array
+    if c + 1 < cols:  # noqa: SIM102
+        if wp.length(x[i + 1] - p) > max_stretch * dx:
+            return 1
+    if r + 1 < rows:  # noqa: SIM102
+        if wp.length(x[i + cols] - p) > max_stretch * dy:
+            return 1
+    return 0
+
+
+@wp.kernel
+def guard_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    rows_arr: wp.array(dtype=int),
+    rest: wp.array(dtype=wp.vec2),
+    flags: wp.array(dtype=int),
+    cols: int,
+    n_max: int,
+    max_speed: float,
+    max_stretch: float,
+):
+    """Flag env ``tid`` on NaN/Inf, speed > max_speed or a structural edge > max_stretch x rest.
+
+    A flagged env's non-finite positions are zeroed and its velocities cleared, so nothing downstream
+    (coverage, observations) ever reads NaN; it stays frozen until restored.
+    """
+    e = wp.tid()
+    base = e * n_max
+    rows = rows_arr[e]
+    dx = rest[e][0]
+    dy = rest[e][1]
+    bad = flags[e]
+    for r in range(rows):
+        for c in range(cols):
+            i = base + r * cols + c
+            bad = wp.max(bad, _particle_bad(x, v, i, r, c, rows, cols, dx, dy, max_speed, max_stretch))
+    if bad != 0:
+        flags[e] = 1
+        for k in range(rows * cols):
+            i = base + k
+            p = x[i]
+            if not wp.isfinite(p):
+                x[i] = wp.vec3(0.0)
+            v[i] = wp.vec3(0.0)

@@ -1,0 +1,246 @@
+"""The default cloth backend: batched grid-cloth XPBD in Warp, one thread per env (see ``_kernels``).
+
+Each env is a ``rows[e] x cols`` grid with its own length: ``rows = round(L / spacing) + 1`` and the
+exact row spacing ``L / (rows - 1)``, so every cloth has its true size at a near-common resolution.
+Particle masses are the areal density times each particle's Voronoi area (corners 1/4, edges 1/2),
+so the total mass is exactly ``density * W * L``. State lives in flat Warp arrays; ``positions()`` and
+``velocities()`` are zero-copy torch views of them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import warp as wp
+
+from clothfling.config import ClothCfg, ConfigError, SimCfg
+from clothfling.sim import _kernels as K
+from clothfling.sim.base import ClothState
+
+
+def rows_for_length(length: float, spacing: float) -> int:
+    """Rows of a cloth of ``length`` [m] at target ``spacing`` [m] (>= 3 so bending exists)."""
+    return max(3, round(length / spacing) + 1)
+
+
+def _voronoi_weights(rows: int, cols: int) -> torch.Tensor:
+    """(rows, cols) fraction of a cell area each particle owns: 1 inside, 1/2 edges, 1/4 corners."""
+    wr = torch.ones(rows, dtype=torch.float64)
+    wc = torch.ones(cols, dtype=torch.float64)
+    wr[[0, -1]] = 0.5
+    wc[[0, -1]] = 0.5
+    return wr[:, None] * wc[None, :]
+
+
+class XpbdCloth:
+    """E grid cloths of width ``cloth.width`` and per-env lengths, hanging from two grasped corners.
+
+    Implements ``clothfling.sim.base.ClothBackend``. Frames, corner order and padded layout are the
+    ones documented in ``base.py``.
+    """
+
+    def __init__(self, cloth: ClothCfg, sim: SimCfg, lengths: torch.Tensor, grasp_w: torch.Tensor):
+        """lengths (E,) [m] in [cloth.length_min, cloth.length_max]; grasp_w (E, 2, 3) [m] world."""
+        wp.init()
+        self.cloth, self.sim = cloth, sim
+        self.device = sim.device
+        self._wp_device = wp.get_device(sim.device)
+        self.num_envs = int(lengths.shape[0])
+        if self.num_envs < 1:
+            raise ConfigError("lengths must hold at least one env (shape (E,) with E >= 1)")
+        self.cols = rows_for_length(cloth.width, cloth.spacing)
+        self.rows_max = rows_for_length(cloth.length_max, cloth.spacing)
+        self.n_max = self.cols * self.rows_max
+        e, n = self.num_envs, self.num_envs * self.n_max
+        zeros3 = dict(dtype=wp.vec3, device=self._wp_device)
+        self._x = wp.zeros(n, **zeros3)  # (E*n_max,) [m] world
+        self._v = wp.zeros(n, **zeros3)  # (E*n_max,) [m/s] world
+        self._x_prev = wp.zeros(n, **zeros3)  # substep scratch
+        self._f = wp.zeros(n, **zeros3)  # (E*n_max,) [N] aerodynamic force scratch
+        self._w = wp.zeros(n, dtype=float, device=self._wp_device)  # (E*n_max,) [1/kg], held = 0
+        self._rows = wp.zeros(e, dtype=int, device=self._wp_device)  # (E,)
+        self._rest = wp.zeros(e, dtype=wp.vec2, device=self._wp_device)  # (E,) [m] (col, row) spacing
+        self._g_from = wp.zeros(2 * e, **zeros3)  # (E*2,) [m] grasp at frame start
+        self._g_to = wp.zeros(2 * e, **zeros3)  # (E*2,) [m] grasp target of the frame
+        self._held = wp.zeros(2 * e, dtype=int, device=self._wp_device)  # (E*2,)
+        self._flags = wp.zeros(e, dtype=int, device=self._wp_device)  # (E,)
+        self._inv_mass = torch.zeros(e, self.n_max, device=self.device)  # (E, n_max) [1/kg], free
+        self._t = {
+            name: wp.to_torch(getattr(self, f"_{name}"))
+            for name in ("x", "v", "w", "rows", "rest", "g_from", "g_to", "held", "flags")
+        }
+        self._t["x3"] = self._t["x"].view(e, self.n_max, 3)
+        self._t["v3"] = self._t["v"].view(e, self.n_max, 3)
+        self._t["g_to3"] = self._t["g_to"].view(e, 2, 3)
+        self._t["g_from3"] = self._t["g_from"].view(e, 2, 3)
+        self._t["held2"] = self._t["held"].view(e, 2)
+        self._params = self._kernel_params()
+        all_envs = torch.ones(e, dtype=torch.bool, device=self.device)
+        self.reshape(all_envs, lengths, grasp_w)
+
+    # ---- construction -------------------------------------------------------------------------
+
+    def _kernel_params(self) -> tuple:
+        """Scalar kernel arguments; compliances become alpha-tilde = alpha / dt_sub^2."""
+        c, s = self.cloth, self.sim
+        dt = s.frame_dt / s.substeps
+        return (
+            self.cols,
+            self.n_max,
+            s.substeps,
+            s.iterations,
+            dt,
+            s.gravity,
+            math.exp(-c.damping * dt),
+            c.stretch_compliance / dt**2,
+            c.shear_compliance / dt**2,
+            c.bend_compliance / dt**2,
+            0.5 * c.air_density * c.drag,
+            0.5 * c.air_density * c.lift,
+            c.thickness,
+            c.friction,
+        )
+
+    def _check_lengths(self, lengths: torch.Tensor) -> None:
+        lo, hi = self.cloth.length_min, self.cloth.length_max
+        if lengths.ndim != 1 or lengths.shape[0] != self.num_envs:
+            raise ConfigError(f"lengths must have shape ({self.num_envs},), got {tuple(lengths.shape)}")
+        if not bool(((lengths >= lo - 1e-9) & (lengths <= hi + 1e-9)).all()):
+            raise ConfigError(f"lengths = {lengths.tolist()} out of range; allowed [{lo:g}, {hi:g}] m")
+
+    def reshape(self, env_mask: torch.Tensor, lengths: torch.Tensor, grasp_w: torch.Tensor) -> None:
+        """Rebuild envs in ``env_mask`` (E,) as cloths of ``lengths`` (E,) [m] hanging from grasp_w.
+
+        The cloth hangs straight down from the grasped edge (row 0 between the two grasp points),
+        at rest length and zero velocity; both corners are held. Off-mask envs are untouched.
+        """
+        self._check_lengths(lengths)
+        if grasp_w.shape != (self.num_envs, 2, 3):
+            raise ConfigError(f"grasp_w must have shape ({self.num_envs}, 2, 3), got {tuple(grasp_w.shape)}")
+        dev = self.device
+        env_mask = env_mask.to(dev)
+        idx = torch.nonzero(env_mask).flatten().tolist()
+        x = self._t["x3"].clone()
+        inv = self._inv_mass.clone()
+        rows_t = self._t["rows"].clone()
+        rest_t = self._t["rest"].clone()
+        c = self.cols
+        dx = self.cloth.width / (c - 1)
+        for e in idx:
+            L = float(lengths[e])
+            r = rows_for_length(L, self.cloth.spacing)
+            dy = L / (r - 1)
+            g = grasp_w[e].to(dev, torch.float32)
+            s = torch.linspace(0, 1, c, device=dev)[:, None]
+            edge = g[0] * (1 - s) + g[1] * s  # (cols, 3) row 0
+            drop = torch.arange(r, device=dev, dtype=torch.float32)[:, None] * dy
+            pos = edge[None].repeat(r, 1, 1)  # (r, cols, 3)
+            pos[..., 2] -= drop
+            x[e].zero_()
+            x[e, : r * c] = pos.reshape(-1, 3)
+            m = self.cloth.areal_density * dx * dy * _voronoi_weights(r, c)
+            inv[e].zero_()
+            inv[e, : r * c] = (1.0 / m).reshape(-1).to(dev, torch.float32)
+            rows_t[e] = r
+            rest_t[e] = torch.tensor([dx, dy], device=dev)
+        m3 = env_mask[:, None, None]
+        self._t["x3"].copy_(torch.where(m3, x, self._t["x3"]))
+        self._t["v3"].copy_(torch.where(m3, torch.zeros_like(x), self._t["v3"]))
+        self._inv_mass.copy_(torch.where(env_mask[:, None], inv, self._inv_mass))
+        self._t["rows"].copy_(rows_t)
+        self._t["rest"].copy_(rest_t)
+        g = grasp_w.to(dev, torch.float32)
+        self._t["g_to3"].copy_(torch.where(m3, g, self._t["g_to3"]))
+        self._t["g_from3"].copy_(torch.where(m3, g, self._t["g_from3"]))
+        held = torch.where(env_mask[:, None], torch.ones_like(self._t["held2"]), self._t["held2"])
+        self._t["held2"].copy_(held)
+        self._t["flags"].copy_(torch.where(env_mask, torch.zeros_like(self._t["flags"]), self._t["flags"]))
+        self._sync_inverse_mass()
+        self.rows = self._t["rows"].to(torch.int64)
+
+    def _sync_inverse_mass(self) -> None:
+        """w = free inverse mass, with held corners 0 so that constraints treat them as kinematic."""
+        w = self._inv_mass.clone()  # (E, n_max)
+        held = self._t["held2"].bool()  # (E, 2)
+        w[:, 0] = torch.where(held[:, 0], torch.zeros_like(w[:, 0]), w[:, 0])
+        w[:, self.cols - 1] = torch.where(held[:, 1], torch.zeros_like(w[:, 0]), w[:, self.cols - 1])
+        self._t["w"].copy_(w.reshape(-1))
+
+    # ---- ClothBackend -------------------------------------------------------------------------
+
+    def positions(self) -> torch.Tensor:
+        """(E, n_max, 3) [m] world; zero-copy view (padding rows are zero)."""
+        return self._t["x3"]
+
+    def velocities(self) -> torch.Tensor:
+        """(E, n_max, 3) [m/s] world; zero-copy view."""
+        return self._t["v3"]
+
+    def active_mask(self) -> torch.Tensor:
+        """(E, n_max) bool: real (non-padding) particles."""
+        local = torch.arange(self.n_max, device=self.device)[None, :]
+        return local < (self.rows.to(self.device) * self.cols)[:, None]
+
+    def corner_indices(self) -> torch.Tensor:
+        """(E, 4) int64 local indices of corners 0..3 (see base.py)."""
+        last = (self.rows.to(self.device) - 1) * self.cols  # (E,)
+        zero = torch.zeros_like(last)
+        return torch.stack([zero, zero + self.cols - 1, last, last + self.cols - 1], dim=1)
+
+    def masses(self) -> torch.Tensor:
+        """(E, n_max) [kg] particle masses (0 on padding)."""
+        inv = self._inv_mass
+        return torch.where(inv > 0, 1.0 / inv.clamp_min(1e-30), torch.zeros_like(inv))
+
+    def step(self, grasp_w: torch.Tensor) -> None:
+        """Advance one control frame; held corners move linearly to ``grasp_w`` (E, 2, 3) [m]."""
+        self._t["g_to3"].copy_(grasp_w)
+        d = self._wp_device
+        K_args = [self._x, self._v, self._x_prev, self._f, self._w, self._rows, self._rest]
+        K_args += [self._g_from, self._g_to, self._held, self._flags, *self._params]
+        wp.launch(K.frame_kernel, dim=self.num_envs, inputs=K_args, device=d)
+        guard = [self._x, self._v, self._rows, self._rest, self._flags, self.cols, self.n_max]
+        guard += [self.sim.max_speed, self.sim.max_stretch]
+        wp.launch(K.guard_kernel, dim=self.num_envs, inputs=guard, device=d)
+
+    def set_grasped(self, grasped: torch.Tensor) -> None:
+        """(E, 2) bool: hold (True) or release (False) each grasped corner from the next frame on."""
+        if grasped.shape != (self.num_envs, 2):
+            raise ConfigError(f"grasped must have shape ({self.num_envs}, 2), got {tuple(grasped.shape)}")
+        self._t["held2"].copy_(grasped.to(self.device).to(torch.int32))
+        self._sync_inverse_mass()
+
+    def grasped(self) -> torch.Tensor:
+        """(E, 2) bool: which grasped corners are held."""
+        return self._t["held2"].bool()
+
+    def diverged(self) -> torch.Tensor:
+        """(E,) bool: flagged since the env was last restored or reshaped."""
+        return self._t["flags"].bool()
+
+    def snapshot(self) -> ClothState:
+        """A deep copy of positions, velocities, grasp flags and grasp positions."""
+        return ClothState(
+            positions=self._t["x3"].clone(),
+            velocities=self._t["v3"].clone(),
+            grasped=self.grasped().clone(),
+            grasp_w=self._t["g_to3"].clone(),
+        )
+
+    def restore(self, state: ClothState, env_mask: torch.Tensor) -> None:
+        """Copy ``state`` into envs where ``env_mask`` (E,) is True and clear their divergence flags.
+
+        The snapshot must come from cloths of the same lengths (reshape first if lengths changed).
+        """
+        m = env_mask.to(self.device)
+        m3 = m[:, None, None]
+        self._t["x3"].copy_(torch.where(m3, state.positions, self._t["x3"]))
+        self._t["v3"].copy_(torch.where(m3, state.velocities, self._t["v3"]))
+        g = state.grasp_w.to(self.device)
+        self._t["g_to3"].copy_(torch.where(m3, g, self._t["g_to3"]))
+        self._t["g_from3"].copy_(torch.where(m3, g, self._t["g_from3"]))
+        held = torch.where(m[:, None], state.grasped.to(self.device).int(), self._t["held2"])
+        self._t["held2"].copy_(held)
+        self._t["flags"].copy_(torch.where(m, torch.zeros_like(self._t["flags"]), self._t["flags"]))
+        self._sync_inverse_mass()
