@@ -40,12 +40,37 @@ _MAX_CELLS_PER_CHUNK = 1 << 28
 """Occupancy cells (bytes) rasterised at once; envs are processed in chunks above this."""
 
 
+@wp.func
+def _edge_slope(p: wp.vec2, q: wp.vec2) -> wp.vec2:
+    """(dx/dy, side) of edge p -> q: side +1 bounds x from above, -1 from below, 0 horizontal (skip)."""
+    ey = q[1] - p[1]
+    if ey > 0.0:
+        return wp.vec2((q[0] - p[0]) / ey, 1.0)
+    if ey < 0.0:
+        return wp.vec2((q[0] - p[0]) / ey, -1.0)
+    return wp.vec2(0.0, 0.0)
+
+
+@wp.func
+def _clip(lr: wp.vec2, p: wp.vec2, ms: wp.vec2, yc: float) -> wp.vec2:
+    """Intersect the row interval lr = (x_left, x_right) with the inside of one CCW edge at height yc.
+
+    Horizontal edges need no clip: they lie on the triangle's y bounds, which the row range respects.
+    """
+    x = p[0] + ms[0] * (yc - p[1])
+    if ms[1] > 0.0:
+        return wp.vec2(lr[0], wp.min(lr[1], x + _EDGE_TOL))
+    if ms[1] < 0.0:
+        return wp.vec2(wp.max(lr[0], x - _EDGE_TOL), lr[1])
+    return lr
+
+
 @wp.kernel
 def _raster_kernel(
     verts: wp.array2d(dtype=wp.vec3),  # (E, N) [m] world
     tris: wp.array2d(dtype=wp.int32),  # (F, 3)
     origin: wp.array(dtype=wp.vec2),  # (E,) [m] grid corner (bbox min)
-    nx: wp.array(dtype=wp.int32),  # (E,) cells along x
+    nx: wp.array(dtype=wp.int32),  # (E,) cells along x (row stride, a multiple of 8)
     ny: wp.array(dtype=wp.int32),  # (E,) cells along y
     offset: wp.array(dtype=wp.int32),  # (E,) first cell of each env in ``grid``
     cell: float,
@@ -72,8 +97,12 @@ def _raster_kernel(
         tmp = p1
         p1 = p2
         p2 = tmp
-    xlo = wp.min(p0[0], wp.min(p1[0], p2[0])) - _EDGE_TOL
-    xhi = wp.max(p0[0], wp.max(p1[0], p2[0])) + _EDGE_TOL
+    m01 = _edge_slope(p0, p1)
+    m12 = _edge_slope(p1, p2)
+    m20 = _edge_slope(p2, p0)
+    bounds = wp.vec2(
+        wp.min(p0[0], wp.min(p1[0], p2[0])) - _EDGE_TOL, wp.max(p0[0], wp.max(p1[0], p2[0])) + _EDGE_TOL
+    )
     ylo = wp.min(p0[1], wp.min(p1[1], p2[1])) - _EDGE_TOL
     yhi = wp.max(p0[1], wp.max(p1[1], p2[1])) + _EDGE_TOL
     w = nx[e]
@@ -82,52 +111,33 @@ def _raster_kernel(
     base = offset[e]
     for j in range(j0, j1 + 1):
         yc = (float(j) + 0.5) * cell
-        xl = xlo
-        xr = xhi
-        empty = wp.int32(0)
-        for k in range(3):
-            p = p0
-            q = p1
-            if k == 1:
-                p = p1
-                q = p2
-            elif k == 2:
-                p = p2
-                q = p0
-            ex = q[0] - p[0]
-            ey = q[1] - p[1]
-            rhs = ex * (yc - p[1])  # inside: ey * (x - px) <= ex * (yc - py)
-            if ey > 0.0:
-                xr = wp.min(xr, p[0] + rhs / ey + _EDGE_TOL)
-            elif ey < 0.0:
-                xl = wp.max(xl, p[0] + rhs / ey - _EDGE_TOL)
-            elif rhs < -_EDGE_TOL * wp.abs(ex):
-                empty = 1
-        if empty == 0 and xl <= xr:
-            i0 = wp.max(int(wp.ceil(xl / cell - 0.5)), 0)
-            i1 = wp.min(int(wp.floor(xr / cell - 0.5)), w - 1)
-            for i in range(i0, i1 + 1):
-                grid[base + j * w + i] = wp.uint8(1)
+        lr = _clip(_clip(_clip(bounds, p0, m01, yc), p1, m12, yc), p2, m20, yc)
+        i0 = wp.max(int(wp.ceil(lr[0] / cell - 0.5)), 0)
+        i1 = wp.min(int(wp.floor(lr[1] / cell - 0.5)), w - 1)
+        row = base + j * w
+        for i in range(i0, i1 + 1):
+            grid[row + i] = wp.uint8(1)
 
 
 @wp.kernel
 def _count_kernel(
-    nx: wp.array(dtype=wp.int32),  # (E,)
+    nx: wp.array(dtype=wp.int32),  # (E,) row stride in cells, a multiple of 8
     ny: wp.array(dtype=wp.int32),  # (E,)
-    offset: wp.array(dtype=wp.int32),  # (E,)
-    grid: wp.array(dtype=wp.uint8),  # (sum nx*ny,)
+    offset: wp.array(dtype=wp.int32),  # (E,) multiples of 8
+    words: wp.array(dtype=wp.uint64),  # (sum nx*ny / 8,) the occupancy grid read 8 cells at a time
     count: wp.array(dtype=wp.int32),  # (E,) occupied cells, accumulated
 ):
     e, j = wp.tid()
     if j >= ny[e]:
         return
-    w = nx[e]
-    start = offset[e] + j * w
-    s = wp.int32(0)
-    for i in range(w):
-        s += int(grid[start + i])
-    if s > 0:
-        wp.atomic_add(count, e, s)
+    n = nx[e] / 8
+    start = (offset[e] + j * nx[e]) / 8
+    s = wp.uint64(0)
+    for i in range(n):
+        # every byte is 0 or 1, so multiplying by 0x0101..01 sums the 8 bytes into the top byte
+        s += (words[start + i] * wp.uint64(0x0101010101010101)) >> wp.uint64(56)
+    if s > wp.uint64(0):
+        wp.atomic_add(count, e, wp.int32(s))
 
 
 def _check_mesh(vertices: torch.Tensor, triangles: torch.Tensor) -> None:
@@ -148,6 +158,8 @@ def _grid_layout(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-env grid origin (E, 2) [m] and size (E,) nx, ny from the bbox of the valid vertices.
 
+    nx is rounded up to a multiple of 8; the extra cells lie outside the cloth and stay empty.
+
     Extents are capped at ``max_extent`` so a diverged env cannot allocate an unbounded grid.
     """
     inf = torch.tensor(float("inf"), device=xy.device, dtype=xy.dtype)
@@ -158,7 +170,8 @@ def _grid_layout(
     ext = torch.where(any_valid.unsqueeze(1), (hi - lo).clamp(0.0, max_extent), torch.zeros_like(lo))
     n = (torch.floor(ext.double() / cell) + 1).to(torch.int32)  # (E, 2)
     n = torch.where(any_valid.unsqueeze(1), n, torch.zeros_like(n))
-    return lo.contiguous(), n[:, 0].contiguous(), n[:, 1].contiguous()
+    nx = (n[:, 0] + 7) // 8 * 8  # (E,) padded so each row is whole 8-byte words for the counter
+    return lo.contiguous(), nx.contiguous(), n[:, 1].contiguous()
 
 
 def _wp_stream(device: torch.device):
@@ -193,10 +206,13 @@ def _occupied_cells(
     wo = wp.from_torch(origin, dtype=wp.vec2)
     wnx, wny, woff = wp.from_torch(nx), wp.from_torch(ny), wp.from_torch(offset)
     wg, wc = wp.from_torch(grid), wp.from_torch(count)
+    words = wp.array(ptr=grid.data_ptr(), dtype=wp.uint64, shape=(total // 8,), device=device)
     inputs = [wv, wt, wo, wnx, wny, woff, float(cell), float(band), int(height_aware), wg]
     wp.launch(_raster_kernel, dim=(e, tris.shape[0]), inputs=inputs, device=device, stream=stream)
     ny_max = int(ny.max())
-    wp.launch(_count_kernel, dim=(e, ny_max), inputs=[wnx, wny, woff, wg, wc], device=device, stream=stream)
+    wp.launch(
+        _count_kernel, dim=(e, ny_max), inputs=[wnx, wny, woff, words, wc], device=device, stream=stream
+    )
     return count
 
 
