@@ -152,6 +152,15 @@ def test_batched_equals_per_env_loop_and_bad_env_isolated():
         assert c[3].item() == pytest.approx(1.0, abs=6 * 0.035**2 / 2 / AREA + 0.01)
 
 
+def test_chunked_envs_match_one_pass(monkeypatch):
+    import clothfling.task.coverage as cov_mod
+
+    v = batch(*[moved(flat_grid(), 11.0 * k, (0.1 * k, 0.0)) for k in range(5)], folded_in_half())
+    one_pass = covered_area(v, TRIS, height_aware=False)
+    monkeypatch.setattr(cov_mod, "_MAX_CELLS_PER_CHUNK", 100_000)  # ~ one env per chunk
+    assert torch.equal(covered_area(v, TRIS, height_aware=False), one_pass)
+
+
 def test_raster_error_bound_random_triangles():
     gen = torch.Generator().manual_seed(1)
     v = torch.rand(50, 3, 3, generator=gen, dtype=torch.float64) * 0.2  # (E, 3, 3) [m] one triangle each
@@ -186,6 +195,8 @@ def test_bad_input_errors():
         coverage(v, TRIS + ROWS * COLS, torch.tensor([AREA]))
     with pytest.raises(ValueError, match=r"coverage\.cell"):
         coverage(v, TRIS, torch.tensor([AREA]), cell=0.01)
+    with pytest.raises(ValueError, match=r"coverage\.max_extent"):
+        coverage(v, TRIS, torch.tensor([AREA]), cell=0.0005, max_extent=50.0)
     with pytest.raises(ValueError, match=r"coverage\.ground_band"):
         coverage(v, TRIS, torch.tensor([AREA]), ground_band=0.0)
 

@@ -331,6 +331,7 @@ class CoverageCfg:
         check_range("coverage.cell", self.cell, 0.0005, 0.005)
         check_range("coverage.ground_band", self.ground_band, 0.0, 0.2, lo_open=True)
         check_range("coverage.max_extent", self.max_extent, 0.1, 100.0)
+        check_range("coverage.max_extent", self.max_extent, None, 16384 * self.cell)  # <= 2^14 cells/axis
 
 
 Method = Literal["full", "static-start", "single-length"]

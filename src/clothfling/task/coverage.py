@@ -28,7 +28,7 @@ from __future__ import annotations
 import torch
 import warp as wp
 
-from clothfling.config import CoverageCfg, check_range
+from clothfling.config import ConfigError, CoverageCfg, check_range
 
 __all__ = ["covered_area", "coverage", "flipped_fraction", "overlap_ratio", "triangle_areas"]
 
@@ -37,6 +37,8 @@ _DEGENERATE = 1e-12
 _EDGE_TOL = 1e-7
 """[m] Slack on every edge so that cell centres on a shared edge are never lost to round-off."""
 _MAX_CELLS_PER_CHUNK = 1 << 28
+_MAX_CELLS_PER_AXIS = 1 << 14
+"""Per env and axis, so one env's grid (<= 2^28 cells) keeps int32 cell offsets safe."""
 """Occupancy cells (bytes) rasterised at once; envs are processed in chunks above this."""
 
 
@@ -232,6 +234,11 @@ def covered_area(
     check_range("coverage.cell", cell, 0.0005, 0.005)
     check_range("coverage.ground_band", ground_band, 0.0, 0.2, lo_open=True)
     check_range("coverage.max_extent", max_extent, 0.1, 100.0)
+    if max_extent / cell > _MAX_CELLS_PER_AXIS:
+        raise ConfigError(
+            f"coverage.max_extent = {max_extent:g} at cell = {cell:g} gives over {_MAX_CELLS_PER_AXIS} cells "
+            f"per axis; allowed max_extent <= {_MAX_CELLS_PER_AXIS * cell:g} m"
+        )
     _check_mesh(vertices, triangles)
     verts = vertices.detach().to(torch.float32).contiguous()  # (E, N, 3) [m] world
     tris = triangles.to(device=verts.device, dtype=torch.int32).contiguous()  # (F, 3)
