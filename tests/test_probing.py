@@ -1,0 +1,51 @@
+"""Probing motion: rest at both ends, Panda Cartesian limits, amplitudes, sample instants."""
+
+import pytest
+import torch
+
+from clothfling.config import ConfigError, ProbeCfg
+from clothfling.motion.probing import (
+    PANDA_MAX_ACC,
+    PANDA_MAX_SPEED,
+    check_limits,
+    probe_offset,
+    probe_trajectory,
+    sample_frames,
+)
+
+DT = 1.0 / 120.0
+
+
+def test_starts_and_ends_at_rest_at_start():
+    cfg = ProbeCfg()
+    start = torch.tensor([[0.0, 0.85], [0.1, 0.8]], dtype=torch.float64)
+    p = probe_trajectory(start, cfg, DT)  # (E, 361, 2)
+    assert p.shape == (2, 361, 2)
+    assert torch.allclose(p[:, 0], start) and torch.allclose(p[:, -1], start, atol=1e-12)
+    h = 1e-4
+    for t0 in (0.0 + h, cfg.duration - h):  # one-sided: velocity and acceleration ~0 at the ends
+        t = torch.tensor([t0 - h, t0, t0 + h], dtype=torch.float64).clamp(0, cfg.duration)
+        q = probe_offset(t, cfg)
+        assert (q[2] - q[0]).abs().max() / (2 * h) < 1e-6
+        assert (q[2] - 2 * q[1] + q[0]).abs().max() / h**2 < 1e-3
+
+
+def test_within_panda_limits_and_amplitudes():
+    cfg = ProbeCfg()
+    speed, acc = check_limits(cfg)
+    assert 0.1 < speed < PANDA_MAX_SPEED and 1.0 < acc < PANDA_MAX_ACC
+    p = probe_trajectory(torch.zeros(1, 2), cfg, DT)[0]
+    assert p[:, 0].abs().max() == pytest.approx(cfg.shake_amplitude, rel=0.05)
+    assert -p[:, 1].max() < 1e-7 and -p[:, 1].min() == pytest.approx(cfg.dip_amplitude, rel=0.02)
+
+
+def test_too_violent_probe_is_rejected():
+    with pytest.raises(ConfigError, match="shake_amplitude"):
+        probe_trajectory(torch.zeros(1, 2), ProbeCfg(shake_amplitude=0.3, shake_hz=3.0), DT)
+
+
+def test_sample_frames():
+    idx = sample_frames(ProbeCfg(), DT)
+    assert idx.tolist() == [24, 72, 120, 168, 216, 264, 312, 360]  # 0.2, 0.6, ..., 3.0 s at 2.5 Hz
+    with pytest.raises(ConfigError, match="n_samples"):
+        ProbeCfg(n_samples=9)
