@@ -189,29 +189,34 @@ def frame_kernel(
     dy = rest[e][1]
     g = wp.vec3(0.0, 0.0, gravity)
     c0 = base
-    c1 = base + cols - 1
     for s in range(substeps):
         if k_drag > 0.0 or k_lift > 0.0:
             _aero_env(x, v, f, base, rows, cols, k_drag, k_lift)
+        # predict; x_prev keeps the prediction, so v = v_pred + (x - x_pred) / dt below: computing v
+        # as (x - x_start) / dt instead quantises g dt^2 (~2.7 um, ~20 float32 ulps at 1 m) and
+        # measurably biases free fall (-1 % .. +8 % at 1 .. 5 m height)
         for k in range(n):
             i = base + k
-            x_prev[i] = x[i]
             if w[i] > 0.0:
-                vi = v[i] * decay + dt * (g + f[i] * w[i])
-                x[i] = x[i] + dt * vi
+                v[i] = v[i] * decay + dt * (g + f[i] * w[i])
+                x[i] = x[i] + dt * v[i]
+            x_prev[i] = x[i]
         # kinematic corners: linear from the frame's start to its target across the substeps
         t = float(s + 1) / float(substeps)
-        if held[2 * e] != 0:
-            x[c0] = grasp_from[2 * e] + t * (grasp_to[2 * e] - grasp_from[2 * e])
-        if held[2 * e + 1] != 0:
-            x[c1] = grasp_from[2 * e + 1] + t * (grasp_to[2 * e + 1] - grasp_from[2 * e + 1])
+        for k in range(2):
+            if held[2 * e + k] != 0:
+                ci = c0 + k * (cols - 1)
+                step = grasp_to[2 * e + k] - grasp_from[2 * e + k]
+                x[ci] = grasp_from[2 * e + k] + t * step
+                x_prev[ci] = x[ci]
+                v[ci] = step / (dt * float(substeps))
         for _it in range(iterations):
             _constraints_env(x, w, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend)
         for k in range(n):
             i = base + k
             if w[i] > 0.0:
-                _ground(x, x_prev[i], i, thickness, mu)
-            v[i] = (x[i] - x_prev[i]) / dt
+                _ground(x, x_prev[i] - dt * v[i], i, thickness, mu)
+                v[i] = v[i] + (x[i] - x_prev[i]) / dt
     for k in range(2):
         grasp_from[2 * e + k] = grasp_to[2 * e + k]
 

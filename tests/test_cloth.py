@@ -1,0 +1,209 @@
+"""Numerical checks of the XPBD cloth engine against known answers (CPU, small scenes)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+import torch
+
+from clothfling.config import ClothCfg, ConfigError, SimCfg
+from clothfling.sim import make_cloth
+from clothfling.sim.base import ClothState
+from clothfling.sim.cloth import XpbdCloth
+
+G = 9.81
+SIM = SimCfg()
+NO_AIR = ClothCfg(air_density=0.0, self_contact=False)
+
+
+def grasp(e: int, z: float = 1.0) -> torch.Tensor:
+    """(E, 2, 3) [m] grasp points W apart along y at height z."""
+    g = torch.zeros(e, 2, 3)
+    g[:, 0, 1], g[:, 1, 1], g[:, :, 2] = -0.35, 0.35, z
+    return g
+
+
+def flat_state(c: XpbdCloth, z: float, vel=(0.0, 0.0, 0.0)) -> ClothState:
+    """A released cloth laid flat at height z [m] (rows toward +x), all particles at velocity vel."""
+    s = c.snapshot()
+    rows = c.rows.tolist()
+    dx = c.cloth.width / (c.cols - 1)
+    for e, r in enumerate(rows):
+        dy = float(c._t["rest"][e, 1])
+        rr, cc = torch.meshgrid(torch.arange(r), torch.arange(c.cols), indexing="ij")
+        pos = torch.stack([rr * dy, cc * dx - c.cloth.width / 2, torch.full(rr.shape, z)], -1)
+        s.positions[e, : r * c.cols] = pos.reshape(-1, 3).float()
+        s.velocities[e, : r * c.cols] = torch.tensor(vel)
+    s.grasped[:] = False
+    return s
+
+
+def run(c: XpbdCloth, frames: int, g: torch.Tensor) -> None:
+    for _ in range(frames):
+        c.step(g)
+
+
+def edge_stretch(c: XpbdCloth) -> torch.Tensor:
+    """(E,) max structural edge length / rest length over each env's real edges."""
+    out = []
+    x = c.positions().view(c.num_envs, -1, c.cols, 3)
+    for e, r in enumerate(c.rows.tolist()):
+        dx, dy = (float(v) for v in c._t["rest"][e])
+        h = (x[e, :r, 1:] - x[e, :r, :-1]).norm(dim=-1).max() / dx
+        v = (x[e, 1:r] - x[e, : r - 1]).norm(dim=-1).max() / dy
+        out.append(max(float(h), float(v)))
+    return torch.tensor(out)
+
+
+def test_layout_masses_and_corners():
+    lengths = torch.tensor([0.45, 0.7])
+    c = XpbdCloth(ClothCfg(), SIM, lengths, grasp(2))
+    assert c.cols == 21 and c.rows.tolist() == [14, 21] and c.n_max == 21 * 21
+    total = c.masses().sum(1)  # Voronoi masses sum to density * W * L exactly
+    torch.testing.assert_close(total, 0.2 * 0.7 * lengths, rtol=1e-5, atol=0)
+    ci = c.corner_indices()
+    assert ci.tolist() == [[0, 20, 13 * 21, 13 * 21 + 20], [0, 20, 420, 440]]
+    x = c.positions()
+    torch.testing.assert_close(x[0, ci[0, :2]], grasp(2)[0])
+    torch.testing.assert_close(x[0, ci[0, 2], 2], torch.tensor(1.0 - 0.45))  # hangs straight down
+    assert c.active_mask().sum(1).tolist() == [14 * 21, 21 * 21]
+    assert x.data_ptr() == c.positions().data_ptr()  # zero-copy view, no host copies
+
+
+def test_bad_input_raises_naming_the_field():
+    with pytest.raises(ConfigError, match="lengths"):
+        XpbdCloth(ClothCfg(), SIM, torch.tensor([0.9]), grasp(1))
+    with pytest.raises(ConfigError, match="grasp_w"):
+        XpbdCloth(ClothCfg(), SIM, torch.tensor([0.5]), torch.zeros(1, 3))
+    with pytest.raises(ConfigError, match="cloth.bend_compliance"):
+        ClothCfg(bend_compliance=-1.0)
+
+
+def test_free_fall_matches_half_g_t2():
+    # symplectic Euler over n substeps falls g dt^2 n(n+1)/2: relative error 1/n = 0.2 % here
+    cfg = replace(NO_AIR, damping=0.0, spacing=0.1)
+    c = XpbdCloth(cfg, SIM, torch.tensor([0.5, 0.7]), grasp(2, z=5.0))
+    z0 = c.positions()[..., 2].clone()
+    c.set_grasped(torch.zeros(2, 2, dtype=torch.bool))
+    frames = 30
+    run(c, frames, grasp(2, z=5.0))
+    t = frames * SIM.frame_dt
+    drop = (z0 - c.positions()[..., 2])[c.active_mask()]
+    expected = 0.5 * G * t * t
+    assert float((drop / expected - 1).abs().max()) < 0.01
+
+
+def test_hanging_cloth_comes_to_rest_with_small_stretch():
+    c = XpbdCloth(ClothCfg(self_contact=False), SIM, torch.tensor([0.7]), grasp(1))
+    ke, stretch = [], []
+    for k in range(240):
+        c.step(grasp(1))
+        if k >= 30:  # past the release-from-rest-length transient of the build
+            stretch.append(float(edge_stretch(c)[0]))
+        ke.append(float((0.5 * c.masses() * (c.velocities() ** 2).sum(-1)).sum()))
+    assert max(stretch) <= 1.05
+    assert ke[-1] < 0.05 * max(ke) and sum(ke[-30:]) < sum(ke[-60:-30])
+
+
+def test_flat_drop_lands_flat():
+    c = XpbdCloth(NO_AIR, SIM, torch.tensor([0.6]), grasp(1))
+    c.restore(flat_state(c, 0.2), torch.tensor([True]))
+    run(c, 90, grasp(1))
+    z = c.positions()[..., 2][c.active_mask()]
+    th = NO_AIR.thickness
+    assert abs(float(z.mean()) - th) < 1e-4 and float(z.max()) < th + 1e-3
+
+
+def test_friction_slide_distance():
+    # Ground contact removes mu * depth of slide per substep with depth = g dt^2 from gravity, i.e. a
+    # deceleration of exactly mu g (error < one substep's slide, ~0.5 mm). Velocity damping 0.2/s adds
+    # ~ (2/3) d v0 / (mu g) = 2.7 % shorter slide; aero does nothing to in-plane motion of a flat
+    # sheet. Hence a 5 % tolerance at the default material.
+    cfg = replace(ClothCfg(), self_contact=False)
+    v0 = 1.0
+    c = XpbdCloth(cfg, SIM, torch.tensor([0.5]), grasp(1))
+    c.restore(flat_state(c, cfg.thickness, (v0, 0.0, 0.0)), torch.tensor([True]))
+    x0 = c.positions()[..., 0][c.active_mask()].mean()
+    run(c, 60, grasp(1))
+    slide = float(c.positions()[..., 0][c.active_mask()].mean() - x0)
+    assert float(c.velocities().norm(dim=-1).max()) < 1e-3
+    expected = v0 * v0 / (2 * cfg.friction * G)
+    assert abs(slide / expected - 1) < 0.05
+
+
+def swing(k: int, e: int) -> torch.Tensor:
+    """(E, 2, 3) [m] a smooth per-env swing of the grasp points (env e swings with its own phase)."""
+    g = grasp(e)
+    ph = torch.arange(e, dtype=torch.float32)
+    s = 0.5 - 0.5 * torch.cos(2 * math.pi * (k / 120.0) + ph)
+    g[:, :, 0] += 0.15 * s[:, None]
+    g[:, :, 2] += 0.15 * s[:, None]
+    return g
+
+
+def test_heterogeneous_batch_equals_each_cloth_alone():
+    lengths = torch.tensor([0.45, 0.58, 0.7])
+    batch = XpbdCloth(ClothCfg(), SIM, lengths, swing(0, 3))
+    run_swing = [swing(k, 3) for k in range(40)]
+    for g in run_swing:
+        batch.step(g)
+    for e in range(3):
+        alone = XpbdCloth(ClothCfg(), SIM, lengths[e : e + 1], swing(0, 3)[e : e + 1])
+        for g in run_swing:
+            alone.step(g[e : e + 1])
+        assert torch.equal(alone.positions()[0], batch.positions()[e])
+        assert torch.equal(alone.velocities()[0], batch.velocities()[e])
+
+
+def test_restore_reproduces_state_and_runs_are_deterministic():
+    lengths = torch.tensor([0.5, 0.65])
+    a = make_cloth(ClothCfg(), SIM, lengths, swing(0, 2))
+    run(a, 10, swing(0, 2))
+    snap = a.snapshot()
+    for k in range(20):
+        a.step(swing(k, 2))
+    first = a.positions().clone()
+    a.restore(snap, torch.tensor([True, True]))
+    torch.testing.assert_close(a.positions(), snap.positions, rtol=0, atol=0)
+    for k in range(20):
+        a.step(swing(k, 2))
+    assert torch.equal(a.positions(), first)
+    b = make_cloth(ClothCfg(), SIM, lengths, swing(0, 2))  # a fresh instance, same inputs
+    run(b, 10, swing(0, 2))
+    for k in range(20):
+        b.step(swing(k, 2))
+    assert torch.equal(b.positions(), first)
+
+
+def test_release_and_reshape_subset():
+    c = XpbdCloth(NO_AIR, SIM, torch.tensor([0.5, 0.6]), grasp(2))
+    c.set_grasped(torch.tensor([[True, False], [True, True]]))
+    run(c, 12, grasp(2))
+    x = c.positions()
+    assert float(x[0, 20, 2]) < 0.99 and float(x[1, 20, 2]) == pytest.approx(1.0)
+    assert float(x[0, 0, 2]) == pytest.approx(1.0)
+    keep = x[1].clone()
+    c.reshape(torch.tensor([True, False]), torch.tensor([0.7, 0.45]), grasp(2, z=0.9))
+    assert c.rows.tolist() == [21, 18] and c.grasped()[0].all()
+    assert torch.equal(c.positions()[1], keep)
+    torch.testing.assert_close(c.masses()[0].sum(), torch.tensor(0.2 * 0.7 * 0.7))
+
+
+def test_divergence_guard_flags_only_the_poisoned_env():
+    lengths = torch.tensor([0.5, 0.6, 0.7])
+    clean = XpbdCloth(ClothCfg(), SIM, lengths, swing(0, 3))
+    bad = XpbdCloth(ClothCfg(), SIM, lengths, swing(0, 3))
+    snap = bad.snapshot()
+    bad.positions()[1, 30, 0] = float("nan")
+    for k in range(5):
+        clean.step(swing(k, 3))
+        bad.step(swing(k, 3))
+    assert bad.diverged().tolist() == [False, True, False]
+    assert not clean.diverged().any()
+    for e in (0, 2):
+        assert torch.equal(bad.positions()[e], clean.positions()[e])
+    assert torch.isfinite(bad.positions()).all() and float(bad.velocities()[1].abs().max()) == 0.0
+    bad.restore(snap, torch.tensor([False, True, False]))
+    assert not bad.diverged().any()
