@@ -49,3 +49,17 @@ def test_sample_frames():
     assert idx.tolist() == [24, 72, 120, 168, 216, 264, 312, 360]  # 0.2, 0.6, ..., 3.0 s at 2.5 Hz
     with pytest.raises(ConfigError, match="n_samples"):
         ProbeCfg(n_samples=9)
+
+
+def test_plot_motion_writes_png(tmp_path):
+    from clothfling.eval.plots import plot_motion
+
+    t = torch.arange(361) * DT
+    xz = probe_trajectory(torch.tensor([[0.0, 0.85]]), ProbeCfg(), DT)[0]
+    q = torch.sin(t[:, None] * torch.arange(1, 15))  # (T, 14)
+    for qq, name in ((q, "with_q.png"), (None, "xz.png")):
+        out = plot_motion(t, xz, qq, tmp_path / name)
+        data = out.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    with pytest.raises(ValueError, match="q must be"):
+        plot_motion(t, xz, q[:, :7], tmp_path / "bad.png")
