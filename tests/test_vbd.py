@@ -1,0 +1,91 @@
+"""Newton VBD reference backend: interface contract, hanging stretch, pinning, release, restore."""
+
+import pytest
+import torch
+
+from clothfling.config import ClothCfg, ConfigError, SimCfg
+
+CLOTH = ClothCfg()
+SIM = SimCfg(backend="vbd")
+LENGTHS = torch.tensor([0.70, 0.45])  # (E,) [m]: heterogeneous worlds
+GRASP = torch.tensor(
+    [[[0.0, -0.35, 0.9], [0.0, 0.35, 0.9]], [[0.5, -0.35, 0.8], [0.5, 0.35, 0.8]]]
+)  # (E,2,3)
+
+
+@pytest.fixture(scope="module")
+def vbd():
+    from clothfling.sim.vbd import VbdCloth
+
+    return VbdCloth(CLOTH, SIM, LENGTHS, GRASP)
+
+
+def test_layout_and_build_pose(vbd):
+    e, cols = 2, 21
+    assert vbd.cols == cols and vbd.rows.tolist() == [21, 14] and vbd.n_max == 21 * 21
+    x = vbd.positions()  # (E, n_max, 3)
+    assert x.shape == (e, vbd.n_max, 3) and vbd.velocities().shape == x.shape
+    active = vbd.active_mask()
+    assert active.sum(1).tolist() == [21 * 21, 14 * 21]
+    corners = vbd.corner_indices()
+    assert corners.tolist() == [[0, 20, 420, 440], [0, 20, 273, 293]]
+    for k in range(e):
+        torch.testing.assert_close(x[k, corners[k, :2]], GRASP[k])
+        rows = int(vbd.rows[k])
+        grid = x[k, : rows * cols].reshape(rows, cols, 3)
+        # hanging straight down from row 0: x constant, y along the columns, z falls by row
+        torch.testing.assert_close(grid[..., 0], torch.full((rows, cols), float(GRASP[k, 0, 0])))
+        dz = float(LENGTHS[k]) / (rows - 1)
+        expect_z = GRASP[k, 0, 2] - dz * torch.arange(rows).unsqueeze(1).expand(rows, cols)
+        torch.testing.assert_close(grid[..., 2], expect_z, atol=1e-5, rtol=0)
+        torch.testing.assert_close(grid[-1, -1, 1], torch.tensor(0.35), atol=1e-5, rtol=0)
+
+
+def test_hanging_stays_attached_and_stretch_bounded(vbd):
+    for _ in range(40):
+        vbd.step(GRASP)
+    x = vbd.positions()
+    corners = vbd.corner_indices()
+    for k in range(2):
+        torch.testing.assert_close(x[k, corners[k, :2]], GRASP[k])  # pinned exactly
+        real = x[k][vbd.active_mask()[k]]
+        assert torch.isfinite(real).all()
+        assert real[:, 2].min() > GRASP[k, 0, 2] - LENGTHS[k] - 0.05  # hangs, does not fall away
+    stretch = vbd.max_stretch()  # (E,)
+    assert (stretch < 1.05).all(), stretch  # the engine issue's 5 % bound
+    assert not vbd.diverged().any()
+
+
+def test_restore_is_exact_and_masked(vbd):
+    snap = vbd.snapshot()
+    target = GRASP.clone()
+    target[:, :, 0] += 0.05  # move the grippers so every env changes
+    for _ in range(3):
+        vbd.step(target)
+    moved = vbd.positions().clone()
+    vbd.restore(snap, torch.tensor([True, False]))
+    assert torch.equal(vbd.positions()[0], snap.positions[0])
+    assert torch.equal(vbd.velocities()[0], snap.velocities[0])
+    assert torch.equal(vbd.positions()[1], moved[1])
+    vbd.restore(snap, torch.tensor([True, True]))
+
+
+def test_release_drops_the_corner(vbd):
+    vbd.set_grasped(torch.tensor([[False, True], [True, True]]))
+    z0 = vbd.positions()[0, 0, 2].item()
+    for _ in range(12):  # 0.1 s
+        vbd.step(GRASP)
+    assert vbd.positions()[0, 0, 2].item() < z0 - 0.01  # a freed corner falls
+    torch.testing.assert_close(vbd.positions()[1, 0], GRASP[1, 0])  # other env untouched
+    vbd.set_grasped(torch.ones(2, 2, dtype=torch.bool))
+
+
+def test_bad_input_names_the_field(vbd):
+    from clothfling.sim.vbd import VbdCloth
+
+    with pytest.raises(ConfigError, match="grasp_w"):
+        vbd.step(GRASP[:, :1])
+    with pytest.raises(ConfigError, match="lengths"):
+        VbdCloth(CLOTH, SIM, torch.tensor([0.9, 0.5]), GRASP)
+    with pytest.raises(ConfigError, match="vbd.iterations"):
+        VbdCloth(CLOTH, SIM, LENGTHS, GRASP, iterations=0)
