@@ -207,3 +207,14 @@ def test_divergence_guard_flags_only_the_poisoned_env():
     assert torch.isfinite(bad.positions()).all() and float(bad.velocities()[1].abs().max()) == 0.0
     bad.restore(snap, torch.tensor([False, True, False]))
     assert not bad.diverged().any()
+
+
+def test_two_cpu_threads_equal_one():
+    lengths = torch.tensor([0.45, 0.5, 0.6, 0.7, 0.55])
+    one = XpbdCloth(ClothCfg(), SIM, lengths, swing(0, 5))
+    two = XpbdCloth(ClothCfg(), replace(SIM, cpu_threads=2), lengths, swing(0, 5))
+    assert two._ranges == [(0, 2), (2, 3)]
+    for k in range(10):
+        one.step(swing(k, 5))
+        two.step(swing(k, 5))
+    assert torch.equal(one.positions(), two.positions())

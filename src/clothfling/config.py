@@ -124,6 +124,14 @@ class SimCfg:
     """Divergence guard: any particle faster than this [m/s] flags its env."""
     max_stretch: float = 1.5
     """Divergence guard: any structural edge longer than this ratio of rest length flags its env."""
+    cpu_threads: int = 1
+    """CPU threads that step disjoint env ranges in parallel (Warp CPU kernels are single-threaded)."""
+    aero_every: int = 4
+    """Recompute the aerodynamic forces every this many substeps and hold them in between.
+
+    Drag relaxes a particle's normal velocity at rate rho C_d |v| / (2 density), ~3.6 |v| 1/s for
+    cotton, so holding it for 4 substeps (2 ms) changes it by < 1 % per hold at 1 m/s and stays
+    stable up to sim.max_speed; it cuts the aero cost 4x (measured in ``sim.cloth``)."""
 
     def __post_init__(self) -> None:
         check_choice("sim.backend", self.backend, ("xpbd", "vbd"))
@@ -134,6 +142,8 @@ class SimCfg:
         check_range("sim.gravity", self.gravity, -100.0, 0.0)
         check_range("sim.max_speed", self.max_speed, 0.0, 1e4, lo_open=True)
         check_range("sim.max_stretch", self.max_stretch, 1.0, 100.0, lo_open=True)
+        check_range("sim.aero_every", self.aero_every, 1, self.substeps)
+        check_range("sim.cpu_threads", self.cpu_threads, 1, 256)
 
 
 @dataclass(frozen=True)
@@ -156,6 +166,8 @@ class RobotCfg:
     """Absolute-frame (TCP midpoint) position of the start posture [m] (world x, z)."""
     ik_damping: float = 0.01
     """DLS damping lambda [m or rad]; J^T (J J^T + lambda^2 I)^-1."""
+    ik_step_clip: float = 0.05
+    """Largest task error one DLS iteration acts on [m, rad per 3-vector]; keeps cold starts stable."""
     ik_iterations: int = 2
     """DLS iterations per 120 Hz step while tracking (warm-started from the previous step)."""
     start_iterations: int = 60
@@ -178,6 +190,7 @@ class RobotCfg:
         check_range("robot.home_xz[0]", self.home_xz[0], -1.0, 1.0)
         check_range("robot.home_xz[1]", self.home_xz[1], 0.0, 2.0, lo_open=True)
         check_range("robot.ik_damping", self.ik_damping, 0.0, 1.0)
+        check_range("robot.ik_step_clip", self.ik_step_clip, 0.0, 1.0, lo_open=True)
         check_range("robot.ik_iterations", self.ik_iterations, 1, 50)
         check_range("robot.start_iterations", self.start_iterations, 1, 10000)
         check_range("robot.null_gain", self.null_gain, 0.0, 1.0)

@@ -22,15 +22,21 @@ wp.set_module_options({"enable_backward": False})
 def _project(
     x: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), i: int, j: int, rest: float, alpha_t: float
 ):
-    """One XPBD distance-constraint projection (single iteration, lambda starts at 0)."""
-    wsum = w[i] + w[j]
-    d = x[i] - x[j]
+    """One XPBD distance-constraint projection (single iteration, lambda starts at 0).
+
+    Each array element is loaded once into a register (Warp cannot assume x[i] and x[j] do not alias).
+    """
+    wi = w[i]
+    wj = w[j]
+    wsum = wi + wj
+    xi = x[i]
+    xj = x[j]
+    d = xi - xj
     length = wp.length(d)
     if wsum > 0.0 and length > 1.0e-9:
-        dl = (rest - length) / (wsum + alpha_t)
-        n = d / length
-        x[i] = x[i] + (w[i] * dl) * n
-        x[j] = x[j] - (w[j] * dl) * n
+        corr = ((rest - length) / ((wsum + alpha_t) * length)) * d
+        x[i] = xi + wi * corr
+        x[j] = xj - wj * corr
 
 
 @wp.func
@@ -160,10 +166,12 @@ def frame_kernel(
     grasp_to: wp.array(dtype=wp.vec3),
     held: wp.array(dtype=int),
     flags: wp.array(dtype=int),
+    env0: int,
     cols: int,
     n_max: int,
     substeps: int,
     iterations: int,
+    aero_every: int,
     dt: float,
     gravity: float,
     decay: float,
@@ -178,8 +186,9 @@ def frame_kernel(
     """Advance env ``tid`` by one control frame of ``substeps`` small XPBD steps.
 
     Compliances ``a_*`` arrive already divided by dt^2 (alpha-tilde). Flagged envs are frozen.
+    ``env0`` offsets the thread index, so disjoint env ranges can run in parallel CPU threads.
     """
-    e = wp.tid()
+    e = env0 + wp.tid()
     if flags[e] != 0:
         return
     base = e * n_max
@@ -190,7 +199,7 @@ def frame_kernel(
     g = wp.vec3(0.0, 0.0, gravity)
     c0 = base
     for s in range(substeps):
-        if k_drag > 0.0 or k_lift > 0.0:
+        if (k_drag > 0.0 or k_lift > 0.0) and s % aero_every == 0:
             _aero_env(x, v, f, base, rows, cols, k_drag, k_lift)
         # predict; x_prev keeps the prediction, so v = v_pred + (x - x_pred) / dt below: computing v
         # as (x - x_start) / dt instead quantises g dt^2 (~2.7 um, ~20 float32 ulps at 1 m) and

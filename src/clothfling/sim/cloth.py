@@ -10,6 +10,7 @@ so the total mass is exactly ``density * W * L``. State lives in flat Warp array
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import torch
 import warp as wp
@@ -76,6 +77,7 @@ class XpbdCloth:
         self._t["g_from3"] = self._t["g_from"].view(e, 2, 3)
         self._t["held2"] = self._t["held"].view(e, 2)
         self._params = self._kernel_params()
+        self._ranges, self._pool = self._thread_ranges(sim.cpu_threads)
         all_envs = torch.ones(e, dtype=torch.bool, device=self.device)
         self.reshape(all_envs, lengths, grasp_w)
 
@@ -90,6 +92,7 @@ class XpbdCloth:
             self.n_max,
             s.substeps,
             s.iterations,
+            s.aero_every,
             dt,
             s.gravity,
             math.exp(-c.damping * dt),
@@ -101,6 +104,17 @@ class XpbdCloth:
             c.thickness,
             c.friction,
         )
+
+    def _thread_ranges(self, threads: int) -> tuple[list[tuple[int, int]], ThreadPoolExecutor | None]:
+        """Split envs into contiguous (first, count) ranges, one per CPU thread (CPU only).
+
+        Warp runs a CPU kernel on the calling thread and ctypes drops the GIL during the call, so
+        launches on disjoint env ranges from two Python threads use two cores.
+        """
+        t = min(threads, self.num_envs) if self._wp_device.is_cpu else 1
+        bounds = [round(k * self.num_envs / t) for k in range(t + 1)]
+        ranges = [(a, b - a) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        return ranges, (ThreadPoolExecutor(max_workers=t) if t > 1 else None)
 
     def _check_lengths(self, lengths: torch.Tensor) -> None:
         lo, hi = self.cloth.length_min, self.cloth.length_max
@@ -198,8 +212,19 @@ class XpbdCloth:
         self._t["g_to3"].copy_(grasp_w)
         d = self._wp_device
         K_args = [self._x, self._v, self._x_prev, self._f, self._w, self._rows, self._rest]
-        K_args += [self._g_from, self._g_to, self._held, self._flags, *self._params]
-        wp.launch(K.frame_kernel, dim=self.num_envs, inputs=K_args, device=d)
+        K_args += [self._g_from, self._g_to, self._held, self._flags]
+        ranges = self._ranges
+        if len(ranges) == 1:
+            wp.launch(K.frame_kernel, dim=self.num_envs, inputs=[*K_args, 0, *self._params], device=d)
+        else:
+            jobs = [
+                self._pool.submit(
+                    wp.launch, K.frame_kernel, dim=n, inputs=[*K_args, e0, *self._params], device=d
+                )
+                for e0, n in ranges
+            ]
+            for j in jobs:
+                j.result()
         guard = [self._x, self._v, self._rows, self._rest, self._flags, self.cols, self.n_max]
         guard += [self.sim.max_speed, self.sim.max_stretch]
         wp.launch(K.guard_kernel, dim=self.num_envs, inputs=guard, device=d)
