@@ -11,7 +11,7 @@ import torch
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
 from clothfling.sim.base import ClothState
-from clothfling.sim.cloth import XpbdCloth
+from clothfling.sim.cloth import XpbdCloth, flat_positions
 
 G = 9.81
 SIM = SimCfg()
@@ -25,17 +25,11 @@ def grasp(e: int, z: float = 1.0) -> torch.Tensor:
     return g
 
 
-def flat_state(c: XpbdCloth, z: float, vel=(0.0, 0.0, 0.0)) -> ClothState:
+def flat_state(c: XpbdCloth, z: float, lengths: torch.Tensor, vel=(0.0, 0.0, 0.0)) -> ClothState:
     """A released cloth laid flat at height z [m] (rows toward +x), all particles at velocity vel."""
     s = c.snapshot()
-    rows = c.rows.tolist()
-    dx = c.cloth.width / (c.cols - 1)
-    for e, r in enumerate(rows):
-        dy = float(c._t["rest"][e, 1])
-        rr, cc = torch.meshgrid(torch.arange(r), torch.arange(c.cols), indexing="ij")
-        pos = torch.stack([rr * dy, cc * dx - c.cloth.width / 2, torch.full(rr.shape, z)], -1)
-        s.positions[e, : r * c.cols] = pos.reshape(-1, 3).float()
-        s.velocities[e, : r * c.cols] = torch.tensor(vel)
+    s.positions = flat_positions(c.rows, c.cols, c.n_max, c.cloth.width, lengths, z)
+    s.velocities = torch.where(c.active_mask()[..., None], torch.tensor(vel), 0.0)
     s.grasped[:] = False
     return s
 
@@ -109,7 +103,7 @@ def test_hanging_cloth_comes_to_rest_with_small_stretch():
 
 def test_flat_drop_lands_flat():
     c = XpbdCloth(NO_AIR, SIM, torch.tensor([0.6]), grasp(1))
-    c.restore(flat_state(c, 0.2), torch.tensor([True]))
+    c.restore(flat_state(c, 0.2, torch.tensor([0.6])), torch.tensor([True]))
     run(c, 90, grasp(1))
     z = c.positions()[..., 2][c.active_mask()]
     th = NO_AIR.thickness
@@ -124,7 +118,7 @@ def test_friction_slide_distance():
     cfg = replace(ClothCfg(), self_contact=False)
     v0 = 1.0
     c = XpbdCloth(cfg, SIM, torch.tensor([0.5]), grasp(1))
-    c.restore(flat_state(c, cfg.thickness, (v0, 0.0, 0.0)), torch.tensor([True]))
+    c.restore(flat_state(c, cfg.thickness, torch.tensor([0.5]), (v0, 0.0, 0.0)), torch.tensor([True]))
     x0 = c.positions()[..., 0][c.active_mask()].mean()
     run(c, 60, grasp(1))
     slide = float(c.positions()[..., 0][c.active_mask()].mean() - x0)
