@@ -21,7 +21,28 @@ def config(preset: PresetName = "quick") -> None:
     print(json.dumps(dataclasses.asdict(env_preset(preset)), indent=2))
 
 
-SUBCOMMANDS = {"config": config}
+def bench(
+    json: str | None = None,
+    device: str = "cpu",
+    envs: int = 8,
+    big_envs: int = 64,
+    skip_vbd: bool = False,
+    quick: bool = False,
+    sections: tuple[str, ...] = ("cloth", "fidelity"),
+) -> None:
+    """Benchmark the cloth backends side by side (xpbd vs Newton VBD) and the scripted motion suite.
+
+    Writes JSON to ``--json PATH`` (atomically) and prints a summary. ``--quick`` is a smoke run.
+    """
+    from clothfling.bench import BenchOpts, run
+
+    opts = BenchOpts(
+        device=device, envs=envs, big_envs=big_envs, skip_vbd=skip_vbd, quick=quick, sections=sections
+    )
+    run(opts, json_path=json)
+
+
+SUBCOMMANDS = {"config": config, "bench": bench}
 
 
 def main(argv: list[str] | None = None) -> int:

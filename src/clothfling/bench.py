@@ -1,0 +1,264 @@
+"""``clothfling bench``: throughput and physics-quality figures as JSON (never timed assertions).
+
+Sections are pluggable: ``SECTIONS`` maps a name to ``fn(opts) -> dict``; later layers (motion, env)
+register theirs with ``register``. ``cloth`` is the engine issue's scene on both backends side by
+side; ``fidelity`` is issue 6's scripted motion suite, reporting coverage and its diagnostics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import torch
+
+from clothfling.bench_scenes import (
+    HANG_Z,
+    SUITE_LENGTHS,
+    edge_stretch,
+    grasp_from_mid,
+    motion_suite,
+    run_suite,
+    swing_mid,
+)
+from clothfling.config import ClothCfg, CoverageCfg, SimCfg, check_choice, check_device, check_range
+from clothfling.sim import collapse_padding, grid_triangles, make_cloth
+
+
+@dataclass(frozen=True)
+class BenchOpts:
+    """What to measure and where."""
+
+    device: str = "cpu"
+    """Device of the xpbd backend (VBD runs on the same device)."""
+    envs: int = 8
+    """Envs of the side-by-side scene."""
+    big_envs: int = 64
+    """Envs of the xpbd-alone run."""
+    swing_s: float = 1.0
+    """Swing phase [s] (1 Hz, 15 cm in x and z)."""
+    settle_s: float = 1.0
+    """Release-and-settle phase [s]."""
+    skip_vbd: bool = False
+    """Run the xpbd backend only."""
+    sections: tuple[str, ...] = ("cloth", "fidelity")
+    """Sections to run, in order."""
+    quick: bool = False
+    """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, one suite motion and length."""
+
+    def __post_init__(self) -> None:
+        check_device("bench.device", self.device)
+        check_range("bench.envs", self.envs, 1, 1 << 20)
+        check_range("bench.big_envs", self.big_envs, 1, 1 << 20)
+        check_range("bench.swing_s", self.swing_s, 0.0, 60.0, lo_open=True)
+        check_range("bench.settle_s", self.settle_s, 0.0, 60.0)
+        for name in self.sections:
+            check_choice("bench.sections", name, tuple(SECTIONS))
+
+    def resolved(self) -> BenchOpts:
+        """The options a ``quick`` run actually uses."""
+        if not self.quick:
+            return self
+        return replace(
+            self, envs=min(self.envs, 2), big_envs=min(self.big_envs, 4), swing_s=0.1, settle_s=0.1
+        )
+
+
+def _backends(opts: BenchOpts) -> list[str]:
+    return ["xpbd"] if opts.skip_vbd else ["xpbd", "vbd"]
+
+
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def _height_stats(cloth, band: float) -> tuple[float, float]:
+    """Mean height [m] and share of particles within ``band`` of the ground, over real particles."""
+    z = cloth.positions()[..., 2]  # (E, n_max) [m]
+    active = cloth.active_mask()
+    mean = float((z * active).sum() / active.sum())
+    flat = float(((z <= band) & active).sum() / active.sum())
+    return mean, flat
+
+
+def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | None = None) -> dict:
+    """The engine issue's scene: 0.7 m cloths swung ``swing_s``, released, settled ``settle_s``."""
+    cloth_cfg = cloth_cfg or ClothCfg()
+    sim = SimCfg(backend=backend, device=opts.device)
+    lengths = torch.full((envs,), cloth_cfg.length_max)
+    grasp0 = grasp_from_mid(swing_mid(0.0, envs), cloth_cfg.width)
+    t0 = time.perf_counter()
+    cloth = make_cloth(cloth_cfg, sim, lengths, grasp0.to(opts.device))
+    start = cloth.snapshot()
+    cloth.step(grasp0.to(opts.device))  # loads/compiles every kernel
+    _sync(opts.device)
+    compile_s = time.perf_counter() - t0
+    cloth.restore(start, torch.ones(envs, dtype=torch.bool, device=opts.device))
+    n_swing, n_settle = round(opts.swing_s / sim.frame_dt), round(opts.settle_s / sim.frame_dt)
+    wall, max_stretch = 0.0, 1.0
+    for k in range(n_swing + n_settle):
+        if k == n_swing:
+            cloth.set_grasped(torch.zeros(envs, 2, dtype=torch.bool, device=opts.device))
+        target = grasp_from_mid(swing_mid(min(k + 1, n_swing) * sim.frame_dt, envs), cloth_cfg.width)
+        target = target.to(opts.device)
+        _sync(opts.device)
+        t = time.perf_counter()
+        cloth.step(target)
+        _sync(opts.device)
+        wall += time.perf_counter() - t
+        if k < n_swing:
+            s = edge_stretch(cloth.positions(), cloth.rows, cloth.cols, lengths, cloth_cfg.width)
+            max_stretch = max(max_stretch, float(s.max()))
+    frames = n_swing + n_settle
+    mean_h, flat = _height_stats(cloth, CoverageCfg().ground_band)
+    return {
+        "device": opts.device,
+        "envs": envs,
+        "frames": frames,
+        "wall_s": wall,
+        "compile_s": compile_s,
+        "s_per_sim_s_per_env": wall / (frames * sim.frame_dt) / envs,
+        "env_frames_per_s": envs * frames / wall,
+        "max_stretch_pinned": max_stretch,
+        "final_mean_height": mean_h,
+        "flat_fraction": flat,
+        "diverged_envs": int(cloth.diverged().sum()),
+    }
+
+
+def cloth_section(opts: BenchOpts) -> dict:
+    """Both backends on the same scene, the xpbd/vbd speed ratio, and xpbd alone at ``big_envs``."""
+    backends = {name: swing_scene(name, opts.envs, opts) for name in _backends(opts)}
+    out: dict = {
+        "scene": {"length": 0.7, "hang_z": HANG_Z, "swing_s": opts.swing_s, "settle_s": opts.settle_s}
+    }
+    out["backends"] = backends
+    if "vbd" in backends:
+        ratio = backends["vbd"]["s_per_sim_s_per_env"] / backends["xpbd"]["s_per_sim_s_per_env"]
+        out["speedup_xpbd_vs_vbd"] = ratio
+    out["xpbd_big"] = swing_scene("xpbd", opts.big_envs, opts)
+    return out
+
+
+def _suite_metrics(cloth, lengths: torch.Tensor, width: float) -> dict[str, torch.Tensor]:
+    """(E,) coverage (both kinds), flipped fraction and overlap ratio of the final cloth state."""
+    from clothfling.task.coverage import coverage, flipped_fraction, overlap_ratio
+
+    verts = collapse_padding(cloth.positions(), cloth.rows, cloth.cols)  # (E, n_max, 3) [m]
+    tris = grid_triangles(cloth.n_max // cloth.cols, cloth.cols, verts.device)  # (F, 3)
+    area = (lengths * width).to(verts.device)  # (E,) [m^2]
+    return {
+        "coverage": coverage(verts, tris, area, height_aware=True),
+        "coverage_projected": coverage(verts, tris, area, height_aware=False),
+        "flipped_fraction": flipped_fraction(verts, tris),
+        "overlap_ratio": overlap_ratio(verts, tris),
+    }
+
+
+def _difficulty(per_motion: dict[str, dict]) -> dict:
+    """The best single fixed motion by mean height-aware coverage over the lengths, and its spread."""
+    means = {name: sum(m["coverage"]) / len(m["coverage"]) for name, m in per_motion.items()}
+    best = max(means, key=means.get)
+    cov = per_motion[best]["coverage"]
+    return {"best_motion": best, "mean_coverage": means[best], "spread": max(cov) - min(cov)}
+
+
+def fidelity_section(opts: BenchOpts) -> dict:
+    """Issue 6's motion suite on each backend: per motion and length, coverage and diagnostics."""
+    cloth_cfg = ClothCfg()
+    motions = motion_suite()[:1] if opts.quick else motion_suite()
+    lengths_1 = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
+    lengths = torch.tensor(lengths_1 * len(motions))  # (E,) env m * L + l
+    settle = 0.1 if opts.quick else 0.5
+    out: dict = {"lengths": list(lengths_1), "settle_s": settle, "backends": {}}
+    for backend in _backends(opts):
+        sim = SimCfg(backend=backend, device=opts.device)
+        mid0 = torch.tensor([0.0, 0.0, HANG_Z]).expand(len(lengths), 3)
+        cloth = make_cloth(cloth_cfg, sim, lengths, grasp_from_mid(mid0, cloth_cfg.width).to(opts.device))
+        t = time.perf_counter()
+        run_suite(cloth, motions, cloth_cfg.width, settle, sim.frame_dt)
+        wall = time.perf_counter() - t
+        metrics = {
+            k: v.reshape(len(motions), len(lengths_1)).tolist()
+            for k, v in _suite_metrics(cloth, lengths, cloth_cfg.width).items()
+        }
+        per_motion = {m.name: {k: metrics[k][i] for k in metrics} for i, m in enumerate(motions)}
+        out["backends"][backend] = {
+            "wall_s": wall,
+            "motions": per_motion,
+            "difficulty": _difficulty(per_motion),
+        }
+    if len(out["backends"]) == 2:
+        x, v = out["backends"]["xpbd"]["motions"], out["backends"]["vbd"]["motions"]
+        gaps = [abs(a - b) for n in x for a, b in zip(x[n]["coverage"], v[n]["coverage"], strict=True)]
+        out["max_coverage_gap_points"] = 100.0 * max(gaps)
+    return out
+
+
+SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {"cloth": cloth_section, "fidelity": fidelity_section}
+
+
+def register(name: str, fn: Callable[[BenchOpts], dict]) -> None:
+    """Add a bench section (the motion and env layers call this)."""
+    SECTIONS[name] = fn
+
+
+def write_json_atomic(path: str, data: dict) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def summary(results: dict) -> str:
+    """A few human-readable lines."""
+    lines = []
+    cloth = results.get("cloth")
+    if cloth:
+        for name, r in cloth["backends"].items():
+            lines.append(
+                f"{name:5s} {r['envs']:5d} envs  {r['s_per_sim_s_per_env']:.4f} s/sim-s/env  "
+                f"{r['env_frames_per_s']:.0f} env-frames/s  stretch {r['max_stretch_pinned']:.3f}  "
+                f"h {r['final_mean_height']:.3f} m  flat {r['flat_fraction']:.2f}  "
+                f"compile {r['compile_s']:.1f} s"
+            )
+        big = cloth["xpbd_big"]
+        lines.append(f"xpbd  {big['envs']:5d} envs  {big['env_frames_per_s']:.0f} env-frames/s")
+        if "speedup_xpbd_vs_vbd" in cloth:
+            lines.append(f"speed-up xpbd vs vbd: {cloth['speedup_xpbd_vs_vbd']:.1f}x")
+    fid = results.get("fidelity")
+    if fid:
+        for name, r in fid["backends"].items():
+            d = r["difficulty"]
+            lines.append(
+                f"{name} best fixed motion {d['best_motion']}: coverage {d['mean_coverage']:.3f} "
+                f"spread {d['spread']:.3f}"
+            )
+        if "max_coverage_gap_points" in fid:
+            lines.append(f"max xpbd-vbd coverage gap: {fid['max_coverage_gap_points']:.1f} points")
+    return "\n".join(lines)
+
+
+def run(opts: BenchOpts, json_path: str | None = None) -> dict:
+    """Run the chosen sections, write JSON atomically if asked, print a summary; return the results."""
+    import warp as wp
+
+    wp.config.quiet = True
+    opts = opts.resolved()
+    results = {name: SECTIONS[name](opts) for name in opts.sections}
+    if json_path:
+        write_json_atomic(json_path, results)
+    print(summary(results))
+    return results
