@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
+from clothfling.sim.base import grid_triangles
 from clothfling.sim.cloth import XpbdCloth, flat_positions
 from clothfling.sim.materials import MATERIALS, MaterialRanges, material, physx_to_compliance
 
@@ -105,3 +106,86 @@ def test_material_ranges_sample_inside_and_validate():
         MaterialRanges(friction=(0.6, 0.3))
     with pytest.raises(ConfigError, match="cloth.friction"):
         MaterialRanges(friction=(0.3, 3.0))
+
+
+def z_folded(cfg: ClothCfg, z0: float) -> XpbdCloth:
+    """A 0.6 m cloth (18 rows) folded in three layers of 6 rows, one row spacing apart, at z0 [m].
+
+    Fold edges are vertical, so layer 1's row 11 - r and layer 2's row 12 + r sit exactly above row r.
+    """
+    lengths = torch.tensor([0.6])
+    c = XpbdCloth(cfg, SIM, lengths, grasp(1))
+    assert int(c.rows[0]) == 18
+    dy = float(c._t["rest"][0, 1])
+    s = c.snapshot()
+    full = flat_positions(c.rows, c.cols, c.n_max, cfg.width, lengths, 0.0)  # (1, n_max, 3)
+    flat = full[0, : 18 * c.cols].view(18, c.cols, 3)
+    r = torch.arange(18)
+    layer, pos = r // 6, r % 6
+    along = torch.where(layer == 1, 5 - pos, pos).float() * dy
+    flat[:, :, 0] = along[:, None]
+    flat[:, :, 2] = z0 + layer[:, None].float() * dy
+    s.positions = full
+    s.grasped[:] = False
+    c.restore(s, torch.tensor([True]))
+    return c
+
+
+def _vertical_gap(x: torch.Tensor, verts: torch.Tensor, tris: torch.Tensor, sign: float) -> torch.Tensor:
+    """min over vertices above/below (sign +1/-1) triangles whose xy-projection contains them [m].
+
+    x (N, 3) one cloth; verts (P,) and tris (F, 3) local ids; pairs within two grid rows are skipped
+    (the fold itself, kept apart by the distance constraints, as in the solver).
+    """
+    p, t = x[verts], x[tris]  # (P, 3), (F, 3, 3)
+    a, b, c = t[:, 0, :2], t[:, 1, :2], t[:, 2, :2]  # (F, 2)
+    v0, v1 = b - a, c - a
+    den = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]  # (F,)
+    d = p[:, None, :2] - a[None]  # (P, F, 2)
+    u = (d[..., 0] * v1[:, 1] - d[..., 1] * v1[:, 0]) / den
+    v = (v0[:, 0] * d[..., 1] - v0[:, 1] * d[..., 0]) / den
+    inside = (u >= 0) & (v >= 0) & (u + v <= 1)
+    z_tri = (1 - u - v) * t[:, 0, 2] + u * t[:, 1, 2] + v * t[:, 2, 2]  # (P, F)
+    row_p, row_t = verts // 21, tris // 21
+    far = ((row_p[:, None, None] - row_t[None]).abs() > 2).all(-1)  # (P, F)
+    gap = sign * (p[:, None, 2] - z_tri)
+    return gap[inside & far].min() if bool((inside & far).any()) else torch.tensor(float("inf"))
+
+
+def min_layer_gap(c: XpbdCloth) -> float:
+    """[m] smallest vertical distance between any vertex and another layer's triangle over/under it.
+
+    Layers: rows 0-5 (bottom), 6-11, 12-17 (top); a negative value means layers interpenetrate.
+    """
+    x = c.positions()[0, : 18 * c.cols]
+    tris = grid_triangles(18, c.cols)
+    rows_of = tris // c.cols
+    layer_of = rows_of // 6
+    in_layer = (layer_of == layer_of[:, :1]).all(1)  # drops the fold cells
+    gaps = []
+    for lo in range(3):
+        for hi in range(lo + 1, 3):
+            t_lo = tris[in_layer & (layer_of[:, 0] == lo)]
+            t_hi = tris[in_layer & (layer_of[:, 0] == hi)]
+            v_lo = torch.arange(6 * lo * c.cols, 6 * (lo + 1) * c.cols)
+            v_hi = torch.arange(6 * hi * c.cols, 6 * (hi + 1) * c.cols)
+            gaps.append(_vertical_gap(x, v_hi, t_lo, 1.0))
+            gaps.append(_vertical_gap(x, v_lo, t_hi, -1.0))
+    return float(torch.stack(gaps).min())
+
+
+def test_z_fold_keeps_layers_apart_with_self_contact():
+    cfg = ClothCfg()
+    c = z_folded(cfg, 0.15)
+    gaps = []
+    for _ in range(30):  # the gap every 4th frame (1/30 s) through the fall, landing and rest
+        run(c, 4)
+        gaps.append(min_layer_gap(c))
+    z = c.positions()[0, : 18 * c.cols, 2]
+    assert float(z.min()) == pytest.approx(cfg.thickness, abs=1e-4)  # landed
+    assert min(gaps) >= cfg.thickness / 2
+    assert int(c.contact_pairs()[1].sum()) == 0  # no pair dropped for capacity
+    # negative control: without self-contact the layers fall through each other onto the ground
+    off = z_folded(replace(cfg, self_contact=False), 0.15)
+    run(off, 120)
+    assert min_layer_gap(off) < cfg.thickness / 2

@@ -87,6 +87,11 @@ class ClothCfg:
     """Air density [kg/m^3]; 0 switches aerodynamics off."""
     self_contact: bool = True
     """Cloth-cloth repulsion within ``thickness`` so folded layers never pass through each other."""
+    self_contact_margin: float = 0.015
+    """Extra search distance of the once-per-frame contact pair search [m]; layers approaching faster
+    than margin / frame_dt (1.8 m/s at 120 Hz) may be missed."""
+    self_contact_pairs: int = 8
+    """Pair capacity per particle (point-triangle pairs kept per frame); overflow is counted."""
 
     def __post_init__(self) -> None:
         check_range("cloth.width", self.width, 0.0, 5.0, lo_open=True)
@@ -102,6 +107,8 @@ class ClothCfg:
         check_range("cloth.drag", self.drag, 0.0, 5.0)
         check_range("cloth.lift", self.lift, 0.0, 5.0)
         check_range("cloth.air_density", self.air_density, 0.0, 10.0)
+        check_range("cloth.self_contact_margin", self.self_contact_margin, 0.0, 0.1)
+        check_range("cloth.self_contact_pairs", self.self_contact_pairs, 1, 64)
 
 
 @dataclass(frozen=True)
@@ -156,9 +163,9 @@ class RobotCfg:
     have world x = 0, the ``x_origin`` of the rewards.
     """
 
-    base_y: float = 0.80
+    base_y: float = 0.75
     """|y| of each base origin [m] (world); the grippers hold the cloth at y = -+grip_separation/2."""
-    base_z: float = 0.40
+    base_z: float = 0.35
     """Height of each base origin (pedestal top) above the table [m] (world)."""
     grip_separation: float = 0.7
     """Distance between the TCPs along world y [m]: the relative channel, equal to the cloth width."""

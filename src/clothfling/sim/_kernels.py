@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from clothfling.sim.contact import project_pairs
+
 # forward only: no adjoints to compile (halves the first-use compile time)
 wp.set_module_options({"enable_backward": False})
 
@@ -166,6 +168,11 @@ def frame_kernel(
     grasp_to: wp.array(dtype=wp.vec3),
     held: wp.array(dtype=int),
     flags: wp.array(dtype=int),
+    pair_p: wp.array(dtype=int),
+    pair_tri: wp.array(dtype=wp.vec3i),
+    pair_side: wp.array(dtype=float),
+    pair_count: wp.array(dtype=int),
+    pair_cap: int,
     env0: int,
     cols: int,
     n_max: int,
@@ -221,6 +228,7 @@ def frame_kernel(
                 v[ci] = step / (dt * float(substeps))
         for _it in range(iterations):
             _constraints_env(x, w, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend)
+            project_pairs(x, w, e, pair_cap, pair_p, pair_tri, pair_side, pair_count, thickness)
         for k in range(n):
             i = base + k
             if w[i] > 0.0:

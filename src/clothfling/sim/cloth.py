@@ -17,6 +17,7 @@ import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import _kernels as K
+from clothfling.sim import contact
 from clothfling.sim.base import ClothState
 
 
@@ -85,6 +86,7 @@ class XpbdCloth:
         self._held = wp.zeros(2 * e, dtype=int, device=self._wp_device)  # (E*2,)
         self._flags = wp.zeros(e, dtype=int, device=self._wp_device)  # (E,)
         self._inv_mass = torch.zeros(e, self.n_max, device=self.device)  # (E, n_max) [1/kg], free
+        self._alloc_contact()
         self._t = {
             name: wp.to_torch(getattr(self, f"_{name}"))
             for name in ("x", "v", "w", "rows", "rest", "g_from", "g_to", "held", "flags")
@@ -100,6 +102,35 @@ class XpbdCloth:
         self.reshape(all_envs, lengths, grasp_w)
 
     # ---- construction -------------------------------------------------------------------------
+
+    def _alloc_contact(self) -> None:
+        """Self-contact pair lists (E * cap,) and the grouped hash grid; empty when switched off."""
+        e, d = self.num_envs, self._wp_device
+        on = self.cloth.self_contact
+        self._pair_cap = self.cloth.self_contact_pairs * self.n_max if on else 1
+        n_pairs = e * self._pair_cap
+        self._pair_p = wp.zeros(n_pairs, dtype=int, device=d)
+        self._pair_tri = wp.zeros(n_pairs, dtype=wp.vec3i, device=d)
+        self._pair_side = wp.zeros(n_pairs, dtype=float, device=d)
+        self._pair_count = wp.zeros(e, dtype=int, device=d)  # (E,) pairs this frame
+        self._pair_overflow = wp.zeros(e, dtype=int, device=d)  # (E,) pairs dropped this frame
+        self._groups = wp.zeros(e * self.n_max, dtype=int, device=d)  # env id, -1 = padding
+        self._grid = wp.HashGrid(128, 128, 128, device=d) if on else None
+
+    def _find_pairs(self) -> None:
+        """Rebuild the grouped hash grid and every env's (particle, triangle) pair list."""
+        c = self.cloth
+        reach = c.thickness + c.self_contact_margin
+        cell = reach + 1.1 * math.hypot(c.spacing, c.length_max / (self.rows_max - 1))
+        self._grid.build(self._x, cell, groups=self._groups)
+        args = [self._grid.id, self._x, self._rows, self._rest, self._flags, self.cols, self.n_max]
+        args += [self._pair_cap, reach, self._pair_p, self._pair_tri, self._pair_side]
+        args += [self._pair_count, self._pair_overflow]
+        wp.launch(contact.candidates_kernel, dim=self.num_envs, inputs=args, device=self._wp_device)
+
+    def contact_pairs(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(E,) int pairs found in the last frame and (E,) int pairs dropped for lack of capacity."""
+        return wp.to_torch(self._pair_count), wp.to_torch(self._pair_overflow)
 
     def _kernel_params(self) -> tuple:
         """Scalar kernel arguments; compliances become alpha-tilde = alpha / dt_sub^2."""
@@ -190,6 +221,9 @@ class XpbdCloth:
         self._t["flags"].copy_(torch.where(env_mask, torch.zeros_like(self._t["flags"]), self._t["flags"]))
         self._sync_inverse_mass()
         self.rows = self._t["rows"].to(torch.int64)
+        env_id = torch.arange(self.num_envs, device=dev, dtype=torch.int32)[:, None]
+        groups = torch.where(self.active_mask(), env_id, -1)  # (E, n_max)
+        wp.to_torch(self._groups).copy_(groups.reshape(-1))
 
     def _sync_inverse_mass(self) -> None:
         """w = free inverse mass, with held corners 0 so that constraints treat them as kinematic."""
@@ -231,6 +265,9 @@ class XpbdCloth:
         d = self._wp_device
         K_args = [self._x, self._v, self._x_prev, self._f, self._w, self._rows, self._rest]
         K_args += [self._g_from, self._g_to, self._held, self._flags]
+        K_args += [self._pair_p, self._pair_tri, self._pair_side, self._pair_count, self._pair_cap]
+        if self._grid is not None:
+            self._find_pairs()
         ranges = self._ranges
         if len(ranges) == 1:
             wp.launch(K.frame_kernel, dim=self.num_envs, inputs=[*K_args, 0, *self._params], device=d)

@@ -1,0 +1,169 @@
+"""Cloth self-contact: point-triangle repulsion so folded layers never pass through each other.
+
+Two stages per control frame (why: a hash-grid search every substep would cost more than the whole
+constraint solve on Warp's single CPU thread):
+
+1. ``candidates_kernel`` (once per frame, one thread per env): every particle queries a
+   ``wp.HashGrid`` built with the env index as the point group (envs never see each other) for grid
+   cells whose first vertex ``i00`` lies within ``thickness + margin + cell diagonal``; each of the
+   cell's two triangles closer than ``thickness + margin`` becomes a (particle, triangle) pair. Cells
+   within two grid rings of the particle are skipped: in-plane neighbours are kept apart by the
+   distance constraints. Each pair stores the side of the triangle the particle is on *now*.
+2. ``project_pairs`` (every substep, inside the frame kernel): keep the particle at least
+   ``thickness`` on its recorded side of the triangle plane (one-sided, so a layer cannot tunnel
+   within the frame), an XPBD position correction shared by barycentric weights.
+
+Pairs that approach faster than ``margin`` per frame are missed, so the margin bounds the relative
+layer speed that is caught: 1.5 cm per 1/120 s is 1.8 m/s.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def _tri_vertices(base: int, cols: int, cell: int, k: int) -> wp.vec3i:
+    """Global vertex ids of triangle ``k`` (0/1) of grid cell ``cell`` (local i00), as in grid_triangles."""
+    i00 = base + cell
+    if k == 0:
+        return wp.vec3i(i00, i00 + cols, i00 + cols + 1)
+    return wp.vec3i(i00, i00 + cols + 1, i00 + 1)
+
+
+@wp.func
+def _barycentric(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> wp.vec3:
+    """Barycentric coordinates of p's projection onto the plane of triangle abc."""
+    v0 = b - a
+    v1 = c - a
+    v2 = p - a
+    d00 = wp.dot(v0, v0)
+    d01 = wp.dot(v0, v1)
+    d11 = wp.dot(v1, v1)
+    d20 = wp.dot(v2, v0)
+    d21 = wp.dot(v2, v1)
+    den = d00 * d11 - d01 * d01
+    if den < 1.0e-20:
+        return wp.vec3(-1.0)
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    return wp.vec3(1.0 - v - w, v, w)
+
+
+@wp.kernel
+def candidates_kernel(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    rows_arr: wp.array(dtype=int),
+    rest: wp.array(dtype=wp.vec2),
+    flags: wp.array(dtype=int),
+    cols: int,
+    n_max: int,
+    cap: int,
+    reach: float,
+    pair_p: wp.array(dtype=int),
+    pair_tri: wp.array(dtype=wp.vec3i),
+    pair_side: wp.array(dtype=float),
+    count: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+):
+    """(Re)build env ``tid``'s list of (particle, triangle, side) pairs within ``reach`` [m]."""
+    e = wp.tid()
+    count[e] = 0
+    if flags[e] != 0:
+        return
+    base = e * n_max
+    rows = rows_arr[e]
+    dx = rest[e][0]
+    dy = rest[e][1]
+    radius = reach + 1.1 * wp.sqrt(dx * dx + dy * dy)
+    m = wp.int32(0)
+    lost = wp.int32(0)
+    for k in range(rows * cols):
+        p = x[base + k]
+        r = k // cols
+        c = k - r * cols
+        query = wp.hash_grid_query(grid, p, radius, e)
+        j = wp.int32(0)
+        while wp.hash_grid_query_next(query, j):
+            lj = j - base
+            rj = lj // cols
+            cj = lj - rj * cols
+            near = wp.abs(rj - r) <= 2 and wp.abs(cj - c) <= 2
+            if rj < rows - 1 and cj < cols - 1 and not near:
+                for t in range(2):
+                    tri = _tri_vertices(base, cols, lj, t)
+                    a = x[tri[0]]
+                    nrm = wp.cross(x[tri[1]] - a, x[tri[2]] - a)
+                    n_len = wp.length(nrm)
+                    if n_len > 1.0e-12:
+                        h = wp.dot(p - a, nrm / n_len)
+                        bary = _barycentric(p, a, x[tri[1]], x[tri[2]])
+                        inside = bary[0] > -0.1 and bary[1] > -0.1 and bary[2] > -0.1
+                        if wp.abs(h) < reach and inside:
+                            if m < cap:
+                                slot = e * cap + m
+                                pair_p[slot] = base + k
+                                pair_tri[slot] = tri
+                                pair_side[slot] = wp.where(h >= 0.0, 1.0, -1.0)
+                                m += 1
+                            else:
+                                lost += 1
+    count[e] = m
+    overflow[e] = lost
+
+
+@wp.func
+def _ground_weight(w: float, z: float, push_z: float, floor: float) -> float:
+    """Inverse mass for a contact push with vertical component ``push_z``: 0 if it drives a grounded
+    particle (z <= floor) down."""
+    if z <= floor and push_z < 0.0:
+        return 0.0
+    return w
+
+
+@wp.func
+def project_pairs(
+    x: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=float),
+    e: int,
+    cap: int,
+    pair_p: wp.array(dtype=int),
+    pair_tri: wp.array(dtype=wp.vec3i),
+    pair_side: wp.array(dtype=float),
+    count: wp.array(dtype=int),
+    thickness: float,
+):
+    """Push each listed particle to >= thickness on its recorded side of its triangle (hard contact)."""
+    for m in range(count[e]):
+        slot = e * cap + m
+        ip = pair_p[slot]
+        tri = pair_tri[slot]
+        p = x[ip]
+        a = x[tri[0]]
+        b = x[tri[1]]
+        c = x[tri[2]]
+        nrm = wp.cross(b - a, c - a)
+        n_len = wp.length(nrm)
+        if n_len > 1.0e-12:
+            n = (pair_side[slot] / n_len) * nrm
+            gap = wp.dot(p - a, n) - thickness
+            bary = _barycentric(p, a, b, c)
+            inside = bary[0] > -0.05 and bary[1] > -0.05 and bary[2] > -0.05
+            if gap < 0.0 and inside:
+                # a particle resting on the ground cannot be pushed into it: infinite mass for
+                # this push (shock propagation), so stacked layers rest on the lowest one
+                floor = thickness + 1.0e-4
+                wp_ = _ground_weight(w[ip], p[2], n[2], floor)
+                wa = _ground_weight(w[tri[0]], a[2], -n[2], floor)
+                wb = _ground_weight(w[tri[1]], b[2], -n[2], floor)
+                wc = _ground_weight(w[tri[2]], c[2], -n[2], floor)
+                denom = wp_ + bary[0] * bary[0] * wa + bary[1] * bary[1] * wb + bary[2] * bary[2] * wc
+                if denom > 0.0:
+                    s = -gap / denom
+                    x[ip] = p + (s * wp_) * n
+                    x[tri[0]] = a - (s * wa * bary[0]) * n
+                    x[tri[1]] = b - (s * wb * bary[1]) * n
+                    x[tri[2]] = c - (s * wc * bary[2]) * n
