@@ -75,12 +75,14 @@ def _dh_coefficients(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
     """
     a = torch.tensor(DH_A, dtype=torch.float64)
     d = torch.tensor(DH_D, dtype=torch.float64)
-    ca, sa = torch.cos(torch.tensor(DH_ALPHA, dtype=torch.float64)), torch.sin(
-        torch.tensor(DH_ALPHA, dtype=torch.float64)
+    ca, sa = (
+        torch.cos(torch.tensor(DH_ALPHA, dtype=torch.float64)),
+        torch.sin(torch.tensor(DH_ALPHA, dtype=torch.float64)),
     )
     c = torch.zeros(3, 8, 4, 4, dtype=torch.float64)
     c[0, :, 0, 3], c[0, :, 1, 2], c[0, :, 1, 3] = a, -sa, -d * sa
     c[0, :, 2, 2], c[0, :, 2, 3], c[0, :, 3, 3] = ca, d * ca, 1.0
+    c[0, 7, 2, 3] += TCP_OFFSET  # flange row: alpha = 0, so the TCP offset adds along z
     c[1, :, 0, 0], c[1, :, 1, 1], c[1, :, 2, 1] = 1.0, ca, sa  # cos(theta) terms
     c[2, :, 0, 1], c[2, :, 1, 0], c[2, :, 2, 0] = -1.0, ca, sa  # sin(theta) terms
     return c.to(device=device, dtype=dtype)
@@ -111,15 +113,17 @@ def frames(
     ``tool`` (..., 4, 4) is an extra transform after the TCP (e.g. a rotation about the TCP z).
     """
     _check_q(q)
-    coef = _coefficients(q.device, q.dtype)  # (3, 8, 4, 4)
-    theta = torch.cat([q, q.new_full(q.shape[:-1] + (1,), HAND_ANGLE)], -1)  # (..., 8)
-    local = coef[0] + torch.einsum("...mk,mkij->...kij", torch.stack([theta.cos(), theta.sin()], -2), coef[1:])
-    # (..., 8, 4, 4): the flange row also gets the TCP offset (translation along its z commutes).
-    local[..., 7, :3, 3] += TCP_OFFSET * local[..., 7, :3, 2]
-    t = local[..., 0, :, :] if base is None else base @ local[..., 0, :, :]
+    coef = _coefficients(q.device, q.dtype)  # (3, 8, 1.., 4, 4)
+    theta = torch.cat([q, q.new_full(q.shape[:-1] + (1,), HAND_ANGLE)], -1).movedim(-1, 0)  # (8, ...)
+    c, s = theta.cos()[..., None, None], theta.sin()[..., None, None]
+    cshape = (3, 8) + (1,) * (q.ndim - 1) + (4, 4)
+    coef = coef.reshape(cshape)
+    # (8, ..., 4, 4), joint-major so each slice is contiguous for the matmul chain.
+    local = coef[0] + c * coef[1] + s * coef[2]
+    t = local[0] if base is None else base @ local[0]
     joint = [t]
     for i in range(1, 8):
-        t = t @ local[..., i, :, :]
+        t = t @ local[i]
         joint.append(t)
     tcp = joint.pop() if tool is None else joint.pop() @ tool
     return torch.stack(joint, -3), tcp
@@ -132,7 +136,9 @@ def _jacobian_from_frames(joint: torch.Tensor, tcp: torch.Tensor) -> torch.Tenso
     return torch.cat([torch.linalg.cross(z, r, dim=-1), z], -1).transpose(-1, -2)
 
 
-def tcp_pose(q: torch.Tensor, base: torch.Tensor | None = None, tool: torch.Tensor | None = None) -> torch.Tensor:
+def tcp_pose(
+    q: torch.Tensor, base: torch.Tensor | None = None, tool: torch.Tensor | None = None
+) -> torch.Tensor:
     """q (E, 7) [rad] -> (E, 4, 4) TCP pose [m] in the arm's base frame (or the frame of ``base``)."""
     return frames(q, base, tool)[1]
 

@@ -1,0 +1,367 @@
+"""Two Pandas as one system: absolute/relative coordinates (paper Eq. 3-4) and cooperative DLS IK.
+
+Frames (top view, world z up out of the page; the fling goes toward +x)::
+
+            world x (fling)
+               ^
+               |        cloth hangs from the grasped edge between the TCPs
+     base 1    |    TCP 1        TCP 2        base 2
+      [B1]---->|     o============o     <----[B2]          y_w ->
+   y = -base_y   y = -s/2   0   y = +s/2    y = +base_y
+     x_b1 = +y_w                             x_b2 = -y_w   (B2 = B1 rotated 180 deg about z)
+
+- World: z = 0 is the table the cloth lands on. Both base origins are at world x = 0 (the rewards'
+  ``x_origin``) and height ``base_z`` (a pedestal). Arm 1 holds cloth corner 0 (y = -s/2), arm 2
+  corner 1 (y = +s/2), s = ``grip_separation``.
+- Tool frames: arm 1's tool is its Franka TCP frame; arm 2's is its TCP frame turned 180 deg about
+  the TCP z. At the start pose both tools point down (z_tool = -z_w) with x_tool = +y_w, so in the
+  world the two tool frames coincide. The physical 180 deg relative rotation of the grippers (the
+  robots face each other) lives in that constant offset, and the commanded relative orientation is
+  R_r = I. That keeps kappa_12 ~ 0, where Eq. 3's half-way rotation is smooth and the absolute angular
+  velocity (w1 + w2) / 2 of Eq. 4 is exact to first order; at kappa_12 = pi the axis k_12 is undefined.
+- Absolute frame: p_a = (p1 + p2) / 2, R_a = R1 exp(log(R1^T R2) / 2) (Eq. 3), commanded at
+  (x, 0, z) world with the tool orientation above.
+- Relative frame: p_r = p2 - p1 **expressed in the world frame** (so J_r = [-J1, J2] with both
+  Jacobians in world), commanded (0, s, 0); R_r = R1^T R2, commanded I.
+
+Every tensor is batched over envs ``E`` (and time ``T``); joint vectors stack arm 1 then arm 2: (E, 14).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from clothfling.config import RobotCfg
+from clothfling.robot import panda
+
+
+def so3_log(r: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) -> axis-angle vectors (..., 3) [rad], for angles below pi."""
+    v = torch.stack(
+        [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1
+    )
+    s2 = v.norm(dim=-1, keepdim=True)  # 2 sin(theta)
+    c2 = r.diagonal(dim1=-2, dim2=-1).sum(-1, keepdim=True) - 1.0  # 2 cos(theta)
+    theta = torch.atan2(s2, c2)
+    # theta / (2 sin theta) -> 1/2 as theta -> 0; the tiny floor keeps the division finite.
+    return v * torch.where(s2 > 1e-9, theta / s2.clamp_min(1e-12), 0.5 + 0.0 * s2)
+
+
+def so3_exp(w: torch.Tensor) -> torch.Tensor:
+    """Axis-angle vectors (..., 3) [rad] -> rotation matrices (..., 3, 3) (Rodrigues)."""
+    theta = w.norm(dim=-1, keepdim=True)[..., None]  # (..., 1, 1)
+    zero = torch.zeros_like(w[..., 0])
+    k = torch.stack(
+        [zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0], -w[..., 1], w[..., 0], zero], -1
+    ).reshape(w.shape[:-1] + (3, 3))
+    small = theta < 1e-6
+    a = torch.where(small, 1.0 - theta**2 / 6, theta.sin() / theta.clamp_min(1e-12))
+    b = torch.where(small, 0.5 - theta**2 / 24, (1.0 - theta.cos()) / (theta**2).clamp_min(1e-24))
+    eye = torch.eye(3, dtype=w.dtype, device=w.device)
+    return eye + a * k + b * (k @ k)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Constant transforms of the two-arm scene, as tensors on one device."""
+
+    base_w: torch.Tensor  # (2, 4, 4) base poses in world
+    tool: torch.Tensor  # (2, 4, 4) tool offset after each Franka TCP
+    rot_w: torch.Tensor  # (3, 3) commanded tool orientation (both arms, absolute frame) in world
+    p_rel_w: torch.Tensor  # (3,) [m] commanded p2 - p1 in world
+    q_min: torch.Tensor  # (14,) [rad] clamping bounds (limits shrunk by joint_margin)
+    q_max: torch.Tensor  # (14,)
+    q_rest: torch.Tensor  # (14,) [rad] mirror-symmetric seed posture for cold starts
+
+
+def _rot_z(angle: float) -> torch.Tensor:
+    c, s = math.cos(angle), math.sin(angle)
+    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+
+
+def _homogeneous(rot: torch.Tensor, pos: tuple[float, float, float]) -> torch.Tensor:
+    t = torch.eye(4, dtype=torch.float64)
+    t[:3, :3], t[:3, 3] = rot, torch.tensor(pos, dtype=torch.float64)
+    return t
+
+
+def make_scene(cfg: RobotCfg, device: str | torch.device = "cpu") -> Scene:
+    """Build the scene tensors for ``cfg`` (in ``cfg.dtype``) on ``device``."""
+    dtype = getattr(torch, cfg.dtype)
+    base_w = torch.stack(
+        [
+            _homogeneous(_rot_z(math.pi / 2), (0.0, -cfg.base_y, cfg.base_z)),
+            _homogeneous(_rot_z(-math.pi / 2), (0.0, cfg.base_y, cfg.base_z)),
+        ]
+    )
+    tool = torch.stack([torch.eye(4, dtype=torch.float64), _homogeneous(_rot_z(math.pi), (0, 0, 0))])
+    # Franka's TCP at the ready pose is diag(1, -1, -1) in its base: down, hand x along base x.
+    rot_w = base_w[0, :3, :3] @ torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
+    lim = panda.limits(dtype=torch.float64)
+    q_min = (lim.q_min + cfg.joint_margin).repeat(2)
+    q_max = (lim.q_max - cfg.joint_margin).repeat(2)
+    q_arm = _rest_arm(cfg)
+    q_rest = torch.cat([q_arm, panda.mirror(q_arm)])
+    return Scene(
+        *(x.to(device=device, dtype=dtype) for x in (base_w, tool, rot_w)),
+        torch.tensor([0.0, cfg.grip_separation, 0.0], device=device, dtype=dtype),
+        q_min.to(device, dtype),
+        q_max.to(device, dtype),
+        q_rest.to(device, dtype),
+    )
+
+
+def _rest_arm(cfg: RobotCfg) -> torch.Tensor:
+    """(7,) arm-1 posture holding the home TCP pose, found from Franka's ready pose (single-arm DLS)."""
+    q = torch.tensor(panda.Q_READY, dtype=torch.float64)
+    q_ready = q.clone()
+    # Arm 1's home TCP in its own base: x_b = base_y - s/2, y_b = -x_w, z_b = z_w - base_z.
+    target = torch.tensor(
+        [cfg.base_y - cfg.grip_separation / 2, -cfg.home_xz[0], cfg.home_xz[1] - cfg.base_z],
+        dtype=torch.float64,
+    )
+    rot = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
+    lim = panda.limits(dtype=torch.float64)
+    for _ in range(200):
+        tcp, jac = panda.pose_and_jacobian(q)
+        err = torch.cat([target - tcp[:3, 3], so3_log(rot @ tcp[:3, :3].T)])
+        jjt = jac @ jac.T + cfg.ik_damping**2 * torch.eye(6, dtype=torch.float64)
+        pinv = jac.T @ torch.linalg.inv(jjt)
+        null = torch.eye(7, dtype=torch.float64) - pinv @ jac
+        q = q + pinv @ err + null @ (cfg.null_gain * (q_ready - q))
+        q = torch.minimum(torch.maximum(q, lim.q_min + cfg.joint_margin), lim.q_max - cfg.joint_margin)
+    return q
+
+
+def arm_poses(q: torch.Tensor, scene: Scene) -> tuple[torch.Tensor, torch.Tensor]:
+    """q (..., 14) [rad] -> tool poses (..., 2, 4, 4) [m] world and Jacobians (..., 2, 6, 7) world."""
+    q2 = q.reshape(q.shape[:-1] + (2, 7))
+    return panda.pose_and_jacobian(q2, scene.base_w, scene.tool)
+
+
+def absolute_relative(
+    tool_w: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Eq. 3 from tool poses (..., 2, 4, 4): p_a (..., 3), R_a (..., 3, 3), p_r (..., 3) world, R_r."""
+    p1, p2 = tool_w[..., 0, :3, 3], tool_w[..., 1, :3, 3]
+    r1, r2 = tool_w[..., 0, :3, :3], tool_w[..., 1, :3, :3]
+    r_r = r1.transpose(-1, -2) @ r2
+    return (p1 + p2) / 2, r1 @ so3_exp(so3_log(r_r) / 2), p2 - p1, r_r
+
+
+def _task_error(tool_w: torch.Tensor, p_abs_w: torch.Tensor, scene: Scene) -> torch.Tensor:
+    """(E, 12) error [e_a (pos, rot); e_r (pos, rot)] in world, matching the rows of Eq. 4's J.
+
+    Rotation parts: e_a = (log(R_d R1^T) + log(R_d R2^T)) / 2, equal to log(R_d R_a^T) to first order in
+    kappa_12 (which the tool frames keep ~0), and e_r = log(R1 R2^T) (drives w2 - w1 so that R_r -> I).
+    """
+    p1, p2 = tool_w[:, 0, :3, 3], tool_w[:, 1, :3, 3]  # (E, 3)
+    r = tool_w[:, :, :3, :3]  # (E, 2, 3, 3)
+    # log(R_d Ri^T) = -log(Ri R_d^T); the right-hand form is one folded matmul, no broadcast copy.
+    pairs = torch.cat([r @ scene.rot_w.mT, r[:, 1:] @ r[:, :1].mT], 1)  # (E, 3, 3, 3)
+    w = so3_log(pairs)  # (E, 3, 3): -e_1, -e_2, log(R2 R1^T) = -log(R1 R2^T)
+    e_pa = p_abs_w - (p1 + p2) / 2
+    e_pr = scene.p_rel_w - (p2 - p1)
+    return torch.cat([e_pa, -(w[:, 0] + w[:, 1]) / 2, e_pr, -w[:, 2]], -1)
+
+
+def _stacked_jacobian(jac_w: torch.Tensor) -> torch.Tensor:
+    """Eq. 4: (E, 2, 6, 7) per-arm world Jacobians -> J = [[J1/2, J2/2], [-J1, J2]] (E, 12, 14)."""
+    j1, j2 = jac_w[:, 0], jac_w[:, 1]
+    return torch.cat([torch.cat([j1 / 2, j2 / 2], -1), torch.cat([-j1, j2], -1)], -2)
+
+
+def _clip(err: torch.Tensor, limit: float) -> torch.Tensor:
+    """Scale each 3-vector block of err (E, 12) down to norm <= limit (step-size control for DLS)."""
+    e = err.reshape(err.shape[0], 4, 3)
+    n = e.norm(dim=-1, keepdim=True)
+    return (e * (limit / n.clamp_min(limit))).reshape_as(err)
+
+
+def dls_step(
+    q: torch.Tensor, p_abs_w: torch.Tensor, q_null: torch.Tensor, scene: Scene, cfg: RobotCfg
+) -> torch.Tensor:
+    """One damped-least-squares update of q (E, 14) toward the absolute target p_abs_w (E, 3) [m].
+
+    dq = J^T A^-1 e + (I - J^T A^-1 J) k (q_null - q), A = J J^T + lambda^2 I (both terms in one
+    batched 12x12 solve), then clamped to the joint limits.
+    """
+    tool_w, jac_w = arm_poses(q, scene)
+    jac = _stacked_jacobian(jac_w)  # (E, 12, 14)
+    err = _clip(_task_error(tool_w, p_abs_w, scene), cfg.ik_step_clip)  # (E, 12)
+    pull = cfg.null_gain * (q_null - q)  # (E, 14)
+    eye = torch.eye(12, dtype=q.dtype, device=q.device)
+    a = jac @ jac.mT + cfg.ik_damping**2 * eye  # (E, 12, 12)
+    rhs = torch.stack([err, (jac @ pull[..., None])[..., 0]], -1)  # (E, 12, 2)
+    x = torch.linalg.solve(a, rhs)  # (E, 12, 2)
+    dq = (jac.mT @ (x[..., 0:1] - x[..., 1:2]))[..., 0] + pull
+    return torch.minimum(torch.maximum(q + dq, scene.q_min), scene.q_max)
+
+
+def _abs_target(abs_xz: torch.Tensor) -> torch.Tensor:
+    """(..., 2) [m] world x, z -> (..., 3) absolute target (x, 0, z)."""
+    return torch.stack([abs_xz[..., 0], torch.zeros_like(abs_xz[..., 0]), abs_xz[..., 1]], -1)
+
+
+def _check_xz(abs_xz: torch.Tensor, ndim: int, name: str) -> None:
+    if abs_xz.ndim != ndim or abs_xz.shape[-1] != 2 or not abs_xz.is_floating_point():
+        want = "(E, T, 2)" if ndim == 3 else "(E, 2)"
+        raise ValueError(f"{name} must be a float tensor of shape {want} [m]; got {tuple(abs_xz.shape)}")
+    if not torch.isfinite(abs_xz).all():
+        raise ValueError(f"{name} contains NaN or Inf")
+
+
+def start_posture(abs_xz: torch.Tensor, cfg: RobotCfg, scene: Scene | None = None) -> torch.Tensor:
+    """Joint positions q (E, 14) [rad] holding the absolute frame at abs_xz (E, 2) [m] world.
+
+    Cold start from the mirror-symmetric rest posture, pulled toward it in the null space, so symmetric
+    targets give symmetric arms and the same target always gives the same posture.
+    """
+    _check_xz(abs_xz, 2, "abs_xz")
+    scene = scene or make_scene(cfg, abs_xz.device)
+    target = _abs_target(abs_xz.to(scene.q_rest.dtype))
+    q_rest = scene.q_rest.expand(abs_xz.shape[0], 14)
+    q = q_rest.clone()
+    for _ in range(cfg.start_iterations):
+        q = dls_step(q, target, q_rest, scene, cfg)
+    return q
+
+
+@dataclass
+class Tracking:
+    """Result of ``track``: joints, where the TCPs went, and how well the targets were met."""
+
+    q: torch.Tensor  # (E, T, 14) [rad] joint trajectory, arm 1 then arm 2
+    tcp_w: torch.Tensor  # (E, T, 2, 3) [m] world achieved TCP positions: cloth corner 0 (arm 1), corner 1
+    pos_residual: torch.Tensor  # (E, T) [m] max(|p_a error|, |p_r error|)
+    rot_residual: torch.Tensor  # (E, T) [rad] max(|R_a error|, |R_r error|) by axis-angle
+
+
+def residuals(
+    q: torch.Tensor, abs_xz: torch.Tensor, scene: Scene
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Exact Eq. 3 residuals of q (E, T, 14) vs abs_xz (E, T, 2): TCPs (E, T, 2, 3), pos (E, T), rot."""
+    tool_w, _ = arm_poses(q, scene)  # (E, T, 2, 4, 4)
+    p_a, r_a, p_r, r_r = absolute_relative(tool_w)
+    e_pos = torch.maximum((_abs_target(abs_xz) - p_a).norm(dim=-1), (scene.p_rel_w - p_r).norm(dim=-1))
+    e_rot = torch.maximum(so3_log(scene.rot_w @ r_a.mT).norm(dim=-1), so3_log(r_r).norm(dim=-1))
+    return tool_w[..., :3, 3], e_pos, e_rot
+
+
+def track(
+    abs_xz: torch.Tensor,
+    cfg: RobotCfg,
+    q0: torch.Tensor | None = None,
+    scene: Scene | None = None,
+) -> Tracking:
+    """Track an absolute x-z trajectory abs_xz (E, T, 2) [m] world at the control rate, in one call.
+
+    q0 (E, 14) is the posture before step 0 (default: ``start_posture(abs_xz[:, 0])``) and the null-
+    space target. Each step starts from the previous solution extrapolated at constant joint velocity,
+    then runs ``cfg.ik_iterations`` DLS updates. Returns joints in ``cfg.dtype`` (float64 by default).
+    """
+    _check_xz(abs_xz, 3, "abs_xz")
+    scene = scene or make_scene(cfg, abs_xz.device)
+    target = _abs_target(abs_xz.to(scene.q_rest.dtype))  # (E, T, 3)
+    if q0 is None:
+        q0 = start_posture(abs_xz[:, 0], cfg, scene)
+    elif q0.shape != (abs_xz.shape[0], 14):
+        raise ValueError(f"q0 must have shape (E, 14) = ({abs_xz.shape[0]}, 14); got {tuple(q0.shape)}")
+    q_null = q0.to(scene.q_rest.dtype)
+    q, q_prev = q_null, q_null
+    out = []
+    for t in range(abs_xz.shape[1]):
+        q_pred = torch.minimum(torch.maximum(2 * q - q_prev, scene.q_min), scene.q_max)
+        q_prev, q = q, q_pred
+        for _ in range(cfg.ik_iterations):
+            q = dls_step(q, target[:, t], q_null, scene, cfg)
+        out.append(q)
+    q_traj = torch.stack(out, 1)  # (E, T, 14)
+    tcp_w, e_pos, e_rot = residuals(q_traj, abs_xz.to(q_traj.dtype), scene)
+    return Tracking(q_traj, tcp_w, e_pos, e_rot)
+
+
+@dataclass
+class Feasibility:
+    """Per-env (E,) checks of a tracked trajectory; ratios are max |value| / limit (<= 1 is fine)."""
+
+    q_excess: torch.Tensor  # (E,) [rad] worst excursion beyond the position limits (<= 0 is fine)
+    qd_ratio: torch.Tensor  # (E,) joint velocity / limit
+    qdd_ratio: torch.Tensor  # (E,) joint acceleration / limit
+    jerk_ratio: torch.Tensor  # (E,) joint jerk / limit
+    cart_speed_ratio: torch.Tensor  # (E,) TCP speed / 1.7 m/s
+    cart_acc_ratio: torch.Tensor  # (E,) TCP acceleration / 13 m/s^2
+    max_pos_residual: torch.Tensor  # (E,) [m]
+    max_rot_residual: torch.Tensor  # (E,) [rad]
+    distance_ok: torch.Tensor  # (E,) bool: TCP distance inside the band at every step
+    height_ok: torch.Tensor  # (E,) bool: both TCPs at or above the minimum height at every step
+    limits_ok: torch.Tensor  # (E,) bool: q, qd, qdd, jerk and Cartesian limits all met
+    residual_ok: torch.Tensor  # (E,) bool: tracking residuals within RobotCfg tolerances
+
+    @property
+    def safe(self) -> torch.Tensor:
+        """(E,) bool: the paper's per-step safety monitor (distance band and height)."""
+        return self.distance_ok & self.height_ok
+
+    @property
+    def feasible(self) -> torch.Tensor:
+        """(E,) bool: executable on the real robots as tracked (limits, residuals and safety)."""
+        return self.limits_ok & self.residual_ok & self.safe
+
+
+def _diff_ratio(x: torch.Tensor, order: int, dt: float, limit: torch.Tensor | float) -> torch.Tensor:
+    """Max over (T, ...) of |order-th finite difference of x (E, T, ...)| / dt^order / limit -> (E,)."""
+    if x.shape[1] <= order:
+        return x.new_zeros(x.shape[0])
+    d = torch.diff(x, n=order, dim=1) / dt**order
+    return (d.abs() / limit).flatten(1).amax(1)
+
+
+def feasibility(
+    tr: Tracking,
+    cfg: RobotCfg,
+    distance_band: tuple[float, float],
+    min_height: float,
+    dt: float = 1.0 / 120.0,
+) -> Feasibility:
+    """Check a ``track`` result against the Panda's limits and the reward's safety rules.
+
+    Derivatives are backward finite differences at the control rate ``dt`` [s] inside the trajectory
+    (the state before step 0 is not included). ``distance_band`` [m] and ``min_height`` [m] come from
+    RewardCfg (gripper_distance_band, gripper_min_height).
+    """
+    lim = panda.limits(tr.q.device, tr.q.dtype)
+    q = tr.q.reshape(tr.q.shape[:2] + (2, 7))  # (E, T, 2, 7)
+    excess = torch.maximum(q - lim.q_max, lim.q_min - q).flatten(1).amax(1)  # (E,)
+    speed = (tr.tcp_w[:, 1:] - tr.tcp_w[:, :-1]).norm(dim=-1) / dt  # (E, T-1, 2) [m/s]
+    acc = (torch.diff(tr.tcp_w, n=2, dim=1).norm(dim=-1) / dt**2) if tr.q.shape[1] > 2 else speed[:, :0]
+    dist = (tr.tcp_w[:, :, 1] - tr.tcp_w[:, :, 0]).norm(dim=-1)  # (E, T) [m]
+    ratios = dict(
+        qd_ratio=_diff_ratio(q, 1, dt, lim.qd_max),
+        qdd_ratio=_diff_ratio(q, 2, dt, lim.qdd_max),
+        jerk_ratio=_diff_ratio(q, 3, dt, lim.jerk_max),
+        cart_speed_ratio=_amax_or_zero(speed) / panda.CART_SPEED_MAX,
+        cart_acc_ratio=_amax_or_zero(acc) / panda.CART_ACC_MAX,
+    )
+    limits_ok = excess <= 1e-9
+    for v in ratios.values():
+        limits_ok = limits_ok & (v <= 1.0)
+    max_pos, max_rot = tr.pos_residual.amax(1), tr.rot_residual.amax(1)
+    return Feasibility(
+        q_excess=excess,
+        **ratios,
+        max_pos_residual=max_pos,
+        max_rot_residual=max_rot,
+        distance_ok=((dist >= distance_band[0]) & (dist <= distance_band[1])).all(1),
+        height_ok=(tr.tcp_w[..., 2] >= min_height).flatten(1).all(1),
+        limits_ok=limits_ok,
+        residual_ok=(max_pos <= cfg.max_pos_residual) & (max_rot <= cfg.max_rot_residual),
+    )
+
+
+def _amax_or_zero(x: torch.Tensor) -> torch.Tensor:
+    """(E, N, ...) -> (E,) max, or zeros when N = 0 (too few steps for that difference)."""
+    return x.flatten(1).amax(1) if x[0].numel() else x.new_zeros(x.shape[0])
