@@ -175,8 +175,8 @@ class RobotCfg:
     """DLS damping lambda [m or rad]; J^T (J J^T + lambda^2 I)^-1."""
     ik_step_clip: float = 0.05
     """Largest task error one DLS iteration acts on [m, rad per 3-vector]; keeps cold starts stable."""
-    ik_iterations: int = 2
-    """DLS iterations per 120 Hz step while tracking (warm-started from the previous step)."""
+    ik_iterations: int = 1
+    """DLS iterations per 120 Hz step while tracking (warm-started from a constant-velocity prediction)."""
     start_iterations: int = 60
     """DLS iterations for ``start_posture`` (cold start from the rest posture)."""
     null_gain: float = 0.1
