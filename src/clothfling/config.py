@@ -131,6 +131,9 @@ class SimCfg:
     """Divergence guard: any particle faster than this [m/s] flags its env."""
     max_stretch: float = 1.5
     """Divergence guard: any structural edge longer than this ratio of rest length flags its env."""
+    stretch_passes: int = 2
+    """Structural-constraint passes per iteration (after bending and shear); 2 holds the peak stretch
+    of a swung 0.7 m cloth at ~3 % where 1 gives ~5.5 % (colour-ordered Gauss-Seidel)."""
     cpu_threads: int = 1
     """CPU threads that step disjoint env ranges in parallel (Warp CPU kernels are single-threaded)."""
     aero_every: int = 4
@@ -151,6 +154,7 @@ class SimCfg:
         check_range("sim.max_stretch", self.max_stretch, 1.0, 100.0, lo_open=True)
         check_range("sim.aero_every", self.aero_every, 1, self.substeps)
         check_range("sim.cpu_threads", self.cpu_threads, 1, 256)
+        check_range("sim.stretch_passes", self.stretch_passes, 1, 16)
 
 
 @dataclass(frozen=True)
@@ -379,6 +383,7 @@ class EnvCfg:
     """Seed for cloth lengths and everything random in the env."""
     cloth: ClothCfg = field(default_factory=ClothCfg)
     sim: SimCfg = field(default_factory=SimCfg)
+    robot: RobotCfg = field(default_factory=RobotCfg)
     dmp: DmpCfg = field(default_factory=DmpCfg)
     probe: ProbeCfg = field(default_factory=ProbeCfg)
     reward: RewardCfg = field(default_factory=RewardCfg)

@@ -1,0 +1,134 @@
+"""Evaluation on unseen cloths (paper Section VI-B): deterministic policy -> Tables I and II.
+
+The held-out lengths come from ``EvalCfg.seed`` (>= 1,000,000, disjoint from training seeds) and are the
+same for every method, as in the paper ("cloth lengths were randomly selected but were the same for each
+method"). Every cloth is probed exactly as in training; static-start policies see zeroed probing parts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import torch
+
+from clothfling.config import EvalCfg, TrainCfg
+from clothfling.rl.checkpoint import (
+    CheckpointError,
+    atomic_write_text,
+    load_checkpoint,
+    load_config,
+    resolve_checkpoint,
+)
+from clothfling.task.rewards import TERMS
+
+COVERAGE_THRESHOLD = 0.8
+
+
+def heldout_lengths(cfg: TrainCfg, ev: EvalCfg) -> torch.Tensor:
+    """(n_cloths,) [m] unseen lengths drawn uniformly from the cloth range with the eval seed."""
+    gen = torch.Generator().manual_seed(ev.seed)
+    c = cfg.env.cloth
+    return c.length_min + (c.length_max - c.length_min) * torch.rand(
+        ev.n_cloths, generator=gen, dtype=torch.float64
+    )
+
+
+def load_policy(env, cfg: TrainCfg, checkpoint: Path | None):
+    """The deterministic actor (with its observation normaliser) from ``checkpoint``, or untrained."""
+    from clothfling.rl.train import make_runner
+
+    torch.manual_seed(cfg.seed)
+    runner = make_runner(env, cfg.ppo)
+    if checkpoint is not None:
+        data = load_checkpoint(checkpoint, str(env.device))
+        try:
+            runner.alg.load(data, {"actor": True}, strict=True)
+        except (RuntimeError, KeyError) as err:
+            raise CheckpointError(f"{checkpoint} does not match the run's actor network: {err}") from err
+    return runner.get_inference_policy(str(env.device))
+
+
+def rollout_cloths(
+    cfg: TrainCfg, lengths: torch.Tensor, checkpoint: Path | None, batch_envs: int
+) -> list[dict]:
+    """Run the deterministic policy once on every cloth; one dict of results per cloth."""
+    from clothfling.task.env import FlingEnv
+
+    rows: list[dict] = []
+    for chunk in torch.split(lengths, batch_envs):
+        env_cfg = dataclasses.replace(cfg.env, num_envs=len(chunk), probe_mode="once")
+        env = FlingEnv(env_cfg, lengths=chunk)
+        policy = load_policy(env, cfg, checkpoint)
+        with torch.inference_mode():
+            env.step(policy(env.get_observations()))
+        r = env.last
+        for i, length in enumerate(chunk.tolist()):
+            row = {
+                "length": length,
+                "coverage_height_aware": float(r.coverage_height_aware[i]),
+                "coverage_projected": float(r.coverage_projected[i]),
+                "flipped": float(r.flipped[i]),
+                "overlap": float(r.overlap[i]),
+                "safety_violation": bool(r.safety[i]),
+                "diverged": bool(r.diverged[i]),
+                "total": float(r.total[i]),
+            }
+            row |= {f"{k}_raw": float(r.terms[k][i]) for k in TERMS}
+            row |= {f"{k}_weighted": float(r.weighted[k][i]) for k in TERMS}
+            rows.append(row)
+    return rows
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    t = torch.tensor(values, dtype=torch.float64)
+    return {"mean": float(t.mean()), "std": float(t.std(unbiased=False))}
+
+
+def _coverage_stats(values: list[float]) -> dict[str, float]:
+    t = torch.tensor(values, dtype=torch.float64)
+    return {**_stats(values), "frac_above_80": float((t > COVERAGE_THRESHOLD).double().mean())}
+
+
+def summarise(rows: list[dict], *, method: str, checkpoint: str | None, seed: int) -> dict:
+    """The eval JSON (schema in README): Table I, Table II, diagnostics and per-cloth rows."""
+    col = {k: [r[k] for r in rows] for k in rows[0]}
+    rewards = {k: {"raw": _stats(col[f"{k}_raw"]), "weighted": _stats(col[f"{k}_weighted"])} for k in TERMS}
+    rewards["total"] = {"raw": _stats(col["total"]), "weighted": _stats(col["total"])}
+    return {
+        "n_cloths": len(rows),
+        "method": method,
+        "checkpoint": checkpoint,
+        "seed": seed,
+        "coverage": {
+            "height_aware": _coverage_stats(col["coverage_height_aware"]),
+            "projected": _coverage_stats(col["coverage_projected"]),
+        },
+        "rewards": rewards,
+        "diagnostics": {
+            "flipped": _stats(col["flipped"]),
+            "overlap": _stats(col["overlap"]),
+            "safety_violation_frac": sum(col["safety_violation"]) / len(rows),
+            "diverged": sum(col["diverged"]),
+        },
+        "per_cloth": rows,
+    }
+
+
+def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
+    """Evaluate a run folder (latest checkpoint) or a checkpoint file on ``ev.n_cloths`` unseen cloths."""
+    run_dir, checkpoint = resolve_checkpoint(target) if not untrained else (target, None)
+    cfg = load_config(run_dir)
+    rows = rollout_cloths(cfg, heldout_lengths(cfg, ev), checkpoint, ev.batch_envs)
+    return summarise(
+        rows, method=cfg.env.method, checkpoint=None if checkpoint is None else str(checkpoint), seed=ev.seed
+    )
+
+
+def write_results(result: dict, json_path: Path) -> None:
+    """Write the eval JSON atomically, and a Markdown summary beside it."""
+    from clothfling.eval.report import eval_markdown
+
+    atomic_write_text(json_path, json.dumps(result, indent=2))
+    atomic_write_text(json_path.with_suffix(".md"), eval_markdown(result))

@@ -1,0 +1,126 @@
+"""Markdown for the paper's Tables I and II, from eval JSON, beside the paper's own numbers."""
+
+from __future__ import annotations
+
+from clothfling.task.rewards import TERMS
+
+# The paper's Tables I and II (mean, std over 500 unseen cloths), quoted for comparison only.
+PAPER_TABLE_I = {
+    "static-start": {
+        "area": (0.68, 0.04),
+        "height": (7.49, 0.11),
+        "corner_x": (6.50, 0.71),
+        "direction": (7.95, 1.12),
+    },
+    "single-length": {
+        "area": (0.58, 0.1),
+        "height": (6.34, 1.39),
+        "corner_x": (6.82, 1.45),
+        "direction": (3.75, 3.53),
+    },
+    "full": {
+        "area": (0.69, 0.04),
+        "height": (7.69, 0.14),
+        "corner_x": (8.2, 0.59),
+        "direction": (8.05, 1.13),
+    },
+}
+PAPER_TABLE_II = {  # coverage [%] mean, std; % of envs above 80 %
+    "static-start": (92.89, 3.17, 99.41),
+    "single-length": (65.5, 19.7, 27.54),
+    "full": (94.77, 2.18, 99.61),
+}
+LENGTH_BINS = 5
+
+
+def _pm(stats: dict, scale: float = 1.0, digits: int = 3) -> str:
+    return f"{stats['mean'] * scale:.{digits}f} ± {stats['std'] * scale:.{digits}f}"
+
+
+def table_i(results: dict[str, dict]) -> str:
+    """Table I: raw and weighted reward terms per method, and the paper's row."""
+    head = (
+        "| Method | " + " | ".join(f"r_{k} raw | r_{k} weighted" for k in TERMS) + " | paper (as printed) |"
+    )
+    lines = [head, "|" + "---|" * (2 * len(TERMS) + 2)]
+    for method, res in results.items():
+        cells = [f"{_pm(res['rewards'][k]['raw'])} | {_pm(res['rewards'][k]['weighted'])}" for k in TERMS]
+        paper = PAPER_TABLE_I.get(method)
+        ref = ", ".join(f"{k} {m:g}±{s:g}" for k, (m, s) in paper.items()) if paper else "–"
+        lines.append(f"| {method} | " + " | ".join(cells) + f" | {ref} |")
+    return "\n".join(lines)
+
+
+def table_ii(results: dict[str, dict]) -> str:
+    """Table II: height-aware and projected coverage, share above 80 %, and the paper's row."""
+    lines = [
+        "| Method | coverage height-aware [%] | > 80 % [%] | coverage projected [%] | > 80 % [%] "
+        "| flipped [%] | overlap | paper coverage [%] | paper > 80 % [%] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for method, res in results.items():
+        ha, pr = res["coverage"]["height_aware"], res["coverage"]["projected"]
+        d = res["diagnostics"]
+        paper = PAPER_TABLE_II.get(method)
+        ref = f"{paper[0]:g} ± {paper[1]:g} | {paper[2]:g}" if paper else "– | –"
+        lines.append(
+            f"| {method} | {_pm(ha, 100, 2)} | {ha['frac_above_80'] * 100:.2f} | {_pm(pr, 100, 2)} | "
+            f"{pr['frac_above_80'] * 100:.2f} | {_pm(d['flipped'], 100, 1)} | {_pm(d['overlap'], 1, 2)} "
+            f"| {ref} |"
+        )
+    return "\n".join(lines)
+
+
+def coverage_by_length(result: dict, bins: int = LENGTH_BINS) -> list[dict]:
+    """Mean height-aware and projected coverage in equal-width length bins."""
+    rows = result["per_cloth"]
+    lo = min(r["length"] for r in rows)
+    hi = max(r["length"] for r in rows)
+    width = (hi - lo) / bins or 1.0
+    out = []
+    for b in range(bins):
+        a, z = lo + b * width, lo + (b + 1) * width
+        sel = [r for r in rows if a <= r["length"] < z or (b == bins - 1 and r["length"] == z)]
+        if sel:
+            out.append(
+                {
+                    "length_lo": a,
+                    "length_hi": z,
+                    "n": len(sel),
+                    "height_aware": sum(r["coverage_height_aware"] for r in sel) / len(sel),
+                    "projected": sum(r["coverage_projected"] for r in sel) / len(sel),
+                }
+            )
+    return out
+
+
+def length_table(result: dict) -> str:
+    lines = ["| length [m] | n | coverage height-aware [%] | coverage projected [%] |", "|---|---|---|---|"]
+    for r in coverage_by_length(result):
+        lines.append(
+            f"| {r['length_lo']:.3f}–{r['length_hi']:.3f} | {r['n']} | {r['height_aware'] * 100:.2f} "
+            f"| {r['projected'] * 100:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def eval_markdown(result: dict) -> str:
+    """One method's evaluation as Markdown."""
+    method = result["method"]
+    return (
+        "\n\n".join(
+            [
+                f"# Evaluation: {method} on {result['n_cloths']} unseen cloths (seed {result['seed']})",
+                f"Checkpoint: `{result['checkpoint']}`",
+                "## Table I — rewards (mean ± std)",
+                table_i({method: result}),
+                "## Table II — coverage",
+                table_ii({method: result}),
+                "## Coverage vs cloth length",
+                length_table(result),
+                f"Safety violations: {result['diagnostics']['safety_violation_frac'] * 100:.1f} % of cloths; "
+                f"diverged: {result['diagnostics']['diverged']}.",
+            ]
+        )
+        + "\n"
+    )

@@ -1,0 +1,221 @@
+"""FlingEnv: the paper's task as an RSL-RL ``VecEnv`` where one step is one whole placement episode."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from clothfling.config import EnvCfg
+from clothfling.motion.dmp import placement_trajectory
+from clothfling.motion.probing import probe_trajectory, sample_frames
+from clothfling.robot.dual_arm import Tracking, make_scene, start_posture, track
+from clothfling.sim import make_cloth
+from clothfling.sim.base import collapse_padding, grid_triangles
+from clothfling.task import coverage as cov
+from clothfling.task import rewards as rew
+from clothfling.task.observations import build_observation
+
+NUM_ACTIONS = 55
+SETTLE_HANG_S = 1.5  # the hanging cloth comes to rest from its straight build (measured: KE < 1e-4 J)
+
+
+def draw_lengths(cfg: EnvCfg, n: int, generator: torch.Generator) -> torch.Tensor:
+    """(n,) cloth lengths [m]: U[length_min, length_max], or all length_max for single-length."""
+    if cfg.method == "single-length":
+        return torch.full((n,), cfg.cloth.length_max, dtype=torch.float64)
+    u = torch.rand(n, generator=generator, dtype=torch.float64)
+    return cfg.cloth.length_min + (cfg.cloth.length_max - cfg.cloth.length_min) * u
+
+
+@dataclass
+class EpisodeResult:
+    """Per-env outcome of the last episode, for evaluation and plots (all (E,) unless noted)."""
+
+    terms: dict[str, torch.Tensor]  # raw reward terms
+    weighted: dict[str, torch.Tensor]  # weighted reward terms
+    total: torch.Tensor  # reward given to PPO
+    safety: torch.Tensor  # bool: gripper band or height broken
+    diverged: torch.Tensor  # bool
+    coverage_height_aware: torch.Tensor
+    coverage_projected: torch.Tensor
+    flipped: torch.Tensor
+    overlap: torch.Tensor
+    abs_xz: torch.Tensor  # (E, T+1, 2) [m] commanded absolute trajectory
+    final_positions: torch.Tensor  # (E, N, 3) [m] world, padding collapsed
+
+
+class FlingEnv(VecEnv):
+    """Dynamic bimanual cloth placement (paper Sections IV-D to IV-G).
+
+    Hook order.
+    Construction: draw lengths (seeded) -> start posture by IK -> build cloths hanging from the TCPs ->
+    settle ``SETTLE_HANG_S`` -> snapshot (the episode start) -> probe (scripted 3 s motion, 8 samples) ->
+    build the 92-dim observation -> restore the snapshot.
+    ``step(actions)``: check actions -> DMP placement trajectory (E, T+1, 2) -> dual-arm IK -> restore the
+    start snapshot -> T frames with the grasped corners on the TCPs -> release and settle ``settle_s`` ->
+    terminal rewards, safety penalty, coverage, diagnostics -> divergence handling (reward
+    ``-divergence_penalty``; the next restore resets the env) -> probe_mode ``resample``: every
+    ``resample_every`` episodes all envs get new lengths, settle and re-probe.
+    ``dones`` is 1 on every step and ``time_outs`` is never reported, so RSL-RL's GAE reduces to
+    A = r_T - V(s0) (Eq. 9). The runner never calls ``reset``; the env restores itself in ``step``.
+    """
+
+    def __init__(self, cfg: EnvCfg, lengths: torch.Tensor | None = None):
+        self.cfg = cfg
+        self.num_envs = cfg.num_envs
+        self.num_actions = NUM_ACTIONS
+        self.max_episode_length = 1
+        self.device = torch.device(cfg.sim.device)
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        self._generator = torch.Generator().manual_seed(cfg.seed)
+        self._frame_dt = cfg.sim.frame_dt
+        self._episodes = 0
+        if lengths is None:
+            lengths = draw_lengths(cfg, self.num_envs, self._generator)
+        if lengths.shape != (self.num_envs,):
+            raise ValueError(f"lengths has shape {tuple(lengths.shape)}; expected ({self.num_envs},)")
+        self.lengths = lengths.to(torch.float64)
+        home = torch.tensor(cfg.robot.home_xz, dtype=torch.float32, device=self.device)
+        self._start_xz = home.expand(self.num_envs, 2).contiguous()  # (E, 2) [m] world
+        self._scene = make_scene(cfg.robot, self.device)
+        self.q0 = start_posture(self._start_xz, cfg.robot, self._scene)  # (E, 14) [rad]
+        tcp0_w = self._track(self._start_xz.unsqueeze(1)).tcp_w[:, 0]  # (E, 2, 3) [m]
+        self._tcp0_w = tcp0_w.to(torch.float32)
+        self.cloth = make_cloth(cfg.cloth, cfg.sim, self.lengths, tcp0_w)
+        self._triangles = grid_triangles(self.cloth.n_max // self.cloth.cols, self.cloth.cols, self.device)
+        self._new_cloths()
+        self.last: EpisodeResult | None = None
+
+    # -- construction helpers -------------------------------------------------------------------------
+    def _track(self, abs_xz: torch.Tensor) -> Tracking:
+        """Dual-arm IK of an absolute trajectory (E, T, 2) from the start posture; TCPs as float32."""
+        tr = track(abs_xz, self.cfg.robot, self.q0, self._scene)
+        tr.tcp_w = tr.tcp_w.to(torch.float32)
+        return tr
+
+    def _hold(self, grasp_w: torch.Tensor, seconds: float) -> None:
+        """Step the cloth ``seconds`` with the grasp fixed at ``grasp_w`` (E, 2, 3)."""
+        for _ in range(round(seconds / self._frame_dt)):
+            self.cloth.step(grasp_w)
+
+    def _new_cloths(self) -> None:
+        """Settle the current cloths, snapshot the start state, probe, and build the observation."""
+        self._hold(self._tcp0_w, SETTLE_HANG_S)
+        self._start = self.cloth.snapshot()
+        self._obs = self._probe()
+        self.cloth.restore(self._start, torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+
+    def _probe(self) -> torch.Tensor:
+        """Run the scripted probing motion and return the (E, 92) observation."""
+        probe_xz = probe_trajectory(self._start_xz, self.cfg.probe, self._frame_dt)  # (E, Tp+1, 2)
+        ik = self._track(probe_xz)
+        samples = set(int(i) for i in sample_frames(self.cfg.probe, self._frame_dt))
+        free = self.cloth.corner_indices()[:, 2:]  # (E, 2)
+        rows = torch.arange(self.num_envs, device=self.device).unsqueeze(1)
+        corners = []
+        for f in range(probe_xz.shape[1]):
+            if f > 0:
+                self.cloth.step(ik.tcp_w[:, f])
+            if f in samples:
+                corners.append(self.cloth.positions()[rows, free].clone())  # (E, 2, 3)
+        corners_w = torch.stack(corners, dim=1)  # (E, S, 2, 3)
+        abs_xz = probe_xz[:, sorted(samples)]  # (E, S, 2)
+        ok = ~self.cloth.diverged()
+        corners_w = torch.where(ok[:, None, None, None], corners_w, torch.zeros_like(corners_w))
+        self.probe_diverged = int((~ok).sum())
+        return build_observation(
+            self.q0,
+            torch.zeros_like(self.q0),
+            abs_xz,
+            corners_w,
+            zero_probe=self.cfg.method == "static-start",
+        )
+
+    # -- VecEnv ---------------------------------------------------------------------------------------
+    def get_observations(self) -> TensorDict:
+        return TensorDict({"policy": self._obs}, batch_size=[self.num_envs], device=self.device)
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        actions = _checked(actions, self.num_envs).to(self.device)
+        abs_xz, _ = placement_trajectory(
+            actions, self._start_xz, self.cfg.dmp, self.cfg.episode_s, self._frame_dt
+        )  # (E, T+1, 2)
+        ik = self._track(abs_xz)
+        everyone = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        self.cloth.restore(self._start, everyone)
+        for f in range(1, abs_xz.shape[1]):
+            self.cloth.step(ik.tcp_w[:, f])
+        if self.cfg.release:
+            self.cloth.set_grasped(torch.zeros(self.num_envs, 2, dtype=torch.bool, device=self.device))
+        self._hold(ik.tcp_w[:, -1], self.cfg.settle_s)
+        self.last = self._terminal(ik.tcp_w, abs_xz)
+        self.cloth.restore(self._start, everyone)
+        self._episodes += 1
+        if self.cfg.probe_mode == "resample" and self._episodes % self.cfg.resample_every == 0:
+            self.lengths = draw_lengths(self.cfg, self.num_envs, self._generator)
+            self.cloth.reshape(everyone, self.lengths, self._tcp0_w)
+            self._new_cloths()
+        dones = torch.ones(self.num_envs, dtype=torch.long, device=self.device)
+        return self.get_observations(), self.last.total, dones, {"log": self._log(self.last)}
+
+    # -- terminal evaluation --------------------------------------------------------------------------
+    def _terminal(self, tcp_w: torch.Tensor, abs_xz: torch.Tensor) -> EpisodeResult:
+        pos = collapse_padding(self.cloth.positions(), self.cloth.rows, self.cloth.cols)  # (E, N, 3)
+        mean_h = rew.mean_particle_height(pos, self.cloth.active_mask())  # (E,)
+        rows = torch.arange(self.num_envs, device=self.device).unsqueeze(1)
+        corners = pos[rows, self.cloth.corner_indices()]  # (E, 4, 3)
+        rc = self.cfg.reward
+        terms = rew.terminal_terms(corners, mean_h, rc.x_origin)
+        safety = rew.safety_violation(tcp_w, rc)
+        total = rew.total(terms, rc) + rew.penalty(safety, rc)
+        diverged = self.cloth.diverged() | ~torch.isfinite(total)
+        total = torch.where(diverged, torch.full_like(total, -rc.divergence_penalty), total)
+        area = (self.lengths * self.cfg.cloth.width).to(pos.dtype).to(self.device)
+        tris, cc = self._triangles, self.cfg.coverage
+        kw = {"cell": cc.cell, "ground_band": cc.ground_band}
+        return EpisodeResult(
+            terms=terms,
+            weighted=rew.weighted(terms, rc),
+            total=total.to(torch.float32),
+            safety=safety,
+            diverged=diverged,
+            coverage_height_aware=cov.coverage(pos, tris, area, height_aware=True, **kw),
+            coverage_projected=cov.coverage(pos, tris, area, height_aware=False, **kw),
+            flipped=cov.flipped_fraction(pos, tris),
+            overlap=cov.overlap_ratio(pos, tris),
+            abs_xz=abs_xz,
+            final_positions=pos,
+        )
+
+    def _log(self, r: EpisodeResult) -> dict[str, torch.Tensor]:
+        """Every raw and weighted term, coverage, diagnostics and counts, for ``extras["log"]``."""
+        ok = ~r.diverged
+        log = {f"reward/{k}": v[ok].mean() for k, v in r.terms.items()}
+        log |= {f"reward/{k}_weighted": v[ok].mean() for k, v in r.weighted.items()}
+        log |= {
+            "reward/total": r.total.mean(),
+            "coverage/height_aware": r.coverage_height_aware[ok].mean(),
+            "coverage/projected": r.coverage_projected[ok].mean(),
+            "coverage/flipped": r.flipped[ok].mean(),
+            "coverage/overlap": r.overlap[ok].mean(),
+            "penalty/safety_frac": r.safety.float().mean(),
+            "diverged/count": r.diverged.float().sum(),
+        }
+        return {k: torch.nan_to_num(v.float(), nan=0.0) for k, v in log.items()}
+
+
+def _checked(actions: torch.Tensor, num_envs: int) -> torch.Tensor:
+    """Reject wrong shapes and NaN/Inf actions with the env and action index named."""
+    if actions.shape != (num_envs, NUM_ACTIONS):
+        raise ValueError(f"actions has shape {tuple(actions.shape)}; expected ({num_envs}, {NUM_ACTIONS})")
+    bad = ~torch.isfinite(actions)
+    if bad.any():
+        env, idx = (int(i) for i in bad.nonzero()[0])
+        raise ValueError(
+            f"actions[{env}, {idx}] = {float(actions[env, idx])} is not finite; "
+            f"actions must be finite reals (the env maps them to physical DMP ranges)"
+        )
+    return actions
