@@ -100,6 +100,66 @@ def _aero_env(
 
 
 @wp.func
+def _colour_h(
+    x: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=float),
+    base: int,
+    rows: int,
+    cols: int,
+    span: int,
+    first: int,
+    rest: float,
+    alpha_t: float,
+):
+    """One colour of along-row constraints (c, c + span) with c in first, first + 1 .. (blocks of span)."""
+    for r in range(rows):
+        for c0 in range(first, cols - span, 2 * span):
+            for c in range(c0, wp.min(c0 + span, cols - span)):
+                i = base + r * cols + c
+                _project(x, w, i, i + span, rest, alpha_t)
+
+
+@wp.func
+def _colour_v(
+    x: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=float),
+    base: int,
+    rows: int,
+    cols: int,
+    span: int,
+    first: int,
+    rest: float,
+    alpha_t: float,
+):
+    """One colour of along-column constraints (r, r + span), rows in blocks of span like ``_colour_h``."""
+    for r0 in range(first, rows - span, 2 * span):
+        for r in range(r0, wp.min(r0 + span, rows - span)):
+            for c in range(cols):
+                i = base + r * cols + c
+                _project(x, w, i, i + span * cols, rest, alpha_t)
+
+
+@wp.func
+def _colour_shear(
+    x: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=float),
+    base: int,
+    rows: int,
+    cols: int,
+    pr: int,
+    pc: int,
+    rest: float,
+    alpha_t: float,
+):
+    """Both diagonals of the cells with row parity pr and column parity pc (they share no particle)."""
+    for r in range(pr, rows - 1, 2):
+        for c in range(pc, cols - 1, 2):
+            i = base + r * cols + c
+            _project(x, w, i, i + cols + 1, rest, alpha_t)
+            _project(x, w, i + 1, i + cols, rest, alpha_t)
+
+
+@wp.func
 def _constraints_env(
     x: wp.array(dtype=wp.vec3),
     w: wp.array(dtype=float),
@@ -111,33 +171,30 @@ def _constraints_env(
     a_stretch: float,
     a_shear: float,
     a_bend: float,
+    stretch_passes: int,
 ):
-    """One row-major Gauss-Seidel sweep: skip-one bending, shear diagonals, then structural last.
+    """One colour-ordered Gauss-Seidel sweep: bending, shear, then structural last.
 
-    Structural last, so the stiff edges have the final word in each substep (measured: peak stretch
-    at a jerked corner 10 % instead of 14 %). Alternating the sweep direction per substep was tried
-    and made it worse (odd/even jitter at one iteration).
+    Within a colour no two constraints share a particle, so consecutive projections are independent
+    and the CPU overlaps them: measured 7 ns per projection against 17 ns for a row-major sweep,
+    whose every projection waits on the previous one's sqrt. The colours are those a thread-per-
+    constraint GPU kernel would launch, so the result does not depend on the order within one.
+    Structural last (``stretch_passes`` times), so the stiff edges have the final word in each
+    substep; red-black orders propagate tension slower than a row-major sweep (peak stretch 5.5 %
+    against 4.0 % in one pass), and a second structural pass brings it to 3.1 %.
     """
+    for first in range(2):
+        _colour_h(x, w, base, rows, cols, 2, 2 * first, 2.0 * dx, a_bend)
+    for first in range(2):
+        _colour_v(x, w, base, rows, cols, 2, 2 * first, 2.0 * dy, a_bend)
     diag = wp.sqrt(dx * dx + dy * dy)
-    for r in range(rows):
-        for c in range(cols):
-            i = base + r * cols + c
-            if c + 2 < cols:
-                _project(x, w, i, i + 2, 2.0 * dx, a_bend)
-            if r + 2 < rows:
-                _project(x, w, i, i + 2 * cols, 2.0 * dy, a_bend)
-    for r in range(rows - 1):
-        for c in range(cols - 1):
-            i = base + r * cols + c
-            _project(x, w, i, i + cols + 1, diag, a_shear)
-            _project(x, w, i + 1, i + cols, diag, a_shear)
-    for r in range(rows):
-        for c in range(cols):
-            i = base + r * cols + c
-            if c + 1 < cols:
-                _project(x, w, i, i + 1, dx, a_stretch)
-            if r + 1 < rows:
-                _project(x, w, i, i + cols, dy, a_stretch)
+    for k in range(4):
+        _colour_shear(x, w, base, rows, cols, k // 2, k % 2, diag, a_shear)
+    for _rep in range(stretch_passes):
+        for first in range(2):
+            _colour_h(x, w, base, rows, cols, 1, first, dx, a_stretch)
+        for first in range(2):
+            _colour_v(x, w, base, rows, cols, 1, first, dy, a_stretch)
 
 
 @wp.func
@@ -178,6 +235,7 @@ def frame_kernel(
     n_max: int,
     substeps: int,
     iterations: int,
+    stretch_passes: int,
     aero_every: int,
     dt: float,
     gravity: float,
@@ -227,7 +285,7 @@ def frame_kernel(
                 x_prev[ci] = x[ci]
                 v[ci] = step / (dt * float(substeps))
         for _it in range(iterations):
-            _constraints_env(x, w, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend)
+            _constraints_env(x, w, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend, stretch_passes)
             project_pairs(x, w, e, pair_cap, pair_p, pair_tri, pair_side, pair_count, thickness)
         for k in range(n):
             i = base + k

@@ -114,15 +114,25 @@ class XpbdCloth:
         self._pair_side = wp.zeros(n_pairs, dtype=float, device=d)
         self._pair_count = wp.zeros(e, dtype=int, device=d)  # (E,) pairs this frame
         self._pair_overflow = wp.zeros(e, dtype=int, device=d)  # (E,) pairs dropped this frame
-        self._groups = wp.zeros(e * self.n_max, dtype=int, device=d)  # env id, -1 = padding
-        self._grid = wp.HashGrid(128, 128, 128, device=d) if on else None
+        self._groups = wp.zeros(e * self.n_max, dtype=int, device=d)  # env id, -1 = no cell
+        self._centres = wp.zeros(e * self.n_max, dtype=wp.vec3, device=d)  # (E*n_max,) [m] quad centres
+        # 32^3 cells: a build clears every cell, so 128^3 cost 100 us per env-frame (measured); wrapped
+        # collisions only add candidates that the distance test rejects
+        self._grid = wp.HashGrid(32, 32, 32, device=d) if on else None
 
     def _find_pairs(self) -> None:
         """Rebuild the grouped hash grid and every env's (particle, triangle) pair list."""
         c = self.cloth
         reach = c.thickness + c.self_contact_margin
-        cell = reach + 1.1 * math.hypot(c.spacing, c.length_max / (self.rows_max - 1))
-        self._grid.build(self._x, cell, groups=self._groups)
+        cell = reach + 0.525 * (c.width / (self.cols - 1) + c.length_max / (self.rows_max - 1))
+        d = self._wp_device
+        wp.launch(
+            contact.centres_kernel,
+            self.num_envs,
+            [self._x, self._rows, self.cols, self.n_max, self._centres],
+            device=d,
+        )
+        self._grid.build(self._centres, cell, groups=self._groups)
         args = [self._grid.id, self._x, self._rows, self._rest, self._flags, self.cols, self.n_max]
         args += [self._pair_cap, reach, self._pair_p, self._pair_tri, self._pair_side]
         args += [self._pair_count, self._pair_overflow]
@@ -141,6 +151,7 @@ class XpbdCloth:
             self.n_max,
             s.substeps,
             s.iterations,
+            s.stretch_passes,
             s.aero_every,
             dt,
             s.gravity,
@@ -222,7 +233,11 @@ class XpbdCloth:
         self._sync_inverse_mass()
         self.rows = self._t["rows"].to(torch.int64)
         env_id = torch.arange(self.num_envs, device=dev, dtype=torch.int32)[:, None]
-        groups = torch.where(self.active_mask(), env_id, -1)  # (E, n_max)
+        local = torch.arange(self.n_max, device=dev)
+        has_cell = (local[None] < ((self.rows - 1) * self.cols)[:, None]) & (
+            local % self.cols < self.cols - 1
+        )
+        groups = torch.where(has_cell, env_id, -1)  # (E, n_max): slot i00 of a real cell
         wp.to_torch(self._groups).copy_(groups.reshape(-1))
 
     def _sync_inverse_mass(self) -> None:

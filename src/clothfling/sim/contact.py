@@ -4,8 +4,9 @@ Two stages per control frame (why: a hash-grid search every substep would cost m
 constraint solve on Warp's single CPU thread):
 
 1. ``candidates_kernel`` (once per frame, one thread per env): every particle queries a
-   ``wp.HashGrid`` built with the env index as the point group (envs never see each other) for grid
-   cells whose first vertex ``i00`` lies within ``thickness + margin + cell diagonal``; each of the
+   ``wp.HashGrid`` of cell (quad) centres, built with the env index as the point group (envs never
+   see each other), for cells whose centre lies within ``thickness + margin + (dx + dy) / 2`` (the
+   farthest a point of a deformed quad can be from its centroid; vertex-based needs dx + dy); each of the
    cell's two triangles closer than ``thickness + margin`` becomes a (particle, triangle) pair. Cells
    within two grid rings of the particle are skipped: in-plane neighbours are kept apart by the
    distance constraints. Each pair stores the side of the triangle the particle is on *now*.
@@ -53,6 +54,23 @@ def _barycentric(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> wp.vec3:
 
 
 @wp.kernel
+def centres_kernel(
+    x: wp.array(dtype=wp.vec3),
+    rows_arr: wp.array(dtype=int),
+    cols: int,
+    n_max: int,
+    centres: wp.array(dtype=wp.vec3),
+):
+    """Centre of every grid cell (quad) of env ``tid``, at ``e * n_max + r * cols + c`` (the i00 slot)."""
+    e = wp.tid()
+    base = e * n_max
+    for r in range(rows_arr[e] - 1):
+        for c in range(cols - 1):
+            i = base + r * cols + c
+            centres[i] = 0.25 * (x[i] + x[i + 1] + x[i + cols] + x[i + cols + 1])
+
+
+@wp.kernel
 def candidates_kernel(
     grid: wp.uint64,
     x: wp.array(dtype=wp.vec3),
@@ -78,7 +96,9 @@ def candidates_kernel(
     rows = rows_arr[e]
     dx = rest[e][0]
     dy = rest[e][1]
-    radius = reach + 1.1 * wp.sqrt(dx * dx + dy * dy)
+    # |corner - centroid| = |3 c0 - c1 - c2 - c3| / 4 <= (dx + (dx + dy) + dy) / 4 along grid edges,
+    # for any deformed quad (diagonals are soft); 5 % for stretched edges
+    radius = reach + 0.525 * (dx + dy)
     m = wp.int32(0)
     lost = wp.int32(0)
     for k in range(rows * cols):
