@@ -31,6 +31,16 @@ def draw_lengths(cfg: EnvCfg, n: int, generator: torch.Generator) -> torch.Tenso
 
 
 @dataclass
+class Recording:
+    """Frames of the last episode, kept when ``FlingEnv.record_every > 0`` (for videos and figures)."""
+
+    t: torch.Tensor  # (F,) [s] time of each kept frame from the episode start
+    positions_w: torch.Tensor  # (F, E, N, 3) [m] world, padding collapsed
+    q: torch.Tensor  # (F, E, 14) [rad] joint targets, arm 1 then arm 2
+    tcp_w: torch.Tensor  # (F, E, 2, 3) [m] world
+
+
+@dataclass
 class EpisodeResult:
     """Per-env outcome of the last episode, for evaluation and plots (all (E,) unless noted)."""
 
@@ -88,6 +98,8 @@ class FlingEnv(VecEnv):
         self._triangles = grid_triangles(self.cloth.n_max // self.cloth.cols, self.cloth.cols, self.device)
         self._new_cloths()
         self.last: EpisodeResult | None = None
+        self.record_every = 0  # > 0: keep every k-th frame of the next episodes in ``self.recording``
+        self.recording: Recording | None = None
 
     # -- construction helpers -------------------------------------------------------------------------
     def _track(self, abs_xz: torch.Tensor) -> Tracking:
@@ -100,6 +112,29 @@ class FlingEnv(VecEnv):
         """Step the cloth ``seconds`` with the grasp fixed at ``grasp_w`` (E, 2, 3)."""
         for _ in range(round(seconds / self._frame_dt)):
             self.cloth.step(grasp_w)
+
+    def _run(self, q: torch.Tensor, tcp_w: torch.Tensor, release_at: int | None) -> None:
+        """Step frames 1.. of tcp_w (E, F, 2, 3); open both grippers at frame ``release_at``; record."""
+        frames: list[int] = []
+        kept: list[torch.Tensor] = []
+        released = torch.zeros(self.num_envs, 2, dtype=torch.bool, device=self.device)
+        for f in range(tcp_w.shape[1]):
+            if f == release_at:
+                self.cloth.set_grasped(released)
+            if f > 0:
+                self.cloth.step(tcp_w[:, f])
+            if self.record_every and f % self.record_every == 0:
+                frames.append(f)
+                kept.append(self._positions())
+        if frames:
+            t = torch.tensor(frames) * self._frame_dt
+            self.recording = Recording(
+                t, torch.stack(kept), q[:, frames].transpose(0, 1), tcp_w[:, frames].transpose(0, 1)
+            )
+
+    def _positions(self) -> torch.Tensor:
+        """(E, N, 3) [m] world particle positions with padding rows collapsed (a copy)."""
+        return collapse_padding(self.cloth.positions(), self.cloth.rows, self.cloth.cols).clone()
 
     def _new_cloths(self) -> None:
         """Settle the current cloths, snapshot the start state, probe, and build the observation."""
@@ -146,11 +181,10 @@ class FlingEnv(VecEnv):
         ik = self._track(abs_xz)
         everyone = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self.cloth.restore(self._start, everyone)
-        for f in range(1, abs_xz.shape[1]):
-            self.cloth.step(ik.tcp_w[:, f])
-        if self.cfg.release:
-            self.cloth.set_grasped(torch.zeros(self.num_envs, 2, dtype=torch.bool, device=self.device))
-        self._hold(ik.tcp_w[:, -1], self.cfg.settle_s)
+        n_settle = round(self.cfg.settle_s / self._frame_dt)
+        q = torch.cat([ik.q, ik.q[:, -1:].expand(-1, n_settle, -1)], 1)  # (E, F, 14) incl. settling
+        tcp_w = torch.cat([ik.tcp_w, ik.tcp_w[:, -1:].expand(-1, n_settle, -1, -1)], 1)  # (E, F, 2, 3)
+        self._run(q, tcp_w, release_at=abs_xz.shape[1] if self.cfg.release else None)
         self.last = self._terminal(ik.tcp_w, abs_xz)
         self.cloth.restore(self._start, everyone)
         self._episodes += 1
@@ -163,7 +197,7 @@ class FlingEnv(VecEnv):
 
     # -- terminal evaluation --------------------------------------------------------------------------
     def _terminal(self, tcp_w: torch.Tensor, abs_xz: torch.Tensor) -> EpisodeResult:
-        pos = collapse_padding(self.cloth.positions(), self.cloth.rows, self.cloth.cols)  # (E, N, 3)
+        pos = self._positions()  # (E, N, 3)
         mean_h = rew.mean_particle_height(pos, self.cloth.active_mask())  # (E,)
         rows = torch.arange(self.num_envs, device=self.device).unsqueeze(1)
         corners = pos[rows, self.cloth.corner_indices()]  # (E, 4, 3)
