@@ -5,20 +5,121 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-from typing import Literal
+from pathlib import Path
+from typing import Annotated, Literal
 
 import tyro
 
 from clothfling.config import ConfigError
+from clothfling.rl.checkpoint import CheckpointError
 
 PresetName = Literal["ci", "quick", "paper"]
+MethodName = Literal["full", "static-start", "single-length"]
 
 
-def config(preset: PresetName = "quick") -> None:
-    """Print the resolved FlingEnv config of a preset as JSON."""
-    from clothfling.presets import env_preset
+def _resolved(
+    preset: str,
+    method: str,
+    *,
+    device: str | None = None,
+    envs: int | None = None,
+    iterations: int | None = None,
+    seed: int | None = None,
+):
+    """The preset's TrainCfg with CLI overrides applied (each override re-validated by the dataclasses)."""
+    from clothfling.presets import train_preset
 
-    print(json.dumps(dataclasses.asdict(env_preset(preset)), indent=2))
+    cfg = train_preset(preset, method)
+    env = cfg.env
+    if device is not None:
+        env = dataclasses.replace(env, sim=dataclasses.replace(env.sim, device=device))
+    if envs is not None:
+        env = dataclasses.replace(env, num_envs=envs)
+    if seed is not None:
+        env = dataclasses.replace(env, seed=seed)
+    cfg = dataclasses.replace(cfg, env=env)
+    if iterations is not None:
+        cfg = dataclasses.replace(cfg, iterations=iterations)
+    if seed is not None:
+        cfg = dataclasses.replace(cfg, seed=seed)
+    _setup_torch(cfg.env.sim.device)
+    return cfg
+
+
+def _setup_torch(device: str) -> None:
+    """One torch thread on the CPU: the cloth kernels own the cores; torch small ops lose to contention."""
+    import torch
+
+    if device == "cpu":
+        torch.set_num_threads(1)
+
+
+def config(preset: PresetName = "quick", method: MethodName = "full") -> None:
+    """Print the resolved training config of a preset as JSON."""
+    from clothfling.presets import train_preset
+
+    print(json.dumps(dataclasses.asdict(train_preset(preset, method)), indent=2))
+
+
+def train(
+    preset: PresetName = "quick",
+    method: MethodName = "full",
+    out: Path | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+    envs: int | None = None,
+    iterations: int | None = None,
+    resume: Path | None = None,
+    no_progress: bool = False,
+) -> None:
+    """Train PPO on FlingEnv. Writes checkpoints, config.json, metrics.csv and TensorBoard to --out.
+
+    --resume RUN_DIR continues a killed run from its last checkpoint with its saved config (an existing
+    --out is never overwritten). Default --out: runs/<preset>-<method>-s<seed>.
+    """
+    from clothfling.rl.train import train as run_train
+
+    if resume is not None:
+        _setup_torch(device)
+        from clothfling.rl.checkpoint import load_config
+
+        cfg, out = load_config(resume), resume
+        if iterations is not None:
+            cfg = dataclasses.replace(cfg, iterations=iterations)
+    else:
+        cfg = _resolved(preset, method, device=device, envs=envs, iterations=iterations, seed=seed)
+        out = out or Path("runs") / f"{preset}-{method}-s{seed}"
+    last = run_train(cfg, out, resume=resume is not None, progress=not no_progress)
+    print(f"clothfling: trained {cfg.iterations} iterations; last checkpoint {last}")
+
+
+def evaluate(
+    target: Annotated[Path, tyro.conf.Positional],
+    cloths: int = 500,
+    seed: int = 1_000_003,
+    json: Path | None = None,
+    batch_envs: int = 100,
+    untrained: bool = False,
+) -> None:
+    """Evaluate a run folder (its latest checkpoint) or a checkpoint file on unseen cloths.
+
+    Writes Tables I and II as JSON (--json, default <run>/eval.json) and Markdown beside it.
+    --untrained evaluates the run's freshly initialised policy instead (the learning baseline).
+    """
+    from clothfling.config import EvalCfg
+    from clothfling.eval.evaluate import evaluate as run_eval
+    from clothfling.eval.evaluate import write_results
+
+    _setup_torch("cpu")
+    result = run_eval(target, EvalCfg(n_cloths=cloths, seed=seed, batch_envs=batch_envs), untrained=untrained)
+    run_dir = target if target.is_dir() else target.parent
+    path = json or run_dir / ("eval_untrained.json" if untrained else "eval.json")
+    write_results(result, path)
+    cov = result["coverage"]["height_aware"]
+    print(
+        f"clothfling: {result['n_cloths']} cloths, height-aware coverage {cov['mean'] * 100:.2f} "
+        f"± {cov['std'] * 100:.2f} %, {cov['frac_above_80'] * 100:.1f} % above 80 %; wrote {path}"
+    )
 
 
 def bench(
@@ -42,14 +143,14 @@ def bench(
     run(opts, json_path=json)
 
 
-SUBCOMMANDS = {"config": config, "bench": bench}
+SUBCOMMANDS = {"config": config, "train": train, "eval": evaluate, "bench": bench}
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: dispatch to a subcommand; configuration errors exit 2 with the field named."""
     try:
         tyro.extras.subcommand_cli_from_dict(SUBCOMMANDS, args=argv, prog="clothfling")
-    except ConfigError as err:
+    except (ConfigError, CheckpointError) as err:
         print(f"clothfling: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -1,28 +1,43 @@
 """Named presets: values of the config dataclasses, never copies of code.
 
-``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop, ``paper`` is the paper's setup.
+``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop (<= 20 min of training), ``paper`` is the
+paper's setup (Section V-A: 64 envs x 16 steps, 8 epochs x 8 mini-batches, 16,000 iterations).
+The baselines are the same presets with ``EnvCfg.method`` switched.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 
-from clothfling.config import ConfigError, EnvCfg, SimCfg
+from clothfling.config import METHODS, ConfigError, EnvCfg, PpoCfg, SimCfg, TrainCfg, check_choice
 
 PRESETS: tuple[str, ...] = ("ci", "quick", "paper")
 
 
 def env_preset(name: str) -> EnvCfg:
     """The FlingEnv config of preset ``name``."""
+    return train_preset(name).env
+
+
+def train_preset(name: str, method: str = "full") -> TrainCfg:
+    """The full training config of preset ``name`` for ``method`` (full, static-start, single-length)."""
+    check_choice("method", method, METHODS)
     if name == "ci":
-        return EnvCfg(num_envs=4, sim=SimCfg(substeps=8))
-    if name == "quick":
-        return EnvCfg(num_envs=32)
-    if name == "paper":
-        return EnvCfg(num_envs=64)
-    raise ConfigError(f"preset = {name!r} is not allowed; choose one of {', '.join(PRESETS)}")
-
-
-def with_method(cfg: EnvCfg, method: str) -> EnvCfg:
-    """The same env config for a baseline: ``full``, ``static-start`` or ``single-length``."""
-    return replace(cfg, method=method)
+        cfg = TrainCfg(
+            env=EnvCfg(num_envs=4, sim=SimCfg(substeps=8)),
+            ppo=PpoCfg(num_steps_per_env=1, num_mini_batches=2, num_learning_epochs=2),
+            iterations=2,
+            save_every=1,
+        )
+    elif name == "quick":
+        cfg = TrainCfg(
+            env=EnvCfg(num_envs=32),
+            ppo=PpoCfg(num_steps_per_env=1, num_mini_batches=4, num_learning_epochs=8),
+            iterations=150,
+            save_every=10,
+        )
+    elif name == "paper":
+        cfg = TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
+    else:
+        raise ConfigError(f"preset = {name!r} is not allowed; choose one of {', '.join(PRESETS)}")
+    return replace(cfg, env=replace(cfg.env, method=method))

@@ -185,7 +185,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
             "iteration": it,
             "episodes": (it + 1) * env.num_envs * cfg.ppo.num_steps_per_env,
             "learning_rate": alg.learning_rate,
-            "action_std": float(alg.get_policy().output_std.mean()),
+            "action_std": float(alg.get_policy().output_std.detach().mean()),
             **{f"loss/{k}": float(v) for k, v in losses.items()},
             **logs,
         }
