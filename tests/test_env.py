@@ -1,0 +1,114 @@
+"""FlingEnv: the VecEnv contract, the observation, baselines, probe modes and divergence handling."""
+
+import dataclasses
+
+import pytest
+import torch
+from rsl_rl.env import VecEnv
+
+from clothfling.presets import env_preset
+from clothfling.task.env import NUM_ACTIONS, FlingEnv, draw_lengths
+from clothfling.task.observations import JOINT_VEL, OBS_DIM, PROBE_ABS, PROBE_CORNERS
+
+torch.set_num_threads(1)
+
+
+def _cfg(**kw):
+    base = env_preset("ci")
+    return dataclasses.replace(base, num_envs=2, **kw)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return FlingEnv(_cfg())
+
+
+def test_vecenv_contract(env):
+    assert isinstance(env, VecEnv)
+    assert (env.num_envs, env.num_actions, env.max_episode_length) == (2, NUM_ACTIONS, 1)
+    obs = env.get_observations()
+    assert obs["policy"].shape == (2, OBS_DIM) and obs.batch_size == torch.Size([2])
+    o, r, d, extras = env.step(torch.zeros(2, NUM_ACTIONS))
+    assert r.shape == (2,) and torch.isfinite(r).all()
+    assert torch.equal(d, torch.ones(2, dtype=d.dtype))
+    assert "time_outs" not in extras  # one-step episodes: A = r_T - V(s0), Eq. 9
+    for key in (
+        "reward/area",
+        "reward/direction_weighted",
+        "coverage/height_aware",
+        "penalty/safety_frac",
+        "diverged/count",
+    ):
+        assert key in extras["log"]
+    # probe mode "once": the observation never changes between episodes
+    assert torch.equal(o["policy"], obs["policy"])
+
+
+def test_observation_layout(env):
+    obs = env.get_observations()["policy"]
+    assert torch.allclose(obs[:, :14], env.q0.float())
+    assert torch.equal(obs[:, JOINT_VEL], torch.zeros(2, 14))
+    abs_xz = obs[:, PROBE_ABS].reshape(2, 8, 2)
+    assert abs_xz[:, :, 1].min() > 0.5  # the probe moves around the hanging start height
+    corners = obs[:, PROBE_CORNERS].reshape(2, 8, 2, 3)
+    # free corners hang below the grippers at y = -W/2 and +W/2 and swing with the probe
+    assert torch.allclose(corners[:, :, 0, 1], torch.full((2, 8), -0.35), atol=0.1)
+    assert torch.allclose(corners[:, :, 1, 1], torch.full((2, 8), 0.35), atol=0.1)
+    assert corners[..., 0].std(dim=1).min() > 1e-3
+
+
+def test_episode_is_deterministic_and_resets(env):
+    a = 0.3 * torch.randn(2, NUM_ACTIONS, generator=torch.Generator().manual_seed(3))
+    _, r1, _, _ = env.step(a)
+    _, r2, _, _ = env.step(a)
+    assert torch.equal(r1, r2)  # each step starts from the same settled snapshot
+
+
+def test_static_start_zeroes_probing():
+    env = FlingEnv(_cfg(method="static-start"))
+    obs = env.get_observations()["policy"]
+    assert torch.equal(obs[:, 28:], torch.zeros(2, OBS_DIM - 28))
+    assert obs[:, :14].abs().sum() > 0
+
+
+def test_single_length_and_seeded_lengths():
+    gen = lambda: torch.Generator().manual_seed(5)  # noqa: E731
+    single = draw_lengths(_cfg(method="single-length"), 6, gen())
+    assert torch.equal(single, torch.full((6,), 0.7, dtype=torch.float64))
+    full = draw_lengths(_cfg(), 6, gen())
+    assert torch.equal(full, draw_lengths(_cfg(), 6, gen()))
+    assert full.min() >= 0.45 and full.max() <= 0.70 and full.std() > 0
+
+
+def test_resample_changes_observation():
+    env = FlingEnv(_cfg(probe_mode="resample", resample_every=1, seed=11))
+    before, lengths = env.get_observations()["policy"].clone(), env.lengths.clone()
+    o, *_ = env.step(torch.zeros(2, NUM_ACTIONS))
+    assert not torch.equal(env.lengths, lengths)
+    assert not torch.equal(o["policy"], before)
+
+
+def test_bad_actions_are_rejected(env):
+    a = torch.zeros(2, NUM_ACTIONS)
+    a[1, 54] = float("nan")
+    with pytest.raises(ValueError, match=r"actions\[1, 54\]"):
+        env.step(a)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(torch.zeros(3, NUM_ACTIONS))
+
+
+def test_divergence_gets_penalty_and_reset(env):
+    """A NaN injected into one env's cloth: that env gets the penalty, the other is untouched."""
+    a = torch.zeros(2, NUM_ACTIONS)
+    _, clean, _, _ = env.step(a)
+    original = env._start.positions.clone()
+    env._start.positions[1, 5, 2] = float("nan")
+    try:
+        _, r, _, extras = env.step(a)
+    finally:
+        env._start.positions.copy_(original)
+    assert r[1] == -env.cfg.reward.divergence_penalty
+    assert r[0] == clean[0]
+    assert float(extras["log"]["diverged/count"]) == 1.0
+    _, again, _, _ = env.step(a)
+    assert torch.equal(again, clean)

@@ -1,0 +1,84 @@
+"""Seeded smoke training (ci preset), resume, evaluation schema and determinism, checkpoint errors."""
+
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from clothfling.cli import main
+from clothfling.config import ConfigError, EvalCfg
+from clothfling.eval.evaluate import evaluate
+from clothfling.presets import train_preset
+from clothfling.rl.checkpoint import CheckpointError, checkpoints, load_checkpoint, resolve_checkpoint
+from clothfling.rl.train import train
+
+torch.set_num_threads(1)
+EV = EvalCfg(n_cloths=3, batch_envs=3)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "ci"
+    cfg = dataclasses.replace(train_preset("ci"), iterations=3)
+    last = train(cfg, out, progress=False)
+    return out, last
+
+
+def test_smoke_training_writes_everything(run):
+    out, last = run
+    assert [it for it, _ in checkpoints(out)] == [0, 1, 2] and last.name == "model_2.pt"
+    rows = (out / "metrics.csv").read_text().strip().splitlines()
+    assert len(rows) == 4 and rows[0].startswith("iteration,episodes")
+    assert (out / "config.json").is_file() and any((out / "tb").iterdir())
+    data = load_checkpoint(last, "cpu")
+    assert data["iter"] == 2
+    assert all(torch.isfinite(v).all() for v in data["actor_state_dict"].values())
+
+
+def test_existing_run_is_never_overwritten(run):
+    out, _ = run
+    with pytest.raises(ConfigError, match="--resume"):
+        train(train_preset("ci"), out, progress=False)
+
+
+def test_resume_continues_at_the_next_iteration(run, tmp_path):
+    out, _ = run
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    for name in ("config.json", "metrics.csv", "model_0.pt"):
+        (killed / name).write_bytes((out / name).read_bytes())  # as if killed after saving iteration 0
+    last = train(train_preset("ci"), killed, resume=True, progress=False)
+    its = [int(r.split(",")[0]) for r in (killed / "metrics.csv").read_text().splitlines()[1:]]
+    assert its == [0, 1, 2] and last.name == "model_2.pt"
+
+
+def test_eval_schema_and_determinism(run):
+    out, _ = run
+    a = evaluate(out, EV)
+    b = evaluate(out, EV)
+    assert a["n_cloths"] == 3 and len(a["per_cloth"]) == 3
+    for kind in ("height_aware", "projected"):
+        assert set(a["coverage"][kind]) == {"mean", "std", "frac_above_80"}
+        assert 0.0 <= a["coverage"][kind]["mean"] <= 1.01
+    for term in ("area", "height", "corner_x", "direction", "total"):
+        assert set(a["rewards"][term]) == {"raw", "weighted"}
+        assert set(a["rewards"][term]["raw"]) == {"mean", "std"}
+    assert {"length", "coverage_height_aware"} <= set(a["per_cloth"][0])
+    assert json.dumps(a) == json.dumps(b)  # same checkpoint and seed -> identical numbers
+
+
+def test_bad_checkpoints_give_clear_errors(run, tmp_path):
+    out, _ = run
+    with pytest.raises(CheckpointError, match="does not exist"):
+        resolve_checkpoint(tmp_path / "nope")
+    with pytest.raises(CheckpointError, match="no model_"):
+        resolve_checkpoint(tmp_path)
+    bad = tmp_path / "model_0.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot read"):
+        load_checkpoint(bad, "cpu")
+    torch.save({"weights": torch.zeros(2)}, bad)
+    with pytest.raises(CheckpointError, match="not a clothfling"):
+        load_checkpoint(bad, "cpu")
+    assert main(["eval", str(tmp_path / "nope")]) == 2
