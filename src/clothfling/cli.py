@@ -143,7 +143,78 @@ def bench(
     run(opts, json_path=json)
 
 
-SUBCOMMANDS = {"config": config, "train": train, "eval": evaluate, "bench": bench}
+def reproduce(
+    preset: PresetName = "quick",
+    methods: tuple[MethodName, ...] = ("full", "static-start", "single-length"),
+    out: Path = Path("results/reproduce"),
+    seed: int = 0,
+    device: str = "cpu",
+    cloths: int = 500,
+    iterations: int | None = None,
+    no_video: bool = False,
+    no_progress: bool = False,
+) -> None:
+    """Train each method, evaluate all on the same unseen cloths, write REPORT.md with Tables I-II, Figs. 2-4.
+
+    Re-running the same command resumes: finished runs and evaluations are reused, partial runs resumed.
+    """
+    from clothfling.config import EvalCfg
+    from clothfling.eval.reproduce import reproduce as run_reproduce
+
+    cfg = _resolved(preset, methods[0], device=device, iterations=iterations, seed=seed)
+    ev = EvalCfg(n_cloths=cloths, batch_envs=min(cloths, 100))
+    path = run_reproduce(cfg, methods, out, ev, video=not no_video, progress=not no_progress)
+    print(f"clothfling: report written to {path}")
+
+
+def play(
+    target: Annotated[Path | None, tyro.conf.Positional] = None,
+    preset: PresetName = "ci",
+    method: MethodName = "full",
+    out: Path = Path("results/play.mp4"),
+    lengths: tuple[float, ...] = (0.45, 0.70),
+    fps: int = 30,
+) -> None:
+    """Render a rollout (trained run folder/checkpoint, or the untrained policy) to mp4 or gif, on the CPU.
+
+    The video shows both arms, the cloth mesh and the ground from the side and from above.
+    """
+    import torch
+
+    from clothfling.eval.evaluate import load_policy
+    from clothfling.eval.video import render_rollout
+    from clothfling.rl.checkpoint import load_config, resolve_checkpoint
+    from clothfling.sim.base import grid_triangles
+    from clothfling.task.env import FlingEnv
+
+    _setup_torch("cpu")
+    if target is not None:
+        run_dir, ckpt = resolve_checkpoint(target)
+        cfg = load_config(run_dir)
+    else:
+        cfg, ckpt = _resolved(preset, method), None
+    length_t = torch.tensor(lengths, dtype=torch.float64)
+    env = FlingEnv(dataclasses.replace(cfg.env, num_envs=len(lengths)), lengths=length_t)
+    policy = load_policy(env, cfg, ckpt)
+    env.record_every = max(1, round(1.0 / (fps * cfg.env.sim.frame_dt)))
+    with torch.inference_mode():
+        env.step(policy(env.get_observations()))
+    tris = grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)
+    path = render_rollout(
+        env.recording, cfg.env.robot, out, envs=tuple(range(len(lengths))), fps=fps, triangles=tris
+    )
+    cov = env.last.coverage_height_aware.tolist()
+    print(f"clothfling: wrote {path}; height-aware coverage per cloth {[round(c, 3) for c in cov]}")
+
+
+SUBCOMMANDS = {
+    "config": config,
+    "train": train,
+    "eval": evaluate,
+    "reproduce": reproduce,
+    "play": play,
+    "bench": bench,
+}
 
 
 def main(argv: list[str] | None = None) -> int:
