@@ -6,6 +6,7 @@ import torch
 
 from clothfling.config import ClothCfg, SimCfg
 from clothfling.sim.base import ClothBackend, ClothState, collapse_padding, grid_triangles
+from clothfling.sim.materials import MATERIALS, MaterialRanges, material
 
 
 def make_cloth(cloth: ClothCfg, sim: SimCfg, lengths: torch.Tensor, grasp_w: torch.Tensor) -> ClothBackend:
@@ -22,4 +23,13 @@ def make_cloth(cloth: ClothCfg, sim: SimCfg, lengths: torch.Tensor, grasp_w: tor
     return XpbdCloth(cloth, sim, lengths, grasp_w)
 
 
-__all__ = ["ClothBackend", "ClothState", "collapse_padding", "grid_triangles", "make_cloth"]
+__all__ = [
+    "MATERIALS",
+    "ClothBackend",
+    "ClothState",
+    "MaterialRanges",
+    "collapse_padding",
+    "grid_triangles",
+    "make_cloth",
+    "material",
+]

@@ -8,6 +8,10 @@ bitwise equal to each cloth run alone. The same kernel runs on CUDA, one thread 
 
 Layout: flat arrays of length ``E * n_max``, env ``e`` at ``e * n_max + row * cols + col``; only rows
 ``0 .. rows[e] - 1`` are touched. ``w`` is the inverse mass with held corners zeroed (kinematic).
+
+Small-steps XPBD (Macklin et al. 2019): one sweep per substep with the multipliers starting at 0, so
+no lambda is stored. With ``sim.iterations > 1`` every sweep restarts at 0 as well (PBD-style with
+compliance), which makes compliant constraints stiffer than XPBD proper; the default uses 1.
 """
 
 from __future__ import annotations
