@@ -12,7 +12,7 @@ from clothfling.config import ConfigError, DmpCfg, RewardCfg, RobotCfg
 from clothfling.robot import dual_arm as da
 from clothfling.robot import panda
 
-CFG = RobotCfg()
+CFG = RobotCfg(dtype="float64")  # the accuracy checks run in float64; float32 has its own test
 SCENE = da.make_scene(CFG)
 F64 = torch.float64
 

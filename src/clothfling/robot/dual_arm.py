@@ -261,7 +261,7 @@ def track(
 
     q0 (E, 14) is the posture before step 0 (default: ``start_posture(abs_xz[:, 0])``) and the null-
     space target. Each step starts from the previous solution extrapolated at constant joint velocity,
-    then runs ``cfg.ik_iterations`` DLS updates. Returns joints in ``cfg.dtype`` (float64 by default).
+    then runs ``cfg.ik_iterations`` DLS updates. Returns tensors in ``cfg.dtype`` (float32 by default).
     """
     _check_xz(abs_xz, 3, "abs_xz")
     scene = scene or make_scene(cfg, abs_xz.device)
