@@ -131,9 +131,9 @@ class SimCfg:
     """Divergence guard: any particle faster than this [m/s] flags its env."""
     max_stretch: float = 1.5
     """Divergence guard: any structural edge longer than this ratio of rest length flags its env."""
-    stretch_passes: int = 2
-    """Structural-constraint passes per iteration (after bending and shear); 2 holds the peak stretch
-    of a swung 0.7 m cloth at ~3 % where 1 gives ~5.5 % (colour-ordered Gauss-Seidel)."""
+    stretch_passes: int = 1
+    """Structural-constraint sweeps per iteration (row-major, after bending and shear); 1 holds the
+    peak stretch of a smoothly swung 0.7 m cloth at ~3.9 %."""
     cpu_threads: int = 1
     """CPU threads that step disjoint env ranges in parallel (Warp CPU kernels are single-threaded)."""
     aero_every: int = 4

@@ -177,15 +177,15 @@ def _constraints_env(
     a_bend: float,
     stretch_passes: int,
 ):
-    """One colour-ordered Gauss-Seidel sweep: bending, shear, then structural last.
+    """One Gauss-Seidel sweep: bending and shear colour by colour, then structural row-major.
 
     Within a colour no two constraints share a particle, so consecutive projections are independent
-    and the CPU overlaps them: measured 7 ns per projection against 17 ns for a row-major sweep,
-    whose every projection waits on the previous one's sqrt. The colours are those a thread-per-
-    constraint GPU kernel would launch, so the result does not depend on the order within one.
-    Structural last (``stretch_passes`` times), so the stiff edges have the final word in each
-    substep; red-black orders propagate tension slower than a row-major sweep (peak stretch 5.5 %
-    against 4.0 % in one pass), and a second structural pass brings it to 3.1 %.
+    and the CPU overlaps them (a row-major chain waits on each previous sqrt: 7 against 17 ns per
+    projection in isolation). The stiff structural edges go last and row-major, which carries the
+    tension down from the grasped edge within one sweep. Measured on the swung 0.7 m cloth (peak
+    stretch, s per sim-s per env at 8 envs, same process): all row-major 4.0 %, 0.061; all colours
+    5.5 %, 0.052; all colours + a second structural pass 3.1 %, 0.067; this hybrid 3.9 %, 0.055.
+    ``stretch_passes`` repeats the structural sweep.
     """
     for first in range(2):
         _colour_h(x, w, base, rows, cols, 2, 2 * first, 2.0 * dx, a_bend)
@@ -195,10 +195,13 @@ def _constraints_env(
     for k in range(4):
         _colour_shear(x, w, base, rows, cols, k // 2, k % 2, diag, a_shear)
     for _rep in range(stretch_passes):
-        for first in range(2):
-            _colour_h(x, w, base, rows, cols, 1, first, dx, a_stretch)
-        for first in range(2):
-            _colour_v(x, w, base, rows, cols, 1, first, dy, a_stretch)
+        for r in range(rows):
+            for c in range(cols):
+                i = base + r * cols + c
+                if c + 1 < cols:
+                    _project(x, w, i, i + 1, dx, a_stretch)
+                if r + 1 < rows:
+                    _project(x, w, i, i + cols, dy, a_stretch)
 
 
 @wp.func
