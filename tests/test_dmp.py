@@ -86,10 +86,10 @@ def test_matches_movement_primitives(seed, dt, step_function):
     assert err.max() < 0.01, err
 
 
-def test_decode_zero_action_is_mid_range():
+def test_decode_zero_action_is_the_default_motion():
     p = decode_action(torch.zeros(3, action_dim(CFG)), CFG)
-    mid = torch.tensor([sum(CFG.x_range) / 2, sum(CFG.z_range) / 2])
-    assert torch.allclose(p.y0, mid.expand(3, 2)) and torch.allclose(p.g, mid.expand(3, 2))
+    assert torch.allclose(p.y0, torch.tensor(CFG.y0_zero).expand(3, 2))
+    assert torch.allclose(p.g, torch.tensor(CFG.g_zero).expand(3, 2))
     assert torch.all(p.w == 0) and p.w.shape == (3, 2, CFG.n_weights)
     assert torch.allclose(p.tau, torch.full((3,), sum(CFG.tau_range) / 2))
 
@@ -139,8 +139,9 @@ def test_placement_trajectory_shape_ends_and_floor():
     vmax = torch.maximum(vel[:, 1:].abs(), vel[:, :-1].abs())
     assert torch.all(step <= vmax * DT * 1.5 + 1e-9)
     zero = placement_trajectory(torch.zeros(1, 55, dtype=torch.float64), start[:1], CFG, 3.0, DT)[0]
-    mid = torch.tensor([sum(CFG.x_range) / 2, sum(CFG.z_range) / 2], dtype=torch.float64)
-    assert torch.allclose(zero[0, n_app:], mid.expand(361 - n_app, 2))
+    # the zero action: approach to y0_zero, then the zero-weight DMP ends (and holds) at g_zero
+    assert torch.allclose(zero[0, n_app], torch.tensor(CFG.y0_zero, dtype=torch.float64))
+    assert torch.allclose(zero[0, -1], torch.tensor(CFG.g_zero, dtype=torch.float64), atol=1e-3)
 
 
 def test_placement_rejects_overlong_tau():

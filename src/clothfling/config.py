@@ -217,7 +217,9 @@ class DmpCfg:
 
     The raw action a (55,) is mapped as ``y0, g = lo + (hi - lo) * sigmoid(raw)`` inside the workspace box,
     ``w = weight_scale * tanh(raw)`` and ``tau = tau_lo + (tau_hi - tau_lo) * sigmoid(raw)``, so every finite
-    vector is a defined motion and the zero vector is the box centre with zero weights and mid tau.
+    vector is a defined motion. The sigmoids are shifted so that the zero vector is a sensible motion:
+    from ``y0_zero`` (raised, forward) straight down-and-back to ``g_zero`` (near the table) with zero
+    weights and mid tau, a slow lay-down the policy has to improve on (measured ~0.5-0.75 coverage).
     """
 
     n_weights: int = 25
@@ -232,6 +234,10 @@ class DmpCfg:
     """Workspace of the absolute frame's x for start and goal [m] (world)."""
     z_range: tuple[float, float] = (0.03, 0.95)
     """Workspace of the absolute frame's z for start and goal [m] (world); z_range[0] is also the floor."""
+    y0_zero: tuple[float, float] = (0.1, 0.75)
+    """DMP start (x, z) of the zero action [m] (world); inside the box."""
+    g_zero: tuple[float, float] = (-0.1, 0.06)
+    """DMP goal (x, z) of the zero action [m] (world); inside the box."""
     weight_scale: float = 100.0
     """Weights are ``weight_scale * tanh(raw)``: bounded forcing terms (paper scaling, times g - y0)."""
     tau_range: tuple[float, float] = (0.6, 2.5)
@@ -255,6 +261,10 @@ class DmpCfg:
             check_range(f"dmp.{name}[0]", lo, None, None)
             check_range(f"dmp.{name}[1]", hi, lo, None, lo_open=True)
         check_range("dmp.z_range[0]", self.z_range[0], 0.0, None)
+        for name in ("y0_zero", "g_zero"):
+            x, z = getattr(self, name)
+            check_range(f"dmp.{name}[0]", x, *self.x_range, lo_open=True, hi_open=True)
+            check_range(f"dmp.{name}[1]", z, *self.z_range, lo_open=True, hi_open=True)
         check_range("dmp.tau_range[0]", self.tau_range[0], 0.0, None, lo_open=True)
         check_range("dmp.weight_scale", self.weight_scale, 0.0, 1e5)
         check_range("dmp.approach_s", self.approach_s, 0.0, 3.0, lo_open=True)

@@ -173,9 +173,10 @@ def check_action(a: torch.Tensor, cfg: DmpCfg) -> None:
         )
 
 
-def _box(raw: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
-    """Map an unbounded raw value into [lo, hi]; 0 gives the midpoint (clamped against rounding)."""
-    return (lo + (hi - lo) * torch.sigmoid(raw)).clamp(lo, hi)
+def _box(raw: torch.Tensor, lo: float, hi: float, zero: float | None = None) -> torch.Tensor:
+    """Map an unbounded raw value into [lo, hi]; 0 gives ``zero`` (default the midpoint), clamped."""
+    u = 0.5 if zero is None else (zero - lo) / (hi - lo)
+    return (lo + (hi - lo) * torch.sigmoid(raw + math.log(u / (1.0 - u)))).clamp(lo, hi)
 
 
 def decode_action(a: torch.Tensor, cfg: DmpCfg) -> DmpParams:
@@ -183,18 +184,20 @@ def decode_action(a: torch.Tensor, cfg: DmpCfg) -> DmpParams:
 
     Layout (Eq. 8): a[0:2] y0, a[2:4] g, a[4:54] weights interleaved per kernel (w_1x, w_1z, w_2x, ...),
     a[54] tau. y0 and g go to the workspace box through a sigmoid, weights to weight_scale * tanh,
-    tau to tau_range through a sigmoid. The zero action is the box centre with zero weights.
+    tau to tau_range through a sigmoid. The zero action is y0_zero -> g_zero, zero weights, mid tau.
     """
     check_action(a, cfg)
     m = cfg.n_weights
     (xl, xh), (zl, zh) = cfg.x_range, cfg.z_range
 
-    def point(raw):  # (E, 2) -> (E, 2) [m]
-        return torch.stack((_box(raw[:, 0], xl, xh), _box(raw[:, 1], zl, zh)), -1)
+    def point(raw, zero):  # (E, 2) -> (E, 2) [m]
+        return torch.stack((_box(raw[:, 0], xl, xh, zero[0]), _box(raw[:, 1], zl, zh, zero[1])), -1)
 
     w = cfg.weight_scale * torch.tanh(a[:, 4 : 4 + 2 * m].reshape(-1, m, 2).transpose(1, 2))  # (E, 2, M)
     tau = _box(a[:, 4 + 2 * m], *cfg.tau_range)  # (E,) [s]
-    return DmpParams(y0=point(a[:, 0:2]), g=point(a[:, 2:4]), w=w.contiguous(), tau=tau)
+    return DmpParams(
+        y0=point(a[:, 0:2], cfg.y0_zero), g=point(a[:, 2:4], cfg.g_zero), w=w.contiguous(), tau=tau
+    )
 
 
 def min_jerk(
