@@ -257,8 +257,10 @@ def run(opts: BenchOpts, json_path: str | None = None) -> dict:
 
     wp.config.quiet = True
     opts = opts.resolved()
-    results = {name: SECTIONS[name](opts) for name in opts.sections}
-    if json_path:
-        write_json_atomic(json_path, results)
-    print(summary(results))
+    results: dict = {}
+    for name in opts.sections:  # write after every section, so a long run keeps what it finished
+        results[name] = SECTIONS[name](opts)
+        if json_path:
+            write_json_atomic(json_path, results)
+        print(summary({name: results[name]}), flush=True)
     return results
