@@ -56,15 +56,24 @@ def write_figures(
     lines = ["![Fig. 2](fig2_learning.png)", "![coverage vs length](coverage_vs_length.png)"]
     method = "full" if "full" in runs else next(iter(runs))
     env = record_rollout(cfg_for(cfg, method), runs[method])
-    figures.fig3_rollout(env.recording, 0, out / "fig3_rollout.png")
-    figures.fig4_envs(env.recording, list(range(len(FIG_LENGTHS))), env.lengths, out / "fig4_envs.png")
+    tris = grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)
+    kw = {"triangles": tris, "robot_cfg": cfg.env.robot}
+    figures.fig3_rollout(env.recording, 0, out / "fig3_rollout.png", **kw)
+    cov = env.last.coverage_height_aware.tolist()
+    figures.fig4_envs(
+        env.recording,
+        list(range(len(FIG_LENGTHS))),
+        env.lengths.tolist(),
+        out / "fig4_envs.png",
+        coverage=cov,
+        **kw,
+    )
     lines += [
         f"Fig. 3 and 4 use the `{method}` policy.",
         "![Fig. 3](fig3_rollout.png)",
         "![Fig. 4](fig4_envs.png)",
     ]
     if video:
-        tris = grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)
         render_rollout(env.recording, cfg.env.robot, out / "rollout.mp4", envs=(0, 3), triangles=tris)
         lines.append("Video of the shortest and longest cloth: [rollout.mp4](rollout.mp4)")
     return lines
