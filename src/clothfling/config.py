@@ -134,8 +134,9 @@ class SimCfg:
     stretch_passes: int = 1
     """Structural-constraint sweeps per iteration (row-major, after bending and shear); 1 holds the
     peak stretch of a smoothly swung 0.7 m cloth at ~3.9 %."""
-    cpu_threads: int = 1
-    """CPU threads that step disjoint env ranges in parallel (Warp CPU kernels are single-threaded)."""
+    cpu_threads: int = 2
+    """CPU threads that step disjoint env ranges in parallel (Warp CPU kernels are single-threaded;
+    ctypes drops the GIL). Bitwise equal to 1 thread; 1.46x wall speed-up at 64 envs on 2 cores."""
     aero_every: int = 4
     """Recompute the aerodynamic forces every this many substeps and hold them in between.
 

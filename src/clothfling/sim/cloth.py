@@ -136,7 +136,7 @@ class XpbdCloth:
         args = [self._grid.id, self._x, self._rows, self._rest, self._flags, self.cols, self.n_max]
         args += [self._pair_cap, reach, self._pair_p, self._pair_tri, self._pair_side]
         args += [self._pair_count, self._pair_overflow]
-        wp.launch(contact.candidates_kernel, dim=self.num_envs, inputs=args, device=self._wp_device)
+        self._launch_ranges(contact.candidates_kernel, args, [])
 
     def contact_pairs(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(E,) int pairs found in the last frame and (E,) int pairs dropped for lack of capacity."""
@@ -283,21 +283,23 @@ class XpbdCloth:
         K_args += [self._pair_p, self._pair_tri, self._pair_side, self._pair_count, self._pair_cap]
         if self._grid is not None:
             self._find_pairs()
-        ranges = self._ranges
-        if len(ranges) == 1:
-            wp.launch(K.frame_kernel, dim=self.num_envs, inputs=[*K_args, 0, *self._params], device=d)
-        else:
-            jobs = [
-                self._pool.submit(
-                    wp.launch, K.frame_kernel, dim=n, inputs=[*K_args, e0, *self._params], device=d
-                )
-                for e0, n in ranges
-            ]
-            for j in jobs:
-                j.result()
+        self._launch_ranges(K.frame_kernel, K_args, list(self._params))
         guard = [self._x, self._v, self._rows, self._rest, self._flags, self.cols, self.n_max]
         guard += [self.sim.max_speed, self.sim.max_stretch]
         wp.launch(K.guard_kernel, dim=self.num_envs, inputs=guard, device=d)
+
+    def _launch_ranges(self, kernel, head: list, tail: list) -> None:
+        """Launch a per-env kernel ``kernel(*head, env0, *tail)`` over the env ranges, one per thread."""
+        d = self._wp_device
+        if self._pool is None:
+            wp.launch(kernel, dim=self.num_envs, inputs=[*head, 0, *tail], device=d)
+            return
+        jobs = [
+            self._pool.submit(wp.launch, kernel, dim=n, inputs=[*head, e0, *tail], device=d)
+            for e0, n in self._ranges
+        ]
+        for j in jobs:
+            j.result()
 
     def set_grasped(self, grasped: torch.Tensor) -> None:
         """(E, 2) bool: hold (True) or release (False) each grasped corner from the next frame on."""

@@ -86,9 +86,10 @@ def candidates_kernel(
     pair_side: wp.array(dtype=float),
     count: wp.array(dtype=int),
     overflow: wp.array(dtype=int),
+    env0: int,
 ):
-    """(Re)build env ``tid``'s list of (particle, triangle, side) pairs within ``reach`` [m]."""
-    e = wp.tid()
+    """(Re)build env ``env0 + tid``'s list of (particle, triangle, side) pairs within ``reach`` [m]."""
+    e = env0 + wp.tid()
     count[e] = 0
     if flags[e] != 0:
         return
