@@ -432,6 +432,9 @@ class PpoCfg:
     """Episodes (= env steps) per env between updates."""
     obs_normalization: bool = True
     """Running mean/std normalisation of the 92-dim observation (RSL-RL EmpiricalNormalization)."""
+    reward_scale: float = 0.1
+    """PPO sees r_T * reward_scale (logs stay raw): r_T ~ 10 would make the value clip (clip_param, in
+    return units) a crawl, so returns are brought to O(1) as RSL-RL's defaults expect."""
 
     def __post_init__(self) -> None:
         if not self.hidden_dims or any(h < 1 for h in self.hidden_dims):
@@ -446,6 +449,7 @@ class PpoCfg:
         check_range("ppo.value_loss_coef", self.value_loss_coef, 0.0, 1e3)
         check_range("ppo.entropy_coef", self.entropy_coef, 0.0, 1.0)
         check_range("ppo.num_steps_per_env", self.num_steps_per_env, 1, 1 << 16)
+        check_range("ppo.reward_scale", self.reward_scale, 0.0, 1e3, lo_open=True)
 
 
 @dataclass(frozen=True)

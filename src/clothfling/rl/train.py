@@ -132,14 +132,14 @@ class _MetricsCsv:
             f.flush()
 
 
-def _collect(env, alg, obs, n_steps: int) -> tuple[object, dict[str, float]]:
+def _collect(env, alg, obs, n_steps: int, reward_scale: float) -> tuple[object, dict[str, float]]:
     """One rollout of ``n_steps`` one-step episodes per env; returns the next obs and mean logs."""
     sums: dict[str, float] = defaultdict(float)
     with torch.inference_mode():
         for _ in range(n_steps):
             actions = alg.act(obs)
             obs, rewards, dones, extras = env.step(actions.to(env.device))
-            alg.process_env_step(obs, rewards, dones, extras)
+            alg.process_env_step(obs, rewards * reward_scale, dones, extras)
             for key, value in extras["log"].items():
                 sums[key] += float(value.float().mean()) if torch.is_tensor(value) else float(value)
         alg.compute_returns(obs)
@@ -179,7 +179,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
         unit="it",
     )
     for it in bar:
-        obs, logs = _collect(env, alg, obs, cfg.ppo.num_steps_per_env)
+        obs, logs = _collect(env, alg, obs, cfg.ppo.num_steps_per_env, cfg.ppo.reward_scale)
         losses = alg.update()
         row = {
             "iteration": it,
