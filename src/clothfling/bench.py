@@ -28,6 +28,12 @@ from clothfling.bench_scenes import (
 from clothfling.config import ClothCfg, CoverageCfg, SimCfg, check_choice, check_device, check_range
 from clothfling.sim import collapse_padding, grid_triangles, make_cloth
 
+PRE_SETTLE_S = 0.5
+"""The scene's cloth hangs this long, untimed, before the swing: it is built straight, not at rest."""
+JUMP_TRANSIENT_S = 0.1
+"""The 1 Hz sine starts with a 0.94 m/s velocity jump; ``max_stretch_pinned`` skips its first 0.1 s
+(reported separately as ``max_stretch_pinned_incl_start``)."""
+
 
 @dataclass(frozen=True)
 class BenchOpts:
@@ -99,8 +105,11 @@ def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | 
     _sync(opts.device)
     compile_s = time.perf_counter() - t0
     cloth.restore(start, torch.ones(envs, dtype=torch.bool, device=opts.device))
+    for _ in range(round(PRE_SETTLE_S / sim.frame_dt)):  # untimed: hang at rest before the swing
+        cloth.step(grasp0.to(opts.device))
     n_swing, n_settle = round(opts.swing_s / sim.frame_dt), round(opts.settle_s / sim.frame_dt)
-    wall, max_stretch = 0.0, 1.0
+    n_jump = round(JUMP_TRANSIENT_S / sim.frame_dt)
+    wall, max_stretch, max_stretch_jump = 0.0, 1.0, 1.0
     for k in range(n_swing + n_settle):
         if k == n_swing:
             cloth.set_grasped(torch.zeros(envs, 2, dtype=torch.bool, device=opts.device))
@@ -112,8 +121,10 @@ def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | 
         _sync(opts.device)
         wall += time.perf_counter() - t
         if k < n_swing:
-            s = edge_stretch(cloth.positions(), cloth.rows, cloth.cols, lengths, cloth_cfg.width)
-            max_stretch = max(max_stretch, float(s.max()))
+            s = float(edge_stretch(cloth.positions(), cloth.rows, cloth.cols, lengths, cloth_cfg.width).max())
+            max_stretch_jump = max(max_stretch_jump, s)
+            if k >= n_jump:
+                max_stretch = max(max_stretch, s)
     frames = n_swing + n_settle
     mean_h, flat = _height_stats(cloth, CoverageCfg().ground_band)
     return {
@@ -125,6 +136,7 @@ def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | 
         "s_per_sim_s_per_env": wall / (frames * sim.frame_dt) / envs,
         "env_frames_per_s": envs * frames / wall,
         "max_stretch_pinned": max_stretch,
+        "max_stretch_pinned_incl_start": max_stretch_jump,
         "final_mean_height": mean_h,
         "flat_fraction": flat,
         "diverged_envs": int(cloth.diverged().sum()),
@@ -200,7 +212,17 @@ def fidelity_section(opts: BenchOpts) -> dict:
     return out
 
 
-SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {"cloth": cloth_section, "fidelity": fidelity_section}
+def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
+    from clothfling.bench_task import env_section, motion_section
+
+    return {"motion": motion_section, "env": env_section}
+
+
+SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {
+    "cloth": cloth_section,
+    "fidelity": fidelity_section,
+    **_task_sections(),
+}
 
 
 def register(name: str, fn: Callable[[BenchOpts], dict]) -> None:
@@ -248,6 +270,18 @@ def summary(results: dict) -> str:
             )
         if "max_coverage_gap_points" in fid:
             lines.append(f"max xpbd-vbd coverage gap: {fid['max_coverage_gap_points']:.1f} points")
+    for r in results.get("motion", {}).get("runs", []):
+        lines.append(
+            f"motion {r['envs']:5d} envs x {r['steps']} steps: "
+            f"DMP {r['dmp_ms']:.0f} ms, IK {r['ik_ms']:.0f} ms"
+        )
+    env = results.get("env")
+    if env:
+        lines.append(
+            f"env {env['envs']} envs: {env['episodes_per_s']:.2f} episodes/s, {env['env_frames_per_s']:.0f} "
+            f"env-frames/s, cloth {env['cloth_share'] * 100:.1f} % / "
+            f"motion {env['motion_share'] * 100:.1f} % of wall"
+        )
     return "\n".join(lines)
 
 

@@ -129,7 +129,7 @@ def bench(
     big_envs: int = 64,
     skip_vbd: bool = False,
     quick: bool = False,
-    sections: tuple[str, ...] = ("cloth", "fidelity"),
+    sections: tuple[str, ...] = ("cloth", "motion", "env", "fidelity"),
 ) -> None:
     """Benchmark the cloth backends side by side (xpbd vs Newton VBD) and the scripted motion suite.
 
@@ -137,6 +137,7 @@ def bench(
     """
     from clothfling.bench import BenchOpts, run
 
+    _setup_torch(device)
     opts = BenchOpts(
         device=device, envs=envs, big_envs=big_envs, skip_vbd=skip_vbd, quick=quick, sections=sections
     )

@@ -419,6 +419,8 @@ class PpoCfg:
     init_std: float = 0.5
     """Initial action noise std in the policy's raw (pre-squash) action space."""
     learning_rate: float = 5e-4
+    schedule: Literal["adaptive", "fixed"] = "adaptive"
+    """RSL-RL learning-rate schedule: adaptive (KL-targeted, the paper's) or fixed."""
     desired_kl: float = 0.01
     """Target KL of the adaptive learning-rate schedule."""
     clip_param: float = 0.2
@@ -441,6 +443,7 @@ class PpoCfg:
             raise ConfigError(f"ppo.hidden_dims = {self.hidden_dims!r}; allowed: non-empty, each >= 1")
         check_range("ppo.init_std", self.init_std, 0.0, 10.0, lo_open=True)
         check_range("ppo.learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
+        check_choice("ppo.schedule", self.schedule, ("adaptive", "fixed"))
         check_range("ppo.desired_kl", self.desired_kl, 0.0, 1.0, lo_open=True)
         check_range("ppo.clip_param", self.clip_param, 0.0, 1.0, lo_open=True)
         check_range("ppo.num_learning_epochs", self.num_learning_epochs, 1, 1000)

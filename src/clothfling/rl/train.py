@@ -46,7 +46,7 @@ def rsl_rl_cfg(ppo: PpoCfg) -> dict:
         "algorithm": {
             "class_name": "PPO",
             "learning_rate": ppo.learning_rate,
-            "schedule": "adaptive",
+            "schedule": ppo.schedule,
             "desired_kl": ppo.desired_kl,
             "num_learning_epochs": ppo.num_learning_epochs,
             "num_mini_batches": ppo.num_mini_batches,
