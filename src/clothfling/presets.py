@@ -30,10 +30,18 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
             save_every=1,
         )
     elif name == "quick":
+        # The paper's adaptive-KL schedule with 55-D actions drives the lr to RSL-RL's floor (1e-5) within
+        # the first iteration (measured), which a 2-core budget cannot afford; quick uses a fixed 3e-4.
         cfg = TrainCfg(
             env=EnvCfg(num_envs=32),
-            ppo=PpoCfg(num_steps_per_env=1, num_mini_batches=4, num_learning_epochs=8),
-            iterations=150,
+            ppo=PpoCfg(
+                num_steps_per_env=1,
+                num_mini_batches=4,
+                num_learning_epochs=5,
+                schedule="fixed",
+                learning_rate=3e-4,
+            ),
+            iterations=100,
             save_every=10,
         )
     elif name == "paper":
