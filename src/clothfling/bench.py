@@ -8,14 +8,14 @@ side; ``fidelity`` is issue 6's scripted motion suite, reporting coverage and it
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import torch
 
+from clothfling.atomic import atomic_write_text
 from clothfling.bench_scenes import (
     HANG_Z,
     SUITE_LENGTHS,
@@ -230,20 +230,6 @@ def register(name: str, fn: Callable[[BenchOpts], dict]) -> None:
     SECTIONS[name] = fn
 
 
-def write_json_atomic(path: str, data: dict) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def summary(results: dict) -> str:
     """A few human-readable lines."""
     lines = []
@@ -295,6 +281,6 @@ def run(opts: BenchOpts, json_path: str | None = None) -> dict:
     for name in opts.sections:  # write after every section, so a long run keeps what it finished
         results[name] = SECTIONS[name](opts)
         if json_path:
-            write_json_atomic(json_path, results)
+            atomic_write_text(Path(json_path), json.dumps(results, indent=2))
         print(summary({name: results[name]}), flush=True)
     return results

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import torch
 
+from clothfling.atomic import atomic_write_text
 from clothfling.config import EvalCfg, TrainCfg
 from clothfling.rl.checkpoint import (
     CheckpointError,
-    atomic_write_text,
     load_checkpoint,
     load_config,
     resolve_checkpoint,

@@ -18,10 +18,10 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from clothfling.atomic import atomic_torch_save
 from clothfling.config import ConfigError, PpoCfg, TrainCfg
 from clothfling.rl.checkpoint import (
     CheckpointError,
-    atomic_torch_save,
     checkpoints,
     load_checkpoint,
     load_config,

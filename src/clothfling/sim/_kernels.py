@@ -46,6 +46,32 @@ def _project(
 
 
 @wp.func
+def aero_vertex_force(
+    x0: wp.vec3, x1: wp.vec3, x2: wp.vec3, v0: wp.vec3, v1: wp.vec3, v2: wp.vec3, k_drag: float, k_lift: float
+) -> wp.vec3:
+    """Drag on the normal relative velocity and lift across it, as in FleX/PhysX cloth; 1/3 per vertex.
+
+    k_drag = rho C_d / 2, k_lift = rho C_l / 2 [kg/m^3]. Both terms are even in the normal's sign, so
+    the triangle winding does not matter. Still air: v_rel = v. Shared with the VBD backend.
+    """
+    nrm = wp.cross(x1 - x0, x2 - x0)
+    n_len = wp.length(nrm)
+    vr = (v0 + v1 + v2) / 3.0
+    speed = wp.length(vr)
+    fi = wp.vec3(0.0)
+    if n_len > 1.0e-12 and speed > 1.0e-9:
+        area = 0.5 * n_len
+        n = nrm / n_len
+        vn = wp.dot(vr, n)
+        vhat = vr / speed
+        cos_a = vn / speed
+        drag = (-k_drag * area * speed * vn) * n
+        lift = (-k_lift * area * speed * speed * cos_a) * (n - cos_a * vhat)
+        fi = (drag + lift) / 3.0
+    return fi
+
+
+@wp.func
 def _aero_triangle(
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
@@ -56,27 +82,11 @@ def _aero_triangle(
     k_drag: float,
     k_lift: float,
 ):
-    """Drag on the normal relative velocity and lift across it, as in FleX/PhysX cloth; 1/3 per vertex.
-
-    k_drag = rho C_d / 2, k_lift = rho C_l / 2 [kg/m^3]. Both terms are even in the normal's sign, so
-    the triangle winding does not matter. Still air: v_rel = v.
-    """
-    nrm = wp.cross(x[i1] - x[i0], x[i2] - x[i0])
-    n_len = wp.length(nrm)
-    vr = (v[i0] + v[i1] + v[i2]) / 3.0
-    speed = wp.length(vr)
-    if n_len > 1.0e-12 and speed > 1.0e-9:
-        area = 0.5 * n_len
-        n = nrm / n_len
-        vn = wp.dot(vr, n)
-        vhat = vr / speed
-        cos_a = vn / speed
-        drag = (-k_drag * area * speed * vn) * n
-        lift = (-k_lift * area * speed * speed * cos_a) * (n - cos_a * vhat)
-        fi = (drag + lift) / 3.0
-        f[i0] = f[i0] + fi
-        f[i1] = f[i1] + fi
-        f[i2] = f[i2] + fi
+    """Accumulate one triangle's air force on its three vertices (``aero_vertex_force``)."""
+    fi = aero_vertex_force(x[i0], x[i1], x[i2], v[i0], v[i1], v[i2], k_drag, k_lift)
+    f[i0] = f[i0] + fi
+    f[i1] = f[i1] + fi
+    f[i2] = f[i2] + fi
 
 
 @wp.func

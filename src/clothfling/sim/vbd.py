@@ -41,6 +41,7 @@ import torch
 import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg, check_range
+from clothfling.sim._kernels import aero_vertex_force
 from clothfling.sim.base import ClothState, grid_triangles
 
 THETA_REF = math.radians(20.0)
@@ -108,28 +109,13 @@ def _aero(
     k_lift: float,
     f: wp.array(dtype=wp.vec3),
 ):
-    """The XPBD backend's air model (``sim._kernels._aero_triangle``), one thread per triangle.
-
-    Drag on the normal relative velocity and lift across it (FleX/PhysX cloth), k = rho C / 2, still
-    air, a third of the force on each vertex.
-    """
+    """The XPBD backend's air model (``aero_vertex_force``), one thread per triangle, atomically summed."""
     t = wp.tid()
     i, j, k = tris[t, 0], tris[t, 1], tris[t, 2]
-    nrm = wp.cross(q[j] - q[i], q[k] - q[i])
-    n_len = wp.length(nrm)
-    vr = (qd[i] + qd[j] + qd[k]) / 3.0
-    speed = wp.length(vr)
-    if n_len > 1.0e-12 and speed > 1.0e-9:
-        area = 0.5 * n_len
-        n = nrm / n_len
-        vn = wp.dot(vr, n)
-        cos_a = vn / speed
-        drag = (-k_drag * area * speed * vn) * n
-        lift = (-k_lift * area * speed * speed * cos_a) * (n - cos_a * (vr / speed))
-        fi = (drag + lift) / 3.0
-        wp.atomic_add(f, i, fi)
-        wp.atomic_add(f, j, fi)
-        wp.atomic_add(f, k, fi)
+    fi = aero_vertex_force(q[i], q[j], q[k], qd[i], qd[j], qd[k], k_drag, k_lift)
+    wp.atomic_add(f, i, fi)
+    wp.atomic_add(f, j, fi)
+    wp.atomic_add(f, k, fi)
 
 
 def _cloth_rotation(g0: np.ndarray, g1: np.ndarray) -> wp.quat:
