@@ -212,6 +212,23 @@ def fidelity_section(opts: BenchOpts) -> dict:
     return out
 
 
+FEATURES = {
+    "bare": {"air_density": 0.0, "self_contact": False},
+    "air": {"self_contact": False},
+    "air+self_contact": {},
+}
+"""Fidelity features switched on one by one (ClothCfg overrides) for the ``features`` section."""
+
+
+def features_section(opts: BenchOpts) -> dict:
+    """Cost of each fidelity feature: the swing scene on xpbd with air / self-contact off and on."""
+    runs = {
+        name: swing_scene("xpbd", opts.envs, opts, replace(ClothCfg(), **kw)) for name, kw in FEATURES.items()
+    }
+    base = runs["bare"]["s_per_sim_s_per_env"]
+    return {"runs": runs, "cost_vs_bare": {n: r["s_per_sim_s_per_env"] / base for n, r in runs.items()}}
+
+
 def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
     from clothfling.bench_task import env_section, motion_section
 
@@ -221,6 +238,7 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
 SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {
     "cloth": cloth_section,
     "fidelity": fidelity_section,
+    "features": features_section,
     **_task_sections(),
 }
 
@@ -256,6 +274,8 @@ def summary(results: dict) -> str:
             )
         if "max_coverage_gap_points" in fid:
             lines.append(f"max xpbd-vbd coverage gap: {fid['max_coverage_gap_points']:.1f} points")
+    for name, r in results.get("features", {}).get("runs", {}).items():
+        lines.append(f"xpbd {name:17s} {r['s_per_sim_s_per_env']:.4f} s/sim-s/env")
     for r in results.get("motion", {}).get("runs", []):
         lines.append(
             f"motion {r['envs']:5d} envs x {r['steps']} steps: "

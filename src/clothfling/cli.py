@@ -129,7 +129,7 @@ def bench(
     big_envs: int = 64,
     skip_vbd: bool = False,
     quick: bool = False,
-    sections: tuple[str, ...] = ("cloth", "motion", "env", "fidelity"),
+    sections: tuple[str, ...] = ("cloth", "features", "motion", "env", "fidelity"),
 ) -> None:
     """Benchmark the cloth backends side by side (xpbd vs Newton VBD) and the scripted motion suite.
 
@@ -208,12 +208,40 @@ def play(
     print(f"clothfling: wrote {path}; height-aware coverage per cloth {[round(c, 3) for c in cov]}")
 
 
+def plot_motion(
+    out: Path = Path("results/motion.png"), action_seed: int | None = None, scale: float = 0.5
+) -> None:
+    """Plot one placement episode's absolute x-z DMP trajectory and both arms' joints (paper Fig. 3 top).
+
+    The zero action by default; --action-seed S draws a raw action ~ N(0, scale^2) instead.
+    """
+    import torch
+
+    from clothfling.config import EnvCfg
+    from clothfling.eval.plots import plot_motion as draw
+    from clothfling.motion.dmp import placement_trajectory
+    from clothfling.robot.dual_arm import make_scene, start_posture, track
+
+    _setup_torch("cpu")
+    cfg = EnvCfg(num_envs=1)
+    a = torch.zeros(1, 55)
+    if action_seed is not None:
+        a = scale * torch.randn(1, 55, generator=torch.Generator().manual_seed(action_seed))
+    start = torch.tensor([cfg.robot.home_xz])
+    xz, _ = placement_trajectory(a, start, cfg.dmp, cfg.episode_s, cfg.sim.frame_dt)  # (1, T+1, 2)
+    scene = make_scene(cfg.robot)
+    q = track(xz.float(), cfg.robot, start_posture(start, cfg.robot, scene), scene).q  # (1, T+1, 14)
+    t = torch.arange(xz.shape[1]) * cfg.sim.frame_dt
+    print(f"clothfling: wrote {draw(t, xz[0], q[0], out)}")
+
+
 SUBCOMMANDS = {
     "config": config,
     "train": train,
     "eval": evaluate,
     "reproduce": reproduce,
     "play": play,
+    "plot-motion": plot_motion,
     "bench": bench,
 }
 
