@@ -472,6 +472,7 @@ class TrainCfg:
         check_range("train.iterations", self.iterations, 1, 10**8)
         check_range("train.save_every", self.save_every, 1, 10**8)
         check_range("train.seed", self.seed, 0, 2**31 - 1)
+        check_range("train.env.seed", self.env.seed, 0, 999_999)  # eval seeds are >= 1,000,000
         batch = self.env.num_envs * self.ppo.num_steps_per_env
         if batch % self.ppo.num_mini_batches:
             raise ConfigError(
