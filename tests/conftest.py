@@ -19,3 +19,19 @@ def pytest_collection_finish(session):
     """Treat "no tests collected" as a failure, as CI requires."""
     if not session.items:
         raise pytest.UsageError("no tests collected")
+
+
+@pytest.fixture(scope="session")
+def ci_rollout():
+    """One zero-action ``ci`` episode recorded every 20th frame, and the grid triangles (videos, figures)."""
+    import torch
+
+    from clothfling.presets import env_preset
+    from clothfling.sim.base import grid_triangles
+    from clothfling.task.env import FlingEnv
+
+    torch.set_num_threads(1)
+    env = FlingEnv(env_preset("ci"))
+    env.record_every = 20
+    env.step(torch.zeros(env.num_envs, 55))
+    return env, grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)

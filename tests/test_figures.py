@@ -8,21 +8,8 @@ import torch
 from matplotlib.image import imread
 
 from clothfling.eval import figures as F
-from clothfling.presets import env_preset
-from clothfling.sim.base import grid_triangles
-from clothfling.task.env import FlingEnv
 
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def rollout():
-    """One zero-action ci episode recorded every 20th frame (~21 frames)."""
-    env = FlingEnv(env_preset("ci"))
-    env.record_every = 20
-    env.step(torch.zeros(env.num_envs, 55))
-    tris = grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)
-    return env, tris
 
 
 def _check_png(path, min_px=(300, 500)):
@@ -64,8 +51,8 @@ def test_running_average_matches_a_loop():
     np.testing.assert_allclose(F.running_average(x, 3), want)
 
 
-def test_fig3_rollout(rollout, tmp_path):
-    env, tris = rollout
+def test_fig3_rollout(ci_rollout, tmp_path):
+    env, tris = ci_rollout
     path = F.fig3_rollout(env.recording, 0, tmp_path / "fig3.png", triangles=tris, robot_cfg=env.cfg.robot)
     _check_png(path)
     path = F.fig3_rollout(
@@ -80,14 +67,14 @@ def test_fig3_rollout(rollout, tmp_path):
     _check_png(path)
 
 
-def test_fig3_abs_xz_needs_dt(rollout, tmp_path):
-    env, tris = rollout
+def test_fig3_abs_xz_needs_dt(ci_rollout, tmp_path):
+    env, tris = ci_rollout
     with pytest.raises(ValueError, match="dt"):
         F.fig3_rollout(env.recording, 0, tmp_path / "x.png", triangles=tris, abs_xz=env.last.abs_xz[0])
 
 
-def test_fig4_envs(rollout, tmp_path):
-    env, tris = rollout
+def test_fig4_envs(ci_rollout, tmp_path):
+    env, tris = ci_rollout
     path = F.fig4_envs(
         env.recording,
         range(4),

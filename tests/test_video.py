@@ -6,26 +6,13 @@ import pytest
 import torch
 
 from clothfling.eval.video import BACK, FRONT, PANEL_PX, arm_points, camera, render_rollout, shade
-from clothfling.presets import env_preset
-from clothfling.sim.base import grid_triangles
-from clothfling.task.env import FlingEnv
 
 torch.set_num_threads(1)
 
 
-@pytest.fixture(scope="module")
-def rollout():
-    """One zero-action ci episode, recorded every 60th frame (a handful of frames keeps this fast)."""
-    env = FlingEnv(env_preset("ci"))
-    env.record_every = 60
-    env.step(torch.zeros(env.num_envs, 55))
-    tris = grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)
-    return env, tris
-
-
 @pytest.mark.parametrize(("suffix", "envs"), [(".mp4", (0,)), (".gif", (1, 3))])
-def test_video_frame_count_and_size(rollout, tmp_path, suffix, envs):
-    env, tris = rollout
+def test_video_frame_count_and_size(ci_rollout, tmp_path, suffix, envs):
+    env, tris = ci_rollout
     path = render_rollout(
         env.recording,
         env.cfg.robot,
@@ -41,8 +28,8 @@ def test_video_frame_count_and_size(rollout, tmp_path, suffix, envs):
     assert frames[..., :3].std() > 10
 
 
-def test_bad_path_or_env_raises_before_rendering(rollout, tmp_path):
-    env, tris = rollout
+def test_bad_path_or_env_raises_before_rendering(ci_rollout, tmp_path):
+    env, tris = ci_rollout
     with pytest.raises(ValueError, match=r"\.mp4 or \.gif"):
         render_rollout(env.recording, env.cfg.robot, tmp_path / "v.avi", triangles=tris, progress=False)
     with pytest.raises(ValueError, match="envs"):
@@ -52,9 +39,9 @@ def test_bad_path_or_env_raises_before_rendering(rollout, tmp_path):
     assert not (tmp_path / "v.gif").exists()
 
 
-def test_arm_tcp_matches_recorded_tcp(rollout):
+def test_arm_tcp_matches_recorded_tcp(ci_rollout):
     """The drawn arms end where the env's own IK put the TCPs (same FK, base poses and tool)."""
-    env, _ = rollout
+    env, _ = ci_rollout
     pts = arm_points(env.recording.q, env.cfg.robot)  # (F, E, 2, 10, 3)
     tcp = env.recording.tcp_w.double().numpy()  # (F, E, 2, 3)
     # float32 TCPs from the env, so agreement to ~1e-6 m; 1e-5 leaves room.
