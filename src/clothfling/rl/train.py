@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -77,8 +79,13 @@ def make_runner(env, ppo: PpoCfg):
     return OnPolicyRunner(env, rsl_rl_cfg(ppo), log_dir=None, device=str(env.device))
 
 
-def prepare_run_dir(out: Path, cfg: TrainCfg, resume: bool) -> tuple[TrainCfg, int, Path | None]:
-    """(config to use, first iteration, checkpoint to load). Never overwrites an existing run silently."""
+def prepare_run_dir(
+    out: Path, cfg: TrainCfg, resume: bool, write: bool = True
+) -> tuple[TrainCfg, int, Path | None]:
+    """(config to use, first iteration, checkpoint to load). Never overwrites an existing run silently.
+
+    ``write=False`` (torchrun ranks > 0) only reads: rank 0 creates the folder and its config.
+    """
     if resume:
         saved = load_config(out)
         found = checkpoints(out)
@@ -86,6 +93,8 @@ def prepare_run_dir(out: Path, cfg: TrainCfg, resume: bool) -> tuple[TrainCfg, i
             return saved, 0, None
         it, path = found[-1]
         return saved, it, path
+    if not write:
+        return cfg, 0, None
     if out.exists() and any(out.iterdir()):
         raise ConfigError(
             f"--out {out} exists and is not empty; pass --resume to continue it or choose a new folder"
@@ -146,13 +155,52 @@ def _collect(env, alg, obs, n_steps: int, reward_scale: float) -> tuple[object, 
     return obs, {k: v / n_steps for k, v in sums.items()}
 
 
+def _per_rank(cfg: TrainCfg) -> tuple[TrainCfg, bool]:
+    """Under torchrun (WORLD_SIZE > 1) each rank runs on cuda:LOCAL_RANK with its own cloths (seed + rank).
+
+    RSL-RL's runner then sets up NCCL and PPO averages the gradients; only rank 0 writes files.
+    Returns the config for this rank and whether it is rank 0.
+    """
+    if int(os.getenv("WORLD_SIZE", "1")) == 1:
+        return cfg, True
+    rank, local = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
+    sim = replace(cfg.env.sim, device=f"cuda:{local}")
+    return replace(cfg, env=replace(cfg.env, seed=cfg.env.seed + rank, sim=sim)), rank == 0
+
+
+class _RunLog:
+    """Rank 0's side effects: CSV row, TensorBoard scalars, atomic checkpoints."""
+
+    def __init__(self, out: Path, start: int):
+        from torch.utils.tensorboard import SummaryWriter
+
+        _rewrite_metrics(out / METRICS_NAME, start)
+        self.out = out
+        self.metrics = _MetricsCsv(out / METRICS_NAME)
+        self.writer = SummaryWriter(log_dir=str(out / "tb"), purge_step=start)
+
+    def row(self, it: int, row: dict[str, float]) -> None:
+        self.metrics.write(row)
+        for key, value in row.items():
+            if key != "iteration" and math.isfinite(value):
+                self.writer.add_scalar(key, value, it)
+
+    def save(self, it: int, alg) -> Path:
+        path = self.out / f"model_{it}.pt"
+        atomic_torch_save(path, {**alg.save(), "iter": it, "infos": None})
+        return path
+
+    def close(self) -> None:
+        self.writer.close()
+
+
 def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = True) -> Path:
     """Train (or resume) a run in ``out``; returns the path of the last checkpoint."""
-    from torch.utils.tensorboard import SummaryWriter
-
     from clothfling.task.env import FlingEnv
 
-    cfg, start, ckpt_path = prepare_run_dir(out, cfg, resume)
+    main = int(os.getenv("RANK", "0")) == 0
+    cfg, start, ckpt_path = prepare_run_dir(out, cfg, resume, write=main)
+    cfg, main = _per_rank(cfg)
     torch.manual_seed(cfg.seed)
     env = FlingEnv(cfg.env)
     runner = make_runner(env, cfg.ppo)
@@ -164,9 +212,9 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
         except (RuntimeError, KeyError) as err:
             raise CheckpointError(f"{ckpt_path} does not match this run's networks: {err}") from err
         start = int(data["iter"]) + 1
-    _rewrite_metrics(out / METRICS_NAME, start)
-    metrics = _MetricsCsv(out / METRICS_NAME)
-    writer = SummaryWriter(log_dir=str(out / "tb"), purge_step=start)
+    if runner.is_distributed:
+        alg.broadcast_parameters()
+    log = _RunLog(out, start) if main else None
     alg.train_mode()
     obs = env.get_observations().to(env.device)
     last = ckpt_path
@@ -174,7 +222,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
         range(start, cfg.iterations),
         initial=start,
         total=cfg.iterations,
-        disable=not progress,
+        disable=not (progress and main),
         desc="train",
         unit="it",
     )
@@ -189,18 +237,16 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
             **{f"loss/{k}": float(v) for k, v in losses.items()},
             **logs,
         }
-        metrics.write(row)
-        for key, value in row.items():
-            if key != "iteration" and math.isfinite(value):
-                writer.add_scalar(key, value, it)
         bar.set_postfix(
             reward=f"{logs.get('reward/total', float('nan')):.2f}",
             coverage=f"{logs.get('coverage/height_aware', float('nan')):.3f}",
         )
-        if (it + 1) % cfg.save_every == 0 or it + 1 == cfg.iterations:
-            last = out / f"model_{it}.pt"
-            atomic_torch_save(last, {**alg.save(), "iter": it, "infos": None})
-    writer.close()
-    if last is None:
+        if log is not None:
+            log.row(it, row)
+            if (it + 1) % cfg.save_every == 0 or it + 1 == cfg.iterations:
+                last = log.save(it, alg)
+    if log is not None:
+        log.close()
+    if last is None and main:
         raise CheckpointError(f"nothing to train: {out} is already at iteration {start} of {cfg.iterations}")
     return last
