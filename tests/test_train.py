@@ -94,3 +94,18 @@ def test_torchrun_ranks_get_their_own_gpu_and_cloths(monkeypatch):
     monkeypatch.setenv("LOCAL_RANK", "1")
     ranked, main = _per_rank(cfg)
     assert not main and ranked.env.sim.device == "cuda:1" and ranked.env.seed == cfg.env.seed + 1
+
+
+def test_reproduce_writes_report_and_resumes(tmp_path):
+    from clothfling.eval.reproduce import reproduce
+
+    cfg = dataclasses.replace(train_preset("ci"), iterations=1)
+    out = tmp_path / "repro"
+    report = reproduce(cfg, ("full", "single-length"), out, EV, video=False, progress=False)
+    text = report.read_text()
+    assert "Table I" in text and "Table II" in text and "single-length" in text
+    for name in ("fig2_learning.png", "fig3_rollout.png", "fig4_envs.png", "coverage_vs_length.png"):
+        assert (out / name).stat().st_size > 10_000
+    before = (out / "full-s0" / "model_0.pt").stat().st_mtime_ns
+    reproduce(cfg, ("full",), out, EV, video=False, progress=False)  # finished runs are reused
+    assert (out / "full-s0" / "model_0.pt").stat().st_mtime_ns == before
