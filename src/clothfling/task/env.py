@@ -237,6 +237,7 @@ class FlingEnv(VecEnv):
             "coverage/overlap": r.overlap[ok].mean(),
             "penalty/safety_frac": r.safety.float().mean(),
             "diverged/count": r.diverged.float().sum(),
+            "diverged/probe": torch.tensor(float(self.probe_diverged)),
         }
         return {k: torch.nan_to_num(v.float(), nan=0.0) for k, v in log.items()}
 
