@@ -27,11 +27,10 @@ def ci_rollout():
     import torch
 
     from clothfling.presets import env_preset
-    from clothfling.sim.base import grid_triangles
     from clothfling.task.env import FlingEnv
 
     torch.set_num_threads(1)
     env = FlingEnv(env_preset("ci"))
     env.record_every = 20
     env.step(torch.zeros(env.num_envs, 55))
-    return env, grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)
+    return env, env.triangles

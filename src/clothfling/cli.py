@@ -182,11 +182,9 @@ def play(
     """
     import torch
 
-    from clothfling.eval.evaluate import load_policy
+    from clothfling.eval.evaluate import run_policy
     from clothfling.eval.video import render_rollout
     from clothfling.rl.checkpoint import load_config, resolve_checkpoint
-    from clothfling.sim.base import grid_triangles
-    from clothfling.task.env import FlingEnv
 
     _setup_torch("cpu")
     if target is not None:
@@ -194,15 +192,10 @@ def play(
         cfg = load_config(run_dir)
     else:
         cfg, ckpt = _resolved(preset, method), None
-    length_t = torch.tensor(lengths, dtype=torch.float64)
-    env = FlingEnv(dataclasses.replace(cfg.env, num_envs=len(lengths)), lengths=length_t)
-    policy = load_policy(env, cfg, ckpt)
-    env.record_every = max(1, round(1.0 / (fps * cfg.env.sim.frame_dt)))
-    with torch.inference_mode():
-        env.step(policy(env.get_observations()))
-    tris = grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)
+    every = max(1, round(1.0 / (fps * cfg.env.sim.frame_dt)))
+    env = run_policy(cfg, torch.tensor(lengths, dtype=torch.float64), ckpt, every)
     path = render_rollout(
-        env.recording, cfg.env.robot, out, envs=tuple(range(len(lengths))), fps=fps, triangles=tris
+        env.recording, cfg.env.robot, out, envs=tuple(range(len(lengths))), fps=fps, triangles=env.triangles
     )
     cov = env.last.coverage_height_aware.tolist()
     print(f"clothfling: wrote {path}; height-aware coverage per cloth {[round(c, 3) for c in cov]}")

@@ -28,11 +28,9 @@ COVERAGE_THRESHOLD = 0.8
 
 def heldout_lengths(cfg: TrainCfg, ev: EvalCfg) -> torch.Tensor:
     """(n_cloths,) [m] unseen lengths drawn uniformly from the cloth range with the eval seed."""
-    gen = torch.Generator().manual_seed(ev.seed)
-    c = cfg.env.cloth
-    return c.length_min + (c.length_max - c.length_min) * torch.rand(
-        ev.n_cloths, generator=gen, dtype=torch.float64
-    )
+    from clothfling.task.env import uniform_lengths
+
+    return uniform_lengths(cfg.env.cloth, ev.n_cloths, torch.Generator().manual_seed(ev.seed))
 
 
 def load_policy(env, cfg: TrainCfg, checkpoint: Path | None):
@@ -50,20 +48,25 @@ def load_policy(env, cfg: TrainCfg, checkpoint: Path | None):
     return runner.get_inference_policy(str(env.device))
 
 
+def run_policy(cfg: TrainCfg, lengths: torch.Tensor, checkpoint: Path | None, record_every: int = 0):
+    """A FlingEnv on ``lengths`` (E,) [m] after one deterministic episode (recorded every k frames if > 0)."""
+    from clothfling.task.env import FlingEnv
+
+    env = FlingEnv(dataclasses.replace(cfg.env, num_envs=len(lengths), probe_mode="once"), lengths=lengths)
+    policy = load_policy(env, cfg, checkpoint)
+    env.record_every = record_every
+    with torch.inference_mode():
+        env.step(policy(env.get_observations()))
+    return env
+
+
 def rollout_cloths(
     cfg: TrainCfg, lengths: torch.Tensor, checkpoint: Path | None, batch_envs: int
 ) -> list[dict]:
     """Run the deterministic policy once on every cloth; one dict of results per cloth."""
-    from clothfling.task.env import FlingEnv
-
     rows: list[dict] = []
     for chunk in torch.split(lengths, batch_envs):
-        env_cfg = dataclasses.replace(cfg.env, num_envs=len(chunk), probe_mode="once")
-        env = FlingEnv(env_cfg, lengths=chunk)
-        policy = load_policy(env, cfg, checkpoint)
-        with torch.inference_mode():
-            env.step(policy(env.get_observations()))
-        r = env.last
+        r = run_policy(cfg, chunk, checkpoint).last
         for i, length in enumerate(chunk.tolist()):
             row = {
                 "length": length,

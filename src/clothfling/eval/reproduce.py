@@ -14,7 +14,7 @@ import torch
 
 from clothfling.atomic import atomic_write_text
 from clothfling.config import EvalCfg, TrainCfg
-from clothfling.eval.evaluate import evaluate, load_policy, write_results
+from clothfling.eval.evaluate import evaluate, run_policy, write_results
 from clothfling.eval.report import length_table, table_i, table_ii
 from clothfling.rl.checkpoint import checkpoints
 from clothfling.rl.train import train
@@ -33,15 +33,8 @@ def train_or_resume(cfg: TrainCfg, run_dir: Path, progress: bool) -> None:
 
 def record_rollout(cfg: TrainCfg, run_dir: Path):
     """A recorded deterministic episode of the trained policy on the ``FIG_LENGTHS`` cloths."""
-    from clothfling.task.env import FlingEnv
-
     lengths = torch.tensor(FIG_LENGTHS, dtype=torch.float64)
-    env = FlingEnv(dataclasses.replace(cfg.env, num_envs=len(lengths), probe_mode="once"), lengths=lengths)
-    policy = load_policy(env, cfg, checkpoints(run_dir)[-1][1])
-    env.record_every = RECORD_EVERY
-    with torch.inference_mode():
-        env.step(policy(env.get_observations()))
-    return env
+    return run_policy(cfg, lengths, checkpoints(run_dir)[-1][1], RECORD_EVERY)
 
 
 def write_figures(
@@ -50,14 +43,13 @@ def write_figures(
     """Figs. 2-4, coverage vs length and (optionally) a video; returns Markdown lines that show them."""
     from clothfling.eval import figures
     from clothfling.eval.video import render_rollout
-    from clothfling.sim.base import grid_triangles
 
     figures.fig2_learning_curves({m: r / "metrics.csv" for m, r in runs.items()}, out / "fig2_learning.png")
     figures.coverage_vs_length(results, out / "coverage_vs_length.png")
     lines = ["![Fig. 2](fig2_learning.png)", "![coverage vs length](coverage_vs_length.png)"]
     method = "full" if "full" in runs else next(iter(runs))
     env = record_rollout(cfg_for(cfg, method), runs[method])
-    tris = grid_triangles(env.cloth.n_max // env.cloth.cols, env.cloth.cols)
+    tris = env.triangles
     kw = {"triangles": tris, "robot_cfg": cfg.env.robot}
     figures.fig3_rollout(env.recording, 0, out / "fig3_rollout.png", **kw)
     cov = env.last.coverage_height_aware.tolist()
@@ -100,8 +92,9 @@ def reproduce(
     for method, run_dir in runs.items():
         train_or_resume(cfg_for(cfg, method), run_dir, progress)
         result_path = run_dir / "eval.json"
-        if result_path.is_file() and json.loads(result_path.read_text())["n_cloths"] == ev.n_cloths:
-            results[method] = json.loads(result_path.read_text())
+        saved = json.loads(result_path.read_text()) if result_path.is_file() else None
+        if saved is not None and saved["n_cloths"] == ev.n_cloths:
+            results[method] = saved
         else:
             results[method] = evaluate(run_dir, ev)
             write_results(results[method], result_path)

@@ -8,7 +8,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from clothfling.config import EnvCfg
+from clothfling.config import ClothCfg, EnvCfg
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.motion.probing import probe_trajectory, sample_frames
 from clothfling.robot.dual_arm import Tracking, make_scene, start_posture, track
@@ -22,12 +22,17 @@ NUM_ACTIONS = 55
 SETTLE_HANG_S = 1.5  # the hanging cloth comes to rest from its straight build (measured: KE < 1e-4 J)
 
 
+def uniform_lengths(cloth: ClothCfg, n: int, generator: torch.Generator) -> torch.Tensor:
+    """(n,) cloth lengths [m] drawn from U[length_min, length_max]."""
+    u = torch.rand(n, generator=generator, dtype=torch.float64)
+    return cloth.length_min + (cloth.length_max - cloth.length_min) * u
+
+
 def draw_lengths(cfg: EnvCfg, n: int, generator: torch.Generator) -> torch.Tensor:
-    """(n,) cloth lengths [m]: U[length_min, length_max], or all length_max for single-length."""
+    """(n,) training cloth lengths [m]: uniform, or all length_max for single-length."""
     if cfg.method == "single-length":
         return torch.full((n,), cfg.cloth.length_max, dtype=torch.float64)
-    u = torch.rand(n, generator=generator, dtype=torch.float64)
-    return cfg.cloth.length_min + (cfg.cloth.length_max - cfg.cloth.length_min) * u
+    return uniform_lengths(cfg.cloth, n, generator)
 
 
 @dataclass
@@ -95,7 +100,9 @@ class FlingEnv(VecEnv):
         tcp0_w = self._track(self._start_xz.unsqueeze(1)).tcp_w[:, 0]  # (E, 2, 3) [m]
         self._tcp0_w = tcp0_w.to(torch.float32)
         self.cloth = make_cloth(cfg.cloth, cfg.sim, self.lengths, tcp0_w)
-        self._triangles = grid_triangles(self.cloth.n_max // self.cloth.cols, self.cloth.cols, self.device)
+        self.triangles = grid_triangles(  # (F, 3) shared by all envs (padding collapsed)
+            self.cloth.n_max // self.cloth.cols, self.cloth.cols, self.device
+        )
         self._new_cloths()
         self.last: EpisodeResult | None = None
         self.record_every = 0  # > 0: keep every k-th frame of the next episodes in ``self.recording``
@@ -208,7 +215,7 @@ class FlingEnv(VecEnv):
         diverged = self.cloth.diverged() | ~torch.isfinite(total)
         total = torch.where(diverged, torch.full_like(total, -rc.divergence_penalty), total)
         area = (self.lengths * self.cfg.cloth.width).to(pos.dtype).to(self.device)
-        tris, cc = self._triangles, self.cfg.coverage
+        tris, cc = self.triangles, self.cfg.coverage
         kw = {"cell": cc.cell, "ground_band": cc.ground_band}
         return EpisodeResult(
             terms=terms,
