@@ -4,6 +4,7 @@ import json
 import math
 
 import pytest
+import torch
 
 from clothfling.cli import main
 from clothfling.config import ConfigError
@@ -48,3 +49,34 @@ def test_bench_rejects_unknown_section():
         BenchOpts(sections=("nope",))
     with pytest.raises(ConfigError, match="bench.envs"):
         BenchOpts(envs=0)
+
+
+def _motion(cov: list[float]) -> dict:
+    return {"coverage": cov, "ensemble": {"coverage_mean": cov, "coverage_projected_mean": cov}}
+
+
+def test_difficulty_and_gaps_on_hand_made_results():
+    from clothfling.bench_fidelity import difficulty, gaps
+
+    # a: good on long cloths, b: good on short ones; a length-aware choice gets 1.0 everywhere
+    x = {"a": _motion([0.5, 1.0, 1.0]), "b": _motion([1.0, 0.6, 0.4])}
+    d = difficulty(x)
+    assert d["best_motion"] == "a"
+    assert d["mean_coverage"] == pytest.approx(2.5 / 3) and d["spread"] == pytest.approx(0.5)
+    assert d["length_aware_mean"] == pytest.approx(1.0)
+    v = {"a": _motion([0.4, 1.0, 0.9]), "b": _motion([1.0, 0.6, 0.7])}
+    g = gaps(x, v)
+    assert g["max_coverage_gap_points"] == pytest.approx(30.0)
+    assert g["max_ensemble_gap_points"] == pytest.approx(30.0)
+    assert g["motion_mean_gap_points"]["a"] == pytest.approx(20.0 / 3)
+    assert g["motion_mean_gap_points"]["b"] == pytest.approx(-10.0)
+
+
+def test_per_motion_splits_nominal_and_ensemble():
+    from clothfling.bench_fidelity import per_motion
+
+    cov = torch.tensor([0.1, 0.2, 0.3, 0.5, 0.9, 0.7])  # motions m0, m1 x scales (0.9, 1.0, 1.1) x 1 length
+    out = per_motion({"coverage": cov}, ["m0", "m1"], (0.9, 1.0, 1.1))
+    assert out["m0"]["coverage"] == pytest.approx([0.2]) and out["m1"]["coverage"] == pytest.approx([0.9])
+    assert out["m1"]["ensemble"]["coverage_mean"] == pytest.approx([0.7])
+    assert out["m0"]["ensemble"]["coverage_std"] == pytest.approx([(2 / 300) ** 0.5])

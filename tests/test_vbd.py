@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
+from clothfling.sim import grid_triangles
 
 CLOTH = ClothCfg()
 SIM = SimCfg(backend="vbd")
@@ -89,3 +90,49 @@ def test_bad_input_names_the_field(vbd):
         VbdCloth(CLOTH, SIM, torch.tensor([0.9, 0.5]), GRASP)
     with pytest.raises(ConfigError, match="vbd.iterations"):
         VbdCloth(CLOTH, SIM, LENGTHS, GRASP, iterations=0)
+
+
+def test_grid_colouring_separates_every_spring_and_triangle():
+    from clothfling.sim.vbd import _grid_colouring, _spring_pairs
+
+    e, rows_max, cols = 2, 7, 5
+    groups = _grid_colouring(e, rows_max, cols)
+    colour = torch.full((e * rows_max * cols,), -1)
+    for c, idx in enumerate(groups):
+        colour[torch.as_tensor(idx)] = c
+    assert (colour >= 0).all()  # every particle coloured exactly once
+    assert sum(len(g) for g in groups) == e * rows_max * cols
+    pairs = torch.cat([torch.as_tensor(p) for p, _ in _spring_pairs(rows_max, cols)])  # (K, 2)
+    tris = grid_triangles(rows_max, cols, "cpu")  # (F, 3)
+    tri_edges = torch.cat([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [0, 2]]])
+    for world in range(e):
+        off = world * rows_max * cols
+        for a, b in torch.cat([pairs, tri_edges]).tolist():
+            assert colour[off + a] != colour[off + b], (a, b)
+
+
+def test_spring_model_matches_the_xpbd_constraint_set():
+    from clothfling.sim.vbd import _spring_pairs
+
+    rows, cols = 4, 3
+    kinds = {kind: 0 for _, kind in _spring_pairs(rows, cols)}
+    for pairs, kind in _spring_pairs(rows, cols):
+        kinds[kind] += len(pairs)
+    assert kinds == {
+        "stretch": rows * (cols - 1) + (rows - 1) * cols,
+        "shear": 2 * (rows - 1) * (cols - 1),
+        "bend": rows * (cols - 2) + (rows - 2) * cols,
+    }
+
+
+def test_neo_hookean_material_is_selectable():
+    from dataclasses import replace
+
+    from clothfling.sim.vbd import VbdCloth
+
+    neo = VbdCloth(CLOTH, replace(SIM, vbd_material="neo-hookean"), LENGTHS[1:], GRASP[1:])
+    for _ in range(20):
+        neo.step(GRASP[1:])
+    assert not neo.diverged().any() and bool((neo.max_stretch() < 1.05).all())
+    with pytest.raises(ConfigError, match="sim.vbd_material"):
+        replace(SIM, vbd_material="rubber")

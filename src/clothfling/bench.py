@@ -12,21 +12,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 import torch
 
 from clothfling.atomic import atomic_write_text
-from clothfling.bench_scenes import (
-    HANG_Z,
-    SUITE_LENGTHS,
-    edge_stretch,
-    grasp_from_mid,
-    motion_suite,
-    run_suite,
-    swing_mid,
-)
+from clothfling.bench_fidelity import fidelity_section, fidelity_summary
+from clothfling.bench_scenes import HANG_Z, edge_stretch, grasp_from_mid, swing_mid
 from clothfling.config import ClothCfg, CoverageCfg, SimCfg, check_choice, check_device, check_range
-from clothfling.sim import collapse_padding, grid_triangles, make_cloth
+from clothfling.sim import make_cloth
 
 PRE_SETTLE_S = 0.5
 """The scene's cloth hangs this long, untimed, before the swing: it is built straight, not at rest."""
@@ -51,6 +45,8 @@ class BenchOpts:
     """Release-and-settle phase [s]."""
     skip_vbd: bool = False
     """Run the xpbd backend only."""
+    vbd_material: Literal["springs", "neo-hookean"] = "springs"
+    """VBD constitutive model (``sim.vbd``)."""
     sections: tuple[str, ...] = ("cloth", "fidelity")
     """Sections to run, in order."""
     quick: bool = False
@@ -64,6 +60,7 @@ class BenchOpts:
         check_range("bench.settle_s", self.settle_s, 0.0, 60.0)
         for name in self.sections:
             check_choice("bench.sections", name, tuple(SECTIONS))
+        check_choice("bench.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
 
     def resolved(self) -> BenchOpts:
         """The options a ``quick`` run actually uses."""
@@ -95,7 +92,7 @@ def _height_stats(cloth, band: float) -> tuple[float, float]:
 def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | None = None) -> dict:
     """The engine issue's scene: 0.7 m cloths swung ``swing_s``, released, settled ``settle_s``."""
     cloth_cfg = cloth_cfg or ClothCfg()
-    sim = SimCfg(backend=backend, device=opts.device)
+    sim = SimCfg(backend=backend, device=opts.device, vbd_material=opts.vbd_material)
     lengths = torch.full((envs,), cloth_cfg.length_max)
     grasp0 = grasp_from_mid(swing_mid(0.0, envs), cloth_cfg.width)
     t0 = time.perf_counter()
@@ -157,61 +154,6 @@ def cloth_section(opts: BenchOpts) -> dict:
     return out
 
 
-def _suite_metrics(cloth, lengths: torch.Tensor, width: float) -> dict[str, torch.Tensor]:
-    """(E,) coverage (both kinds), flipped fraction and overlap ratio of the final cloth state."""
-    from clothfling.task.coverage import coverage, flipped_fraction, overlap_ratio
-
-    verts = collapse_padding(cloth.positions(), cloth.rows, cloth.cols)  # (E, n_max, 3) [m]
-    tris = grid_triangles(cloth.n_max // cloth.cols, cloth.cols, verts.device)  # (F, 3)
-    area = (lengths * width).to(verts.device)  # (E,) [m^2]
-    return {
-        "coverage": coverage(verts, tris, area, height_aware=True),
-        "coverage_projected": coverage(verts, tris, area, height_aware=False),
-        "flipped_fraction": flipped_fraction(verts, tris),
-        "overlap_ratio": overlap_ratio(verts, tris),
-    }
-
-
-def _difficulty(per_motion: dict[str, dict]) -> dict:
-    """The best single fixed motion by mean height-aware coverage over the lengths, and its spread."""
-    means = {name: sum(m["coverage"]) / len(m["coverage"]) for name, m in per_motion.items()}
-    best = max(means, key=means.get)
-    cov = per_motion[best]["coverage"]
-    return {"best_motion": best, "mean_coverage": means[best], "spread": max(cov) - min(cov)}
-
-
-def fidelity_section(opts: BenchOpts) -> dict:
-    """Issue 6's motion suite on each backend: per motion and length, coverage and diagnostics."""
-    cloth_cfg = ClothCfg()
-    motions = motion_suite()[:1] if opts.quick else motion_suite()
-    lengths_1 = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
-    lengths = torch.tensor(lengths_1 * len(motions))  # (E,) env m * L + l
-    settle = 0.1 if opts.quick else 0.5
-    out: dict = {"lengths": list(lengths_1), "settle_s": settle, "backends": {}}
-    for backend in _backends(opts):
-        sim = SimCfg(backend=backend, device=opts.device)
-        mid0 = torch.tensor([0.0, 0.0, HANG_Z]).expand(len(lengths), 3)
-        cloth = make_cloth(cloth_cfg, sim, lengths, grasp_from_mid(mid0, cloth_cfg.width).to(opts.device))
-        t = time.perf_counter()
-        run_suite(cloth, motions, cloth_cfg.width, settle, sim.frame_dt)
-        wall = time.perf_counter() - t
-        metrics = {
-            k: v.reshape(len(motions), len(lengths_1)).tolist()
-            for k, v in _suite_metrics(cloth, lengths, cloth_cfg.width).items()
-        }
-        per_motion = {m.name: {k: metrics[k][i] for k in metrics} for i, m in enumerate(motions)}
-        out["backends"][backend] = {
-            "wall_s": wall,
-            "motions": per_motion,
-            "difficulty": _difficulty(per_motion),
-        }
-    if len(out["backends"]) == 2:
-        x, v = out["backends"]["xpbd"]["motions"], out["backends"]["vbd"]["motions"]
-        gaps = [abs(a - b) for n in x for a, b in zip(x[n]["coverage"], v[n]["coverage"], strict=True)]
-        out["max_coverage_gap_points"] = 100.0 * max(gaps)
-    return out
-
-
 FEATURES = {
     "bare": {"air_density": 0.0, "self_contact": False},
     "air": {"self_contact": False},
@@ -230,9 +172,9 @@ def features_section(opts: BenchOpts) -> dict:
 
 
 def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
-    from clothfling.bench_task import env_section, motion_section
+    from clothfling.bench_task import difficulty_section, env_section, motion_section
 
-    return {"motion": motion_section, "env": env_section}
+    return {"motion": motion_section, "env": env_section, "difficulty": difficulty_section}
 
 
 SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {
@@ -264,22 +206,20 @@ def summary(results: dict) -> str:
         lines.append(f"xpbd  {big['envs']:5d} envs  {big['env_frames_per_s']:.0f} env-frames/s")
         if "speedup_xpbd_vs_vbd" in cloth:
             lines.append(f"speed-up xpbd vs vbd: {cloth['speedup_xpbd_vs_vbd']:.1f}x")
-    fid = results.get("fidelity")
-    if fid:
-        for name, r in fid["backends"].items():
-            d = r["difficulty"]
-            lines.append(
-                f"{name} best fixed motion {d['best_motion']}: coverage {d['mean_coverage']:.3f} "
-                f"spread {d['spread']:.3f}"
-            )
-        if "max_coverage_gap_points" in fid:
-            lines.append(f"max xpbd-vbd coverage gap: {fid['max_coverage_gap_points']:.1f} points")
+    if results.get("fidelity"):
+        lines += fidelity_summary(results["fidelity"])
     for name, r in results.get("features", {}).get("runs", {}).items():
         lines.append(f"xpbd {name:17s} {r['s_per_sim_s_per_env']:.4f} s/sim-s/env")
     for r in results.get("motion", {}).get("runs", []):
         lines.append(
             f"motion {r['envs']:5d} envs x {r['steps']} steps: "
             f"DMP {r['dmp_ms']:.0f} ms, IK {r['ik_ms']:.0f} ms"
+        )
+    diff = results.get("difficulty")
+    if diff:
+        lines.append(
+            f"difficulty: best fixed action {diff['best_fixed_mean']:.3f} (spread "
+            f"{diff['best_fixed_spread']:.3f}), length-aware {diff['length_aware_mean']:.3f}"
         )
     env = results.get("env")
     if env:

@@ -79,6 +79,10 @@ class Motion:
     def mid(self, t: float) -> tuple[float, float]:
         return _waypoint_path(t, list(self.points), list(self.times))
 
+    def scaled(self, factor: float) -> Motion:
+        """The same path executed ``factor`` times as long (a robot's timing error)."""
+        return Motion(self.name, self.points, tuple(t * factor for t in self.times), self.release)
+
 
 def motion_suite() -> list[Motion]:
     """Issue 6's suite: slow lay-down, fling at two speeds, each with and without release."""
@@ -98,6 +102,9 @@ def motion_suite() -> list[Motion]:
 
 SUITE_LENGTHS = (0.45, 0.575, 0.70)
 """Cloth lengths of the motion suite [m]."""
+TIME_SCALES = (0.98, 1.0, 1.02)
+"""Ensemble of execution-time factors per motion: flings bifurcate (fold or not) under a 2 % timing
+change, so backends are compared on ensemble means, not on one trajectory."""
 
 
 def run_suite(cloth: ClothBackend, motions: list[Motion], width: float, settle_s: float, frame_dt: float):

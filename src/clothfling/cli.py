@@ -128,6 +128,7 @@ def bench(
     envs: int = 8,
     big_envs: int = 64,
     skip_vbd: bool = False,
+    vbd_material: Literal["springs", "neo-hookean"] = "springs",
     quick: bool = False,
     sections: tuple[str, ...] = ("cloth", "features", "motion", "env", "fidelity"),
 ) -> None:
@@ -139,7 +140,13 @@ def bench(
 
     _setup_torch(device)
     opts = BenchOpts(
-        device=device, envs=envs, big_envs=big_envs, skip_vbd=skip_vbd, quick=quick, sections=sections
+        device=device,
+        envs=envs,
+        big_envs=big_envs,
+        skip_vbd=skip_vbd,
+        vbd_material=vbd_material,
+        quick=quick,
+        sections=sections,
     )
     run(opts, json_path=json)
 

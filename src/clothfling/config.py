@@ -117,6 +117,9 @@ class SimCfg:
 
     backend: Literal["xpbd", "vbd"] = "xpbd"
     """Cloth backend: our batched grid XPBD (fast) or Newton's SolverVBD (reference)."""
+    vbd_material: Literal["springs", "neo-hookean"] = "springs"
+    """VBD constitutive model: the XPBD backend's springs (woven cloth, the default) or Newton's
+    isotropic Neo-Hookean membrane with dihedral bending (shear-stiff like paper; ``sim.vbd``)."""
     device: str = "cpu"
     """Warp/torch device: cpu, cuda or cuda:N."""
     frame_dt: float = 1.0 / 120.0
@@ -146,6 +149,7 @@ class SimCfg:
 
     def __post_init__(self) -> None:
         check_choice("sim.backend", self.backend, ("xpbd", "vbd"))
+        check_choice("sim.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
         check_device("sim.device", self.device)
         check_range("sim.frame_dt", self.frame_dt, 0.0, 0.1, lo_open=True)
         check_range("sim.substeps", self.substeps, 1, 1000)

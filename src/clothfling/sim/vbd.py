@@ -10,18 +10,28 @@ Grasp: held corners are pinned particles (``ACTIVE`` flag cleared, mass 0) whose
 into both Newton states each substep, moving linearly to the frame's target with a consistent
 velocity; releasing restores flag and mass.
 
-Parameters from ``ClothCfg`` (metres, Newton defaults never used):
-- membrane: Newton's membrane is isotropic Neo-Hookean, so the XPBD split into stiff structural and
-  soft shear springs (woven-cloth anisotropy) cannot be reproduced; we honour the stretch stiffness,
-  which bounds the edge strain: Young's modulus E = min(1 / stretch_compliance, ``MAX_MEMBRANE_KE``)
-  [N/m] with Poisson ratio ``POISSON`` gives ``tri_ke`` = mu = E / (2 (1 + nu)) and ``tri_ka`` =
-  lambda = E nu / (1 - nu^2); ``shear_compliance`` is not used (a soft mu with a stiff lambda only
-  preserves area and lets edges stretch 2x). The cap exists because VBD at 8 substeps x 5 iterations
-  does not converge for stiffer membranes (measured here: 1e8 N/m hung from two corners stretched
-  2.4x, 1e6 N/m held about 2 %); 1e6 N/m is far stiffer than woven cotton (~1e3-1e4 N/m);
-- bending: ``edge_ke = k_b h theta_ref^2 / 16`` with ``k_b = 1 / bend_compliance``: the dihedral
-  energy 1/2 ke h theta^2 equals the XPBD skip-one spring energy k_b h^2 theta^4 / 32 at a hinge angle
-  ``theta_ref`` = 20 deg (a gentle 10 cm curvature radius at 3.5 cm spacing);
+Parameters from ``ClothCfg`` (metres, Newton defaults never used). Two constitutive models
+(``sim.vbd_material``):
+
+- ``springs`` (default): the XPBD backend's model as Newton springs, k = 1 / compliance: structural
+  (edges), shear (both cell diagonals) and skip-one bending, with the membrane and dihedral bending
+  off. This is woven cloth: stiff along the threads, soft in shear (Kawabata shear rigidity of cotton
+  ~0.5-2 gf/(cm deg), i.e. ~30-110 N/m per radian; our shear springs give ~200 N/m), so the sheet
+  drapes in double curvature. The structural stiffness is capped at ``MAX_SPRING_KE`` = 1e4 N/m,
+  within woven cotton's tensile stiffness (~1e3-1e4 N/m): VBD's per-vertex Newton step sees the
+  indefinite transverse Hessian of a compressed spring, and a stiffer cap overwhelms the inertia term.
+  Newton's ``color()`` ignores springs, so the 9-colour grid colouring ``_grid_colouring`` is used;
+- ``neo-hookean``: Newton's isotropic membrane with dihedral bending. Young's modulus
+  E = min(1 / stretch_compliance, ``MAX_MEMBRANE_KE``) [N/m] with Poisson ratio ``POISSON`` gives
+  ``tri_ke`` = mu = E / (2 (1 + nu)) and ``tri_ka`` = lambda = E nu / (1 - nu^2); bending
+  ``edge_ke = k_b h theta_ref^2 / 16`` (k_b = 1 / bend_compliance) matches the skip-one spring energy
+  k_b h^2 theta^4 / 32 at a hinge angle ``theta_ref`` = 20 deg. An isotropic membrane has no soft
+  shear: mu = 3.8e5 N/m is ~4 orders of magnitude above cotton, which makes a paper-like sheet that
+  buckles into sharp folds instead of draping. Measured on the slow lay-down of a 0.575 m cloth:
+  coverage 0.58 against 1.00 for ``springs`` and for XPBD; the fast fling peaks at 35 % stretch.
+  Kept as a material-model sensitivity check. (A soft mu with a stiff lambda only preserves area
+  and lets edges stretch 2x; ``MAX_MEMBRANE_KE`` exists because VBD at 8 substeps x 5 iterations does
+  not converge for stiffer membranes.)
 - lumped particle masses from ``areal_density``; velocity damping ``v *= exp(-damping dt)`` applied
   by our own kernel (the same semantics as the XPBD backend), so Newton's elastic damping is 0;
 - ground plane z = 0 and cloth-cloth contact at ``thickness``, Coulomb friction ``friction``.
@@ -52,10 +62,62 @@ CONTACT_KD = 1.0e-2
 """Contact damping [N s/m]."""
 MAX_MEMBRANE_KE = 1.0e6
 """Cap on the VBD membrane stiffness [N/m] (see the module docstring)."""
+MAX_SPRING_KE = 1.0e4
+"""Cap on the VBD structural spring stiffness [N/m] (see the module docstring)."""
 POISSON = 0.3
 """Poisson ratio of the isotropic VBD membrane [1]."""
 PAD_LIFT = 5.0
 """Padding particles are parked this far above the grasp [m]."""
+
+
+def _membrane_params(cloth: ClothCfg, material: str) -> tuple[float, float, float]:
+    """(tri_ke, tri_ka, edge_ke) of Newton's membrane and dihedral bending; all 0 for ``springs``."""
+    if material == "springs":
+        return 0.0, 0.0, 0.0
+    young = min(1.0 / max(cloth.stretch_compliance, 1e-12), MAX_MEMBRANE_KE)  # [N/m]
+    mu = young / (2.0 * (1.0 + POISSON))
+    lam = young * POISSON / (1.0 - POISSON**2)
+    k_bend = 1.0 / max(cloth.bend_compliance, 1e-12)
+    return mu, lam, k_bend * cloth.spacing * THETA_REF**2 / 16.0
+
+
+def _spring_pairs(rows: int, cols: int) -> list[tuple[np.ndarray, str]]:
+    """Local particle pairs (K, 2) of the XPBD backend's constraints, each with its kind."""
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    pair = lambda a, b: np.stack([a.reshape(-1), b.reshape(-1)], 1)  # noqa: E731
+    return [
+        (pair(idx[:, :-1], idx[:, 1:]), "stretch"),
+        (pair(idx[:-1, :], idx[1:, :]), "stretch"),
+        (pair(idx[:-1, :-1], idx[1:, 1:]), "shear"),
+        (pair(idx[:-1, 1:], idx[1:, :-1]), "shear"),
+        (pair(idx[:, :-2], idx[:, 2:]), "bend"),
+        (pair(idx[:-2, :], idx[2:, :]), "bend"),
+    ]
+
+
+def _add_springs(builder, start: int, rows: int, cols: int, cloth: ClothCfg) -> None:
+    """The XPBD backend's structural, shear and skip-one springs as Newton springs (k = 1 / compliance)."""
+    ke = {
+        "stretch": min(1.0 / max(cloth.stretch_compliance, 1e-12), MAX_SPRING_KE),
+        "shear": 1.0 / max(cloth.shear_compliance, 1e-12),
+        "bend": 1.0 / max(cloth.bend_compliance, 1e-12),
+    }
+    for pairs, kind in _spring_pairs(rows, cols):
+        for i, j in pairs.tolist():
+            builder.add_spring(start + i, start + j, ke[kind], 0.0, 0.0)
+
+
+def _grid_colouring(num_envs: int, rows_max: int, cols: int) -> list[np.ndarray]:
+    """9 particle colours (row mod 3, col mod 3): no spring, triangle or hinge joins two of one colour.
+
+    Newton's ``color()`` ignores springs; neighbours at grid offsets up to 2 along a row or column and
+    1 diagonally always differ in row or column modulo 3.
+    """
+    local = np.arange(rows_max * cols)
+    colour = 3 * ((local // cols) % 3) + (local % cols) % 3  # (n_max,)
+    glob = np.arange(num_envs * rows_max * cols)
+    colour_all = np.tile(colour, num_envs)
+    return [glob[colour_all == c] for c in range(9)]
 
 
 def grid_shape(cloth: ClothCfg, lengths: torch.Tensor) -> tuple[int, torch.Tensor, int]:
@@ -154,7 +216,8 @@ class VbdCloth:
     """E cloths on Newton's ``SolverVBD``, one world each, behind the ``ClothBackend`` interface.
 
     ``substeps`` and ``iterations`` default to 8 x 5 (VBD's measured stable setting for this scene);
-    ``sim.substeps``/``sim.iterations`` are tuned for XPBD and are not used here.
+    ``sim.substeps``/``sim.iterations`` are tuned for XPBD and are not used here; ``sim.vbd_material``
+    picks the constitutive model (module docstring).
     ``reshape`` rebuilds the Newton model (kernels stay compiled) and keeps the other envs' state.
     """
 
@@ -168,6 +231,7 @@ class VbdCloth:
         substeps: int = 8,
         iterations: int = 5,
     ) -> None:
+        self.material = sim.vbd_material
         check_range("vbd.substeps", substeps, 1, 1000)
         check_range("vbd.iterations", iterations, 1, 1000)
         if grasp_w.shape != (lengths.shape[0], 2, 3):
@@ -200,12 +264,8 @@ class VbdCloth:
         builder = newton.ModelBuilder(gravity=(0.0, 0.0, self.sim.gravity))
         ground = newton.ModelBuilder.ShapeConfig(mu=cloth.friction, ke=CONTACT_KE, kd=CONTACT_KD)
         builder.add_ground_plane(cfg=ground)
-        young = min(1.0 / max(cloth.stretch_compliance, 1e-12), MAX_MEMBRANE_KE)  # [N/m]
-        mu = young / (2.0 * (1.0 + POISSON))
-        lam = young * POISSON / (1.0 - POISSON**2)
+        tri_ke, tri_ka, edge_ke = _membrane_params(cloth, self.material)
         cell_x = cloth.width / (self.cols - 1)
-        k_bend = 1.0 / max(cloth.bend_compliance, 1e-12)
-        edge_ke = k_bend * cloth.spacing * THETA_REF**2 / 16.0
         g = grasp_w.numpy()  # (E, 2, 3)
         for e in range(e_count):
             rows = int(self.rows[e])
@@ -221,8 +281,8 @@ class VbdCloth:
                 cell_x=cell_x,
                 cell_y=cell_y,
                 mass=1.0,
-                tri_ke=mu,
-                tri_ka=lam,
+                tri_ke=tri_ke,
+                tri_ka=tri_ka,
                 tri_kd=0.0,
                 tri_drag=0.0,
                 tri_lift=0.0,
@@ -232,11 +292,16 @@ class VbdCloth:
             )
             masses = _lumped_masses(rows, self.cols, cell_x, cell_y, cloth.areal_density)
             builder.particle_mass[start : start + masses.size] = masses.tolist()
+            if self.material == "springs":
+                _add_springs(builder, start, rows, self.cols, cloth)
             pad = (g[e, 0] + np.array([0.0, 0.0, PAD_LIFT])).tolist()
             for _ in range(self.n_max - rows * self.cols):
                 builder.add_particle(wp.vec3(*pad), wp.vec3(0.0, 0.0, 0.0), 0.0, cloth.thickness, flags=0)
             builder.end_world()
-        builder.color(include_bending=True)
+        if self.material == "springs":
+            builder.set_coloring(_grid_colouring(e_count, self.rows_max, self.cols))
+        else:
+            builder.color(include_bending=True)
         model = builder.finalize(device=wp_device)
         model.soft_contact_ke = CONTACT_KE
         model.soft_contact_kd = CONTACT_KD

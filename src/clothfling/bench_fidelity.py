@@ -1,0 +1,153 @@
+"""``clothfling bench`` section ``fidelity``: issue 6's scripted motion suite on both backends.
+
+Every motion runs on every suite length under each execution-time factor of ``TIME_SCALES``. A fling
+bifurcates: a 2 % timing change decides whether the free edge folds over on landing, which moves a
+single run's coverage by 30-50 points on either backend. So the backends are compared on ensemble
+means per motion and length (``ensemble``), next to the nominal single runs (factor 1.0), which keep
+the same keys as before (``coverage``, ``coverage_projected``, ``flipped_fraction``,
+``overlap_ratio``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+
+from clothfling.bench_scenes import (
+    HANG_Z,
+    SUITE_LENGTHS,
+    TIME_SCALES,
+    grasp_from_mid,
+    motion_suite,
+    run_suite,
+)
+from clothfling.config import ClothCfg, SimCfg
+from clothfling.sim import collapse_padding, grid_triangles, make_cloth
+
+
+def suite_metrics(cloth, lengths: torch.Tensor, width: float) -> dict[str, torch.Tensor]:
+    """(E,) coverage (both kinds), flipped fraction and overlap ratio of the final cloth state."""
+    from clothfling.task.coverage import coverage, flipped_fraction, overlap_ratio
+
+    verts = collapse_padding(cloth.positions(), cloth.rows, cloth.cols)  # (E, n_max, 3) [m]
+    tris = grid_triangles(cloth.n_max // cloth.cols, cloth.cols, verts.device)  # (F, 3)
+    area = (lengths * width).to(verts.device)  # (E,) [m^2]
+    return {
+        "coverage": coverage(verts, tris, area, height_aware=True),
+        "coverage_projected": coverage(verts, tris, area, height_aware=False),
+        "flipped_fraction": flipped_fraction(verts, tris),
+        "overlap_ratio": overlap_ratio(verts, tris),
+    }
+
+
+def per_motion(metrics: dict[str, torch.Tensor], names: list[str], scales: tuple[float, ...]) -> dict:
+    """Split (M*K*L,) metrics (env order motion, scale, length) into nominal runs and ensemble stats."""
+    m, k = len(names), len(scales)
+    nominal = scales.index(1.0)
+    out = {}
+    for i, name in enumerate(names):
+        entry: dict = {}
+        ens: dict = {}
+        for key, v in metrics.items():
+            block = v.reshape(m, k, -1)[i].double().cpu()  # (K, L)
+            entry[key] = block[nominal].tolist()
+            ens[f"{key}_mean"] = block.mean(0).tolist()
+            ens[f"{key}_std"] = block.std(0, correction=0).tolist()
+        entry["ensemble"] = ens
+        out[name] = entry
+    return out
+
+
+def difficulty(motions: dict[str, dict]) -> dict:
+    """Best single fixed motion (ensemble-mean height-aware coverage over the lengths) vs length-aware.
+
+    ``length_aware_mean`` lets each length pick its own best motion; the paper's ablations need it
+    clearly above ``mean_coverage``.
+    """
+    cov = {name: torch.tensor(m["ensemble"]["coverage_mean"]) for name, m in motions.items()}  # (L,)
+    best = max(cov, key=lambda n: float(cov[n].mean()))
+    per_length_best = torch.stack(list(cov.values())).amax(0)  # (L,)
+    return {
+        "best_motion": best,
+        "mean_coverage": float(cov[best].mean()),
+        "spread": float(cov[best].max() - cov[best].min()),
+        "length_aware_mean": float(per_length_best.mean()),
+    }
+
+
+def gaps(x: dict[str, dict], v: dict[str, dict]) -> dict:
+    """xpbd - vbd coverage gaps in points: nominal runs, ensemble means, and per motion (signed)."""
+
+    def diff(key: str, ensemble: bool) -> dict[str, torch.Tensor]:
+        get = (lambda m: m["ensemble"][f"{key}_mean"]) if ensemble else (lambda m: m[key])
+        return {n: 100.0 * (torch.tensor(get(x[n])) - torch.tensor(get(v[n]))) for n in x}  # (L,)
+
+    nominal, ens = diff("coverage", False), diff("coverage", True)
+    ens_proj = diff("coverage_projected", True)
+    return {
+        "max_coverage_gap_points": max(float(d.abs().max()) for d in nominal.values()),
+        "max_ensemble_gap_points": max(float(d.abs().max()) for d in ens.values()),
+        "max_ensemble_gap_projected_points": max(float(d.abs().max()) for d in ens_proj.values()),
+        "motion_mean_gap_points": {n: float(d.mean()) for n, d in ens.items()},
+    }
+
+
+def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, motions, scales, lengths_1, settle: float) -> dict:
+    """The suite on one backend: wall time, per-motion metrics and difficulty."""
+    runs = [mo.scaled(s) for mo in motions for s in scales]  # env block per (motion, scale)
+    lengths = torch.tensor(lengths_1 * len(runs))  # (E,) env (m * K + k) * L + l
+    mid0 = torch.tensor([0.0, 0.0, HANG_Z]).expand(len(lengths), 3)
+    cloth = make_cloth(cloth_cfg, sim, lengths, grasp_from_mid(mid0, cloth_cfg.width).to(sim.device))
+    t = time.perf_counter()
+    run_suite(cloth, runs, cloth_cfg.width, settle, sim.frame_dt)
+    wall = time.perf_counter() - t
+    motions_out = per_motion(
+        suite_metrics(cloth, lengths, cloth_cfg.width), [m.name for m in motions], scales
+    )
+    return {
+        "wall_s": wall,
+        "diverged_envs": int(cloth.diverged().sum()),
+        "motions": motions_out,
+        "difficulty": difficulty(motions_out),
+    }
+
+
+def fidelity_section(opts) -> dict:
+    """Issue 6's motion suite on each backend (``opts``: a ``bench.BenchOpts``)."""
+    cloth_cfg = ClothCfg()
+    motions = motion_suite()[:1] if opts.quick else motion_suite()
+    lengths_1 = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
+    settle = 0.1 if opts.quick else 0.5
+    out: dict = {
+        "lengths": list(lengths_1),
+        "time_scales": list(TIME_SCALES),
+        "settle_s": settle,
+        "vbd_material": opts.vbd_material,
+        "backends": {},
+    }
+    for backend in ["xpbd"] if opts.skip_vbd else ["xpbd", "vbd"]:
+        sim = SimCfg(backend=backend, device=opts.device, vbd_material=opts.vbd_material)
+        out["backends"][backend] = run_backend(cloth_cfg, sim, motions, TIME_SCALES, lengths_1, settle)
+    if len(out["backends"]) == 2:
+        out |= gaps(out["backends"]["xpbd"]["motions"], out["backends"]["vbd"]["motions"])
+    return out
+
+
+def fidelity_summary(fid: dict) -> list[str]:
+    """Human-readable lines of a fidelity result."""
+    lines = []
+    for name, r in fid["backends"].items():
+        d = r["difficulty"]
+        lines.append(
+            f"{name} best fixed motion {d['best_motion']}: coverage {d['mean_coverage']:.3f} "
+            f"spread {d['spread']:.3f}; length-aware {d['length_aware_mean']:.3f}"
+        )
+    if "max_coverage_gap_points" in fid:
+        lines.append(
+            f"max xpbd-vbd coverage gap: nominal {fid['max_coverage_gap_points']:.1f}, ensemble mean "
+            f"{fid['max_ensemble_gap_points']:.1f} points"
+        )
+        for name, g in fid["motion_mean_gap_points"].items():
+            lines.append(f"  {name}: mean gap {g:+.1f} points")
+    return lines
