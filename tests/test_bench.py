@@ -25,7 +25,7 @@ def _finite(x) -> bool:
 
 def test_quick_bench_writes_schema(tmp_path):
     path = tmp_path / "bench.json"
-    assert main(["bench", "--quick", "--skip-vbd", "--json", str(path)]) == 0
+    assert main(["bench", "--quick", "--skip-vbd", "--workers", "2", "--json", str(path)]) == 0
     data = json.loads(path.read_text())
     xpbd = data["cloth"]["backends"]["xpbd"]
     assert xpbd["device"] == "cpu" and xpbd["envs"] == 2
@@ -39,6 +39,12 @@ def test_quick_bench_writes_schema(tmp_path):
         for key in ("coverage", "coverage_projected", "flipped_fraction", "overlap_ratio"):
             assert all(_finite(v) for v in motion[key]), key
     assert 0.0 <= fid["difficulty"]["mean_coverage"] <= 1.05
+    assert fid["workers"] == 2 and len(fid["motions"]) == 2  # split over two processes, merged back
+    for motion in fid["motions"].values():
+        assert len(motion["ensemble"]["coverage_mean"]) == len(data["fidelity"]["lengths"])
+    diff = data["difficulty"]
+    assert diff["best_fixed_mean"] <= diff["length_aware_mean"] + 1e-9
+    assert len(diff["coverage"]) == 1 and len(diff["coverage"][0]) == 1
     assert not list(tmp_path.glob("*.tmp"))  # the atomic write leaves no temporary file
 
 

@@ -49,8 +49,10 @@ class BenchOpts:
     """VBD constitutive model (``sim.vbd``)."""
     sections: tuple[str, ...] = ("cloth", "fidelity")
     """Sections to run, in order."""
+    workers: int = 1
+    """Processes for the fidelity suite (each runs whole motions; Warp CPU kernels are 1-thread)."""
     quick: bool = False
-    """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, one suite motion and length."""
+    """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 
     def __post_init__(self) -> None:
         check_device("bench.device", self.device)
@@ -60,6 +62,7 @@ class BenchOpts:
         check_range("bench.settle_s", self.settle_s, 0.0, 60.0)
         for name in self.sections:
             check_choice("bench.sections", name, tuple(SECTIONS))
+        check_range("bench.workers", self.workers, 1, 256)
         check_choice("bench.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
 
     def resolved(self) -> BenchOpts:

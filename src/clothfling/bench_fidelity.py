@@ -10,7 +10,9 @@ the same keys as before (``coverage``, ``coverage_projected``, ``flipped_fractio
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 
 import torch
 
@@ -93,8 +95,9 @@ def gaps(x: dict[str, dict], v: dict[str, dict]) -> dict:
     }
 
 
-def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, motions, scales, lengths_1, settle: float) -> dict:
-    """The suite on one backend: wall time, per-motion metrics and difficulty."""
+def _suite_chunk(cloth_cfg: ClothCfg, sim: SimCfg, names: list[str], scales, lengths_1, settle: float):
+    """The suite's motions ``names`` on one backend: (per-motion metrics, wall s, diverged envs)."""
+    motions = [m for m in motion_suite() if m.name in names]
     runs = [mo.scaled(s) for mo in motions for s in scales]  # env block per (motion, scale)
     lengths = torch.tensor(lengths_1 * len(runs))  # (E,) env (m * K + k) * L + l
     mid0 = torch.tensor([0.0, 0.0, HANG_Z]).expand(len(lengths), 3)
@@ -102,12 +105,30 @@ def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, motions, scales, lengths_1, se
     t = time.perf_counter()
     run_suite(cloth, runs, cloth_cfg.width, settle, sim.frame_dt)
     wall = time.perf_counter() - t
-    motions_out = per_motion(
-        suite_metrics(cloth, lengths, cloth_cfg.width), [m.name for m in motions], scales
-    )
+    metrics = suite_metrics(cloth, lengths, cloth_cfg.width)
+    return per_motion(metrics, [m.name for m in motions], scales), wall, int(cloth.diverged().sum())
+
+
+def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, names: list[str], scales, lengths_1, settle, workers: int):
+    """The suite on one backend, its motions split over ``workers`` processes (Warp CPU is 1-thread)."""
+    chunks = [names[i::workers] for i in range(min(workers, len(names)))]
+    t = time.perf_counter()
+    if len(chunks) == 1:
+        results = [_suite_chunk(cloth_cfg, sim, chunks[0], scales, lengths_1, settle)]
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(len(chunks), mp_context=ctx) as pool:
+            futures = [
+                pool.submit(_suite_chunk, cloth_cfg, sim, c, scales, lengths_1, settle) for c in chunks
+            ]
+            results = [f.result() for f in futures]
+    merged = {k: v for r in results for k, v in r[0].items()}
+    motions_out = {n: merged[n] for n in names}
     return {
-        "wall_s": wall,
-        "diverged_envs": int(cloth.diverged().sum()),
+        "wall_s": time.perf_counter() - t,
+        "sim_wall_s": sum(r[1] for r in results),
+        "workers": len(chunks),
+        "diverged_envs": sum(r[2] for r in results),
         "motions": motions_out,
         "difficulty": difficulty(motions_out),
     }
@@ -116,7 +137,7 @@ def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, motions, scales, lengths_1, se
 def fidelity_section(opts) -> dict:
     """Issue 6's motion suite on each backend (``opts``: a ``bench.BenchOpts``)."""
     cloth_cfg = ClothCfg()
-    motions = motion_suite()[:1] if opts.quick else motion_suite()
+    names = [m.name for m in motion_suite()][: 2 if opts.quick else None]
     lengths_1 = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
     settle = 0.1 if opts.quick else 0.5
     out: dict = {
@@ -128,7 +149,9 @@ def fidelity_section(opts) -> dict:
     }
     for backend in ["xpbd"] if opts.skip_vbd else ["xpbd", "vbd"]:
         sim = SimCfg(backend=backend, device=opts.device, vbd_material=opts.vbd_material)
-        out["backends"][backend] = run_backend(cloth_cfg, sim, motions, TIME_SCALES, lengths_1, settle)
+        out["backends"][backend] = run_backend(
+            cloth_cfg, sim, names, TIME_SCALES, lengths_1, settle, opts.workers
+        )
     if len(out["backends"]) == 2:
         out |= gaps(out["backends"]["xpbd"]["motions"], out["backends"]["vbd"]["motions"])
     return out

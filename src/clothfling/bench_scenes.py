@@ -102,9 +102,9 @@ def motion_suite() -> list[Motion]:
 
 SUITE_LENGTHS = (0.45, 0.575, 0.70)
 """Cloth lengths of the motion suite [m]."""
-TIME_SCALES = (0.98, 1.0, 1.02)
+TIME_SCALES = (0.96, 0.98, 1.0, 1.02, 1.04)
 """Ensemble of execution-time factors per motion: flings bifurcate (fold or not) under a 2 % timing
-change, so backends are compared on ensemble means, not on one trajectory."""
+change, so backends are compared on ensemble means over these, not on one trajectory."""
 
 
 def run_suite(cloth: ClothBackend, motions: list[Motion], width: float, settle_s: float, frame_dt: float):

@@ -129,8 +129,9 @@ def bench(
     big_envs: int = 64,
     skip_vbd: bool = False,
     vbd_material: Literal["springs", "neo-hookean"] = "springs",
+    workers: int = 1,
     quick: bool = False,
-    sections: tuple[str, ...] = ("cloth", "features", "motion", "env", "fidelity"),
+    sections: tuple[str, ...] = ("cloth", "features", "motion", "env", "difficulty", "fidelity"),
 ) -> None:
     """Benchmark the cloth backends side by side (xpbd vs Newton VBD) and the scripted motion suite.
 
@@ -145,6 +146,7 @@ def bench(
         big_envs=big_envs,
         skip_vbd=skip_vbd,
         vbd_material=vbd_material,
+        workers=workers,
         quick=quick,
         sections=sections,
     )
