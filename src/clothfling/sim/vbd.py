@@ -18,8 +18,9 @@ Parameters from ``ClothCfg`` (metres, Newton defaults never used). Two constitut
   off. This is woven cloth: stiff along the threads, soft in shear (Kawabata shear rigidity of cotton
   ~0.5-2 gf/(cm deg), i.e. ~30-110 N/m per radian; our shear springs give ~200 N/m), so the sheet
   drapes in double curvature. The structural stiffness is capped at ``MAX_SPRING_KE`` = 1e4 N/m,
-  within woven cotton's tensile stiffness (~1e3-1e4 N/m): VBD's per-vertex Newton step sees the
-  indefinite transverse Hessian of a compressed spring, and a stiffer cap overwhelms the inertia term.
+  within woven cotton's tensile stiffness (~1e3-1e4 N/m). Measured on the fast fling: 1e3 and 1e4
+  both peak near 12 % stretch (VBD's 5 iterations, not the spring, bound it), while 1e5 ran over 2.3x
+  slower (stopped after 14 CPU-min for 6 envs, against 6.2 for 1e3).
   Newton's ``color()`` ignores springs, so the 9-colour grid colouring ``_grid_colouring`` is used;
 - ``neo-hookean``: Newton's isotropic membrane with dihedral bending. Young's modulus
   E = min(1 / stretch_compliance, ``MAX_MEMBRANE_KE``) [N/m] with Poisson ratio ``POISSON`` gives
