@@ -42,6 +42,8 @@ def test_quick_bench_writes_schema(tmp_path):
     assert fid["workers"] == 2 and len(fid["motions"]) == 2  # split over two processes, merged back
     for motion in fid["motions"].values():
         assert len(motion["ensemble"]["coverage_mean"]) == len(data["fidelity"]["lengths"])
+    assert data["fidelity"]["xpbd_refined"]["substeps"] == 64
+    assert data["fidelity"]["refinement"]["max_ensemble_gap_points"] >= 0.0
     diff = data["difficulty"]
     assert diff["best_fixed_mean"] <= diff["length_aware_mean"] + 1e-9
     assert len(diff["coverage"]) == 1 and len(diff["coverage"][0]) == 1

@@ -5,7 +5,7 @@ bifurcates: a 2 % timing change decides whether the free edge folds over on land
 single run's coverage by 30-50 points on either backend. So the backends are compared on ensemble
 means per motion and length (``ensemble``), next to the nominal single runs (factor 1.0), which keep
 the same keys as before (``coverage``, ``coverage_projected``, ``flipped_fraction``,
-``overlap_ratio``).
+``overlap_ratio``). ``refinement`` holds the same gaps between xpbd and xpbd at ``REFINED_SUBSTEPS``.
 """
 
 from __future__ import annotations
@@ -26,6 +26,10 @@ from clothfling.bench_scenes import (
 )
 from clothfling.config import ClothCfg, SimCfg
 from clothfling.sim import collapse_padding, grid_triangles, make_cloth
+
+REFINED_SUBSTEPS = 64
+"""xpbd at 4x the default substeps: its gap to the default is the discretisation's own uncertainty,
+the floor against which the xpbd-vbd gap is read."""
 
 
 def suite_metrics(cloth, lengths: torch.Tensor, width: float) -> dict[str, torch.Tensor]:
@@ -152,6 +156,10 @@ def fidelity_section(opts) -> dict:
         out["backends"][backend] = run_backend(
             cloth_cfg, sim, names, TIME_SCALES, lengths_1, settle, opts.workers
         )
+    refined = SimCfg(device=opts.device, substeps=REFINED_SUBSTEPS)
+    out["xpbd_refined"] = run_backend(cloth_cfg, refined, names, TIME_SCALES, lengths_1, settle, opts.workers)
+    out["xpbd_refined"]["substeps"] = REFINED_SUBSTEPS
+    out["refinement"] = gaps(out["backends"]["xpbd"]["motions"], out["xpbd_refined"]["motions"])
     if len(out["backends"]) == 2:
         out |= gaps(out["backends"]["xpbd"]["motions"], out["backends"]["vbd"]["motions"])
     return out
@@ -166,6 +174,11 @@ def fidelity_summary(fid: dict) -> list[str]:
             f"{name} best fixed motion {d['best_motion']}: coverage {d['mean_coverage']:.3f} "
             f"spread {d['spread']:.3f}; length-aware {d['length_aware_mean']:.3f}"
         )
+    ref = fid["refinement"]
+    lines.append(
+        f"xpbd {REFINED_SUBSTEPS} vs default substeps: nominal {ref['max_coverage_gap_points']:.1f}, "
+        f"ensemble mean {ref['max_ensemble_gap_points']:.1f} points"
+    )
     if "max_coverage_gap_points" in fid:
         lines.append(
             f"max xpbd-vbd coverage gap: nominal {fid['max_coverage_gap_points']:.1f}, ensemble mean "

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from clothfling.config import METHODS, ConfigError, EnvCfg, PpoCfg, SimCfg, TrainCfg, check_choice
+from clothfling.config import METHODS, ConfigError, EnvCfg, SimCfg, check_choice
+from clothfling.run_config import PpoCfg, TrainCfg
 
 PRESETS: tuple[str, ...] = ("ci", "quick", "paper")
 
