@@ -189,3 +189,50 @@ def test_z_fold_keeps_layers_apart_with_self_contact():
     off = z_folded(replace(cfg, self_contact=False), 0.15)
     run(off, 120)
     assert min_layer_gap(off) < cfg.thickness / 2
+
+
+@pytest.mark.parametrize(("slide", "w_tri"), [(0.004, 0.0), (0.0005, 0.0), (0.004, 1.0)])
+def test_layer_friction_is_coulomb_on_the_relative_slide(slide, w_tri):
+    """One particle sliding ``slide`` [m] in a substep over a triangle (static if w_tri = 0).
+
+    Coulomb: the relative tangential slide shrinks by mu * depth (dynamic) or vanishes if it is
+    smaller (static); the normal component is untouched and momentum is shared by inverse mass.
+    """
+    import warp as wp
+
+    from clothfling.sim.contact import _layer_friction
+
+    wp.init()
+
+    @wp.kernel
+    def apply(
+        x: wp.array(dtype=wp.vec3),
+        w: wp.array(dtype=float),
+        xp: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        limit: float,
+    ):
+        tri, bary, n = wp.vec3i(1, 2, 3), wp.vec3(0.2, 0.3, 0.5), wp.vec3(0.0, 0.0, 1.0)
+        _layer_friction(x, w, xp, v, 0.001, 0, tri, bary, n, limit)
+
+    mu, depth = 0.5, 0.002
+    start = torch.tensor([[0.02, 0.02, 0.003], [0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0]])
+    end = start.clone()
+    end[0, 0] += slide  # the particle slid along x; the triangle stayed
+    x = wp.from_torch(end.clone(), dtype=wp.vec3)
+    w = wp.from_torch(torch.tensor([1.0, w_tri, w_tri, w_tri]))
+    vel = wp.from_torch(torch.zeros(4, 3), dtype=wp.vec3)
+    xp = wp.from_torch(start.clone(), dtype=wp.vec3)  # start = x_pred - dt * v with v = 0
+    wp.launch(apply, dim=1, inputs=[x, w, xp, vel, mu * depth], device="cpu")
+    out = wp.to_torch(x)
+    bary = torch.tensor([0.2, 0.3, 0.5])
+    rel = (out[0] - start[0]) - (bary[:, None] * (out[1:] - start[1:])).sum(0)
+    assert float(rel[0]) == pytest.approx(max(slide - mu * depth, 0.0), abs=1e-7)
+    assert float(rel[1]) == pytest.approx(0.0, abs=1e-9) and float(out[0, 2]) == pytest.approx(0.003)
+    if w_tri > 0:  # equal masses: the triangle is dragged along and linear momentum is conserved
+        torch.testing.assert_close((out - end).sum(0), torch.zeros(3), atol=1e-7, rtol=0)
+
+
+def test_self_friction_is_validated():
+    with pytest.raises(ConfigError, match="cloth.self_friction"):
+        ClothCfg(self_friction=-0.1)

@@ -79,6 +79,8 @@ class ClothCfg:
     """Cloth thickness = contact distance to the ground and between layers [m]."""
     friction: float = 0.5
     """Coulomb friction coefficient against the ground (cloth-on-table is 0.3-0.6)."""
+    self_friction: float = 0.5
+    """Coulomb friction between cloth layers in self-contact (cotton on cotton is ~0.4-0.6)."""
     drag: float = 1.2
     """Aerodynamic drag coefficient on the normal velocity component (flat plate C_d ~ 1.2)."""
     lift: float = 0.3
@@ -104,6 +106,7 @@ class ClothCfg:
         check_range("cloth.damping", self.damping, 0.0, 100.0)
         check_range("cloth.thickness", self.thickness, 0.0, 0.05, lo_open=True)
         check_range("cloth.friction", self.friction, 0.0, 2.0)
+        check_range("cloth.self_friction", self.self_friction, 0.0, 2.0)
         check_range("cloth.drag", self.drag, 0.0, 5.0)
         check_range("cloth.lift", self.lift, 0.0, 5.0)
         check_range("cloth.air_density", self.air_density, 0.0, 10.0)

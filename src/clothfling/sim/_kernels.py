@@ -264,6 +264,7 @@ def frame_kernel(
     k_lift: float,
     thickness: float,
     mu: float,
+    mu_self: float,
 ):
     """Advance env ``tid`` by one control frame of ``substeps`` small XPBD steps.
 
@@ -303,7 +304,9 @@ def frame_kernel(
                 v[ci] = step / (dt * float(substeps))
         for _it in range(iterations):
             _constraints_env(x, w, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend, stretch_passes)
-            project_pairs(x, w, e, pair_cap, pair_p, pair_tri, pair_side, pair_count, thickness)
+            project_pairs(
+                x, w, e, pair_cap, pair_p, pair_tri, pair_side, pair_count, thickness, x_prev, v, dt, mu_self
+            )
         for k in range(n):
             i = base + k
             if w[i] > 0.0:

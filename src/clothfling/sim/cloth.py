@@ -163,6 +163,7 @@ class XpbdCloth:
             0.5 * c.air_density * c.lift,
             c.thickness,
             c.friction,
+            c.self_friction,
         )
 
     def _thread_ranges(self, threads: int) -> tuple[list[tuple[int, int]], ThreadPoolExecutor | None]:

@@ -146,6 +146,37 @@ def _ground_weight(w: float, z: float, push_z: float, floor: float) -> float:
 
 
 @wp.func
+def _layer_friction(
+    x: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=float),
+    x_pred: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+    ip: int,
+    tri: wp.vec3i,
+    bary: wp.vec3,
+    n: wp.vec3,
+    limit: float,
+):
+    """Cancel the substep's tangential slide of particle ``ip`` on triangle ``tri`` up to ``limit``."""
+    d = x[ip] - (x_pred[ip] - dt * v[ip])
+    for j in range(3):
+        k = tri[j]
+        d = d - bary[j] * (x[k] - (x_pred[k] - dt * v[k]))
+    d_t = d - wp.dot(d, n) * n
+    slide = wp.length(d_t)
+    denom = (
+        w[ip] + bary[0] * bary[0] * w[tri[0]] + bary[1] * bary[1] * w[tri[1]] + bary[2] * bary[2] * w[tri[2]]
+    )
+    if slide > 1.0e-12 and denom > 0.0:
+        corr = (-wp.min(1.0, limit / slide) / denom) * d_t
+        x[ip] = x[ip] + w[ip] * corr
+        for j in range(3):
+            k = tri[j]
+            x[k] = x[k] - (w[k] * bary[j]) * corr
+
+
+@wp.func
 def project_pairs(
     x: wp.array(dtype=wp.vec3),
     w: wp.array(dtype=float),
@@ -156,8 +187,18 @@ def project_pairs(
     pair_side: wp.array(dtype=float),
     count: wp.array(dtype=int),
     thickness: float,
+    x_pred: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dt: float,
+    mu: float,
 ):
-    """Push each listed particle to >= thickness on its recorded side of its triangle (hard contact)."""
+    """Push each listed particle to >= thickness on its recorded side of its triangle (hard contact),
+    with Coulomb friction ``mu`` between the layers.
+
+    Friction acts on the substep's relative tangential slide of the particle against the triangle's
+    contact point (start-of-substep positions are ``x_pred - dt v``): cancelled up to mu * depth
+    (static), shortened by it otherwise (dynamic), as on the ground.
+    """
     for m in range(count[e]):
         slot = e * cap + m
         ip = pair_p[slot]
@@ -188,3 +229,5 @@ def project_pairs(
                     x[tri[0]] = a - (s * wa * bary[0]) * n
                     x[tri[1]] = b - (s * wb * bary[1]) * n
                     x[tri[2]] = c - (s * wc * bary[2]) * n
+                if mu > 0.0:
+                    _layer_friction(x, w, x_pred, v, dt, ip, tri, bary, n, -gap * mu)

@@ -35,7 +35,9 @@ Parameters from ``ClothCfg`` (metres, Newton defaults never used). Two constitut
   not converge for stiffer membranes.)
 - lumped particle masses from ``areal_density``; velocity damping ``v *= exp(-damping dt)`` applied
   by our own kernel (the same semantics as the XPBD backend), so Newton's elastic damping is 0;
-- ground plane z = 0 and cloth-cloth contact at ``thickness``, Coulomb friction ``friction``.
+- ground plane z = 0 and cloth-cloth contact at ``thickness``; Coulomb friction ``friction`` on the
+  ground shape and ``self_friction`` as the model's particle friction, which VBD uses between layers
+  (and, combined with the shape's, against the ground: equal at the defaults).
 
 Aerodynamics: Newton has per-triangle drag/lift (``tri_drag``/``tri_lift``) only in
 ``SolverSemiImplicit``; ``SolverVBD`` ignores them. We therefore apply the XPBD backend's drag/lift
@@ -306,7 +308,7 @@ class VbdCloth:
         model = builder.finalize(device=wp_device)
         model.soft_contact_ke = CONTACT_KE
         model.soft_contact_kd = CONTACT_KD
-        model.soft_contact_mu = cloth.friction
+        model.soft_contact_mu = cloth.self_friction  # VBD's self-contact friction
         self._model = model
         self._mass0 = model.particle_mass.numpy().copy()  # (E*n_max,) [kg], padding 0
         self._flags0 = model.particle_flags.numpy().copy()
