@@ -44,6 +44,11 @@ def test_quick_bench_writes_schema(tmp_path):
         assert len(motion["ensemble"]["coverage_mean"]) == len(data["fidelity"]["lengths"])
     assert data["fidelity"]["xpbd_refined"]["substeps"] == 64
     assert data["fidelity"]["refinement"]["max_ensemble_gap_points"] >= 0.0
+    landing = data["landing"]["runs"]
+    assert set(landing) == {"xpbd_16x1", "xpbd_64x1", "xpbd_16x4"}  # --skip-vbd drops the VBD runs
+    for run in landing.values():
+        assert run["samples"][-1]["t_after_release"] == pytest.approx(0.25)
+        assert all(_finite(v) for v in run["samples"][-1].values())
     diff = data["difficulty"]
     assert diff["best_fixed_mean"] <= diff["length_aware_mean"] + 1e-9
     assert len(diff["coverage"]) == 1 and len(diff["coverage"][0]) == 1
@@ -88,3 +93,14 @@ def test_per_motion_splits_nominal_and_ensemble():
     assert out["m0"]["coverage"] == pytest.approx([0.2]) and out["m1"]["coverage"] == pytest.approx([0.9])
     assert out["m1"]["ensemble"]["coverage_mean"] == pytest.approx([0.7])
     assert out["m0"]["ensemble"]["coverage_std"] == pytest.approx([(2 / 300) ** 0.5])
+
+
+def test_bench_options_name_the_field():
+    from clothfling.bench import BenchOpts
+
+    with pytest.raises(ConfigError, match="bench.motions"):
+        BenchOpts(motions=("nope",))
+    with pytest.raises(ConfigError, match="bench.time_scales"):
+        BenchOpts(time_scales=(0.9,))
+    with pytest.raises(ConfigError, match="bench.vbd_iterations"):
+        BenchOpts(vbd_iterations=0)

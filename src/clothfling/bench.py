@@ -18,8 +18,16 @@ import torch
 
 from clothfling.atomic import atomic_write_text
 from clothfling.bench_fidelity import fidelity_section, fidelity_summary
-from clothfling.bench_scenes import HANG_Z, edge_stretch, grasp_from_mid, swing_mid
-from clothfling.config import ClothCfg, CoverageCfg, SimCfg, check_choice, check_device, check_range
+from clothfling.bench_scenes import HANG_Z, TIME_SCALES, edge_stretch, grasp_from_mid, motion_suite, swing_mid
+from clothfling.config import (
+    ClothCfg,
+    ConfigError,
+    CoverageCfg,
+    SimCfg,
+    check_choice,
+    check_device,
+    check_range,
+)
 from clothfling.sim import make_cloth
 
 PRE_SETTLE_S = 0.5
@@ -47,6 +55,12 @@ class BenchOpts:
     """Run the xpbd backend only."""
     vbd_material: Literal["springs", "neo-hookean"] = "springs"
     """VBD constitutive model (``sim.vbd``)."""
+    vbd_iterations: int = 5
+    """VBD iterations per substep."""
+    motions: tuple[str, ...] = ()
+    """Fidelity suite motions to run (empty: all six)."""
+    time_scales: tuple[float, ...] = TIME_SCALES
+    """Fidelity ensemble's execution-time factors; must contain 1.0 (the nominal run)."""
     sections: tuple[str, ...] = ("cloth", "fidelity")
     """Sections to run, in order."""
     workers: int = 1
@@ -63,6 +77,12 @@ class BenchOpts:
         for name in self.sections:
             check_choice("bench.sections", name, tuple(SECTIONS))
         check_range("bench.workers", self.workers, 1, 256)
+        check_range("bench.vbd_iterations", self.vbd_iterations, 1, 1000)
+        names = [m.name for m in motion_suite()]
+        for name in self.motions:
+            check_choice("bench.motions", name, tuple(names))
+        if 1.0 not in self.time_scales or any(not 0.5 <= s <= 2.0 for s in self.time_scales):
+            raise ConfigError(f"bench.time_scales = {self.time_scales}: each in [0.5, 2], and 1.0 among them")
         check_choice("bench.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
 
     def resolved(self) -> BenchOpts:
@@ -95,7 +115,12 @@ def _height_stats(cloth, band: float) -> tuple[float, float]:
 def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | None = None) -> dict:
     """The engine issue's scene: 0.7 m cloths swung ``swing_s``, released, settled ``settle_s``."""
     cloth_cfg = cloth_cfg or ClothCfg()
-    sim = SimCfg(backend=backend, device=opts.device, vbd_material=opts.vbd_material)
+    sim = SimCfg(
+        backend=backend,
+        device=opts.device,
+        vbd_material=opts.vbd_material,
+        vbd_iterations=opts.vbd_iterations,
+    )
     lengths = torch.full((envs,), cloth_cfg.length_max)
     grasp0 = grasp_from_mid(swing_mid(0.0, envs), cloth_cfg.width)
     t0 = time.perf_counter()
@@ -175,9 +200,15 @@ def features_section(opts: BenchOpts) -> dict:
 
 
 def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
+    from clothfling.bench_landing import landing_section
     from clothfling.bench_task import difficulty_section, env_section, motion_section
 
-    return {"motion": motion_section, "env": env_section, "difficulty": difficulty_section}
+    return {
+        "motion": motion_section,
+        "env": env_section,
+        "difficulty": difficulty_section,
+        "landing": landing_section,
+    }
 
 
 SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {
@@ -211,6 +242,10 @@ def summary(results: dict) -> str:
             lines.append(f"speed-up xpbd vs vbd: {cloth['speedup_xpbd_vs_vbd']:.1f}x")
     if results.get("fidelity"):
         lines += fidelity_summary(results["fidelity"])
+    if results.get("landing"):
+        from clothfling.bench_landing import landing_summary
+
+        lines += landing_summary(results["landing"])
     for name, r in results.get("features", {}).get("runs", {}).items():
         lines.append(f"xpbd {name:17s} {r['s_per_sim_s_per_env']:.4f} s/sim-s/env")
     for r in results.get("motion", {}).get("runs", []):

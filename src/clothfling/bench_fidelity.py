@@ -19,7 +19,6 @@ import torch
 from clothfling.bench_scenes import (
     HANG_Z,
     SUITE_LENGTHS,
-    TIME_SCALES,
     grasp_from_mid,
     motion_suite,
     run_suite,
@@ -141,23 +140,32 @@ def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, names: list[str], scales, leng
 def fidelity_section(opts) -> dict:
     """Issue 6's motion suite on each backend (``opts``: a ``bench.BenchOpts``)."""
     cloth_cfg = ClothCfg()
-    names = [m.name for m in motion_suite()][: 2 if opts.quick else None]
+    names = [m.name for m in motion_suite() if not opts.motions or m.name in opts.motions]
+    names = names[:2] if opts.quick else names
     lengths_1 = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
     settle = 0.1 if opts.quick else 0.5
     out: dict = {
         "lengths": list(lengths_1),
-        "time_scales": list(TIME_SCALES),
+        "time_scales": list(opts.time_scales),
         "settle_s": settle,
         "vbd_material": opts.vbd_material,
+        "vbd_iterations": opts.vbd_iterations,
         "backends": {},
     }
     for backend in ["xpbd"] if opts.skip_vbd else ["xpbd", "vbd"]:
-        sim = SimCfg(backend=backend, device=opts.device, vbd_material=opts.vbd_material)
+        sim = SimCfg(
+            backend=backend,
+            device=opts.device,
+            vbd_material=opts.vbd_material,
+            vbd_iterations=opts.vbd_iterations,
+        )
         out["backends"][backend] = run_backend(
-            cloth_cfg, sim, names, TIME_SCALES, lengths_1, settle, opts.workers
+            cloth_cfg, sim, names, opts.time_scales, lengths_1, settle, opts.workers
         )
     refined = SimCfg(device=opts.device, substeps=REFINED_SUBSTEPS)
-    out["xpbd_refined"] = run_backend(cloth_cfg, refined, names, TIME_SCALES, lengths_1, settle, opts.workers)
+    out["xpbd_refined"] = run_backend(
+        cloth_cfg, refined, names, opts.time_scales, lengths_1, settle, opts.workers
+    )
     out["xpbd_refined"]["substeps"] = REFINED_SUBSTEPS
     out["refinement"] = gaps(out["backends"]["xpbd"]["motions"], out["xpbd_refined"]["motions"])
     if len(out["backends"]) == 2:

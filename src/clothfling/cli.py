@@ -129,9 +129,12 @@ def bench(
     big_envs: int = 64,
     skip_vbd: bool = False,
     vbd_material: Literal["springs", "neo-hookean"] = "springs",
+    vbd_iterations: int = 5,
+    motions: tuple[str, ...] = (),
+    time_scales: tuple[float, ...] | None = None,
     workers: int = 1,
     quick: bool = False,
-    sections: tuple[str, ...] = ("cloth", "features", "motion", "env", "difficulty", "fidelity"),
+    sections: tuple[str, ...] = ("cloth", "features", "motion", "env", "difficulty", "landing", "fidelity"),
 ) -> None:
     """Benchmark the cloth backends side by side (xpbd vs Newton VBD) and the scripted motion suite.
 
@@ -140,15 +143,19 @@ def bench(
     from clothfling.bench import BenchOpts, run
 
     _setup_torch(device)
+    scales = {} if time_scales is None else {"time_scales": time_scales}  # default: TIME_SCALES
     opts = BenchOpts(
         device=device,
         envs=envs,
         big_envs=big_envs,
         skip_vbd=skip_vbd,
         vbd_material=vbd_material,
+        vbd_iterations=vbd_iterations,
+        motions=motions,
         workers=workers,
         quick=quick,
         sections=sections,
+        **scales,
     )
     run(opts, json_path=json)
 

@@ -123,6 +123,8 @@ class SimCfg:
     vbd_material: Literal["springs", "neo-hookean"] = "springs"
     """VBD constitutive model: the XPBD backend's springs (woven cloth, the default) or Newton's
     isotropic Neo-Hookean membrane with dihedral bending (shear-stiff like paper; ``sim.vbd``)."""
+    vbd_iterations: int = 5
+    """VBD iterations per substep (8 substeps per frame); 5 is the measured stable setting."""
     device: str = "cpu"
     """Warp/torch device: cpu, cuda or cuda:N."""
     frame_dt: float = 1.0 / 120.0
@@ -153,6 +155,7 @@ class SimCfg:
     def __post_init__(self) -> None:
         check_choice("sim.backend", self.backend, ("xpbd", "vbd"))
         check_choice("sim.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
+        check_range("sim.vbd_iterations", self.vbd_iterations, 1, 1000)
         check_device("sim.device", self.device)
         check_range("sim.frame_dt", self.frame_dt, 0.0, 0.1, lo_open=True)
         check_range("sim.substeps", self.substeps, 1, 1000)

@@ -60,7 +60,7 @@ from clothfling.sim.base import ClothState, grid_triangles
 THETA_REF = math.radians(20.0)
 """Hinge angle at which the VBD dihedral bending energy matches the XPBD skip-one spring [rad]."""
 CONTACT_KE = 1.0e3
-"""Penalty stiffness of ground and self contact [N/m]; the implicit solve keeps it stable."""
+"""Default penalty stiffness of ground and self contact [N/m]; the implicit solve keeps it stable."""
 CONTACT_KD = 1.0e-2
 """Contact damping [N s/m]."""
 MAX_MEMBRANE_KE = 1.0e6
@@ -218,7 +218,8 @@ def _structural_edges(rows_max: int, cols: int) -> tuple[torch.Tensor, torch.Ten
 class VbdCloth:
     """E cloths on Newton's ``SolverVBD``, one world each, behind the ``ClothBackend`` interface.
 
-    ``substeps`` and ``iterations`` default to 8 x 5 (VBD's measured stable setting for this scene);
+    ``substeps`` and ``iterations`` default to 8 x ``sim.vbd_iterations`` (5: VBD's measured stable
+    setting for this scene);
     ``sim.substeps``/``sim.iterations`` are tuned for XPBD and are not used here; ``sim.vbd_material``
     picks the constitutive model (module docstring).
     ``reshape`` rebuilds the Newton model (kernels stay compiled) and keeps the other envs' state.
@@ -232,11 +233,15 @@ class VbdCloth:
         grasp_w: torch.Tensor,  # (E, 2, 3) [m] world
         *,
         substeps: int = 8,
-        iterations: int = 5,
+        iterations: int | None = None,
+        contact_ke: float = CONTACT_KE,
     ) -> None:
+        iterations = sim.vbd_iterations if iterations is None else iterations
         self.material = sim.vbd_material
         check_range("vbd.substeps", substeps, 1, 1000)
         check_range("vbd.iterations", iterations, 1, 1000)
+        check_range("vbd.contact_ke", contact_ke, 0.0, 1e9, lo_open=True)
+        self.contact_ke = contact_ke
         if grasp_w.shape != (lengths.shape[0], 2, 3):
             raise ConfigError(
                 f"grasp_w must have shape ({lengths.shape[0]}, 2, 3); got {tuple(grasp_w.shape)}"
@@ -265,7 +270,7 @@ class VbdCloth:
         cloth, e_count = self.cloth, self.num_envs
         wp_device = "cuda:0" if self.device == "cuda" else self.device
         builder = newton.ModelBuilder(gravity=(0.0, 0.0, self.sim.gravity))
-        ground = newton.ModelBuilder.ShapeConfig(mu=cloth.friction, ke=CONTACT_KE, kd=CONTACT_KD)
+        ground = newton.ModelBuilder.ShapeConfig(mu=cloth.friction, ke=self.contact_ke, kd=CONTACT_KD)
         builder.add_ground_plane(cfg=ground)
         tri_ke, tri_ka, edge_ke = _membrane_params(cloth, self.material)
         cell_x = cloth.width / (self.cols - 1)
@@ -306,7 +311,7 @@ class VbdCloth:
         else:
             builder.color(include_bending=True)
         model = builder.finalize(device=wp_device)
-        model.soft_contact_ke = CONTACT_KE
+        model.soft_contact_ke = self.contact_ke
         model.soft_contact_kd = CONTACT_KD
         model.soft_contact_mu = cloth.self_friction  # VBD's self-contact friction
         self._model = model

@@ -1,0 +1,102 @@
+"""``clothfling bench`` section ``landing``: a released cloth's landing under solver refinement.
+
+The swing scene's 0.7 m cloth (``bench.swing_scene``: 1 s of 1 Hz swing, then released at 0.9 m) is
+followed for ``LANDING_S`` after the release on each solver setting of ``LANDING_RUNS``, sampling the
+coverage, overlap, mean height and peak speed every 0.25 s. It answers which backend's landing is
+physically right: a landed cloth on a table with friction must keep losing energy, and a solver
+whose outcome moves with its step count is not converged there.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from clothfling.bench_fidelity import suite_metrics
+from clothfling.bench_scenes import grasp_from_mid, swing_mid
+from clothfling.config import ClothCfg, SimCfg
+
+LANDING_S = 2.0
+"""Followed time after the release [s]."""
+SAMPLE_EVERY = 30
+"""Frames between samples (0.25 s at 120 Hz)."""
+LANDING_RUNS: dict[str, dict] = {
+    "xpbd_16x1": {"backend": "xpbd"},
+    "xpbd_64x1": {"backend": "xpbd", "substeps": 64},
+    "xpbd_16x4": {"backend": "xpbd", "iterations": 4},
+    "vbd_8x5": {"backend": "vbd"},
+    "vbd_8x15": {"backend": "vbd", "vbd_iterations": 15},
+    "vbd_8x5_ke1e4": {"backend": "vbd", "vbd_contact_ke": 1.0e4},
+}
+"""Solver settings: substeps x iterations per 1/120 s frame (and VBD's contact stiffness [N/m])."""
+
+
+def _make(run: dict, cloth_cfg: ClothCfg, device: str, lengths: torch.Tensor, grasp: torch.Tensor):
+    """The backend of one ``LANDING_RUNS`` entry."""
+    if run["backend"] == "vbd":
+        from clothfling.sim.vbd import VbdCloth
+
+        sim = SimCfg(backend="vbd", device=device, vbd_iterations=run.get("vbd_iterations", 5))
+        kw = {"contact_ke": run["vbd_contact_ke"]} if "vbd_contact_ke" in run else {}
+        return VbdCloth(cloth_cfg, sim, lengths, grasp, **kw)
+    from clothfling.sim.cloth import XpbdCloth
+
+    sim = SimCfg(device=device, substeps=run.get("substeps", 16), iterations=run.get("iterations", 1))
+    return XpbdCloth(cloth_cfg, sim, lengths, grasp)
+
+
+def landing_run(run: dict, device: str, landing_s: float) -> list[dict]:
+    """Samples after the release of one solver setting."""
+    cloth_cfg = ClothCfg()
+    lengths = torch.full((1,), cloth_cfg.length_max)
+    at = lambda t: grasp_from_mid(swing_mid(t, 1), cloth_cfg.width).to(device)  # noqa: E731
+    cloth = _make(run, cloth_cfg, device, lengths, at(0.0))
+    for _ in range(60):  # hang at rest 0.5 s, as the swing scene does
+        cloth.step(at(0.0))
+    for k in range(120):  # 1 s of swing
+        cloth.step(at((k + 1) / 120))
+    cloth.set_grasped(torch.zeros(1, 2, dtype=torch.bool, device=device))
+    active = cloth.active_mask()[0]
+    samples = []
+    for k in range(round(landing_s * 120)):
+        cloth.step(at(1.0))
+        if (k + 1) % SAMPLE_EVERY == 0:
+            m = suite_metrics(cloth, lengths, cloth_cfg.width)
+            z = cloth.positions()[0, active, 2]  # (N,) [m]
+            speed = cloth.velocities()[0, active].norm(dim=-1)  # (N,) [m/s]
+            samples.append(
+                {
+                    "t_after_release": (k + 1) / 120,
+                    "coverage": float(m["coverage"][0]),
+                    "coverage_projected": float(m["coverage_projected"][0]),
+                    "overlap_ratio": float(m["overlap_ratio"][0]),
+                    "mean_height": float(z.mean()),
+                    "max_speed": float(speed.max()),
+                    "mean_speed": float(speed.mean()),
+                }
+            )
+    return samples
+
+
+def landing_section(opts) -> dict:
+    """Every ``LANDING_RUNS`` setting (xpbd only with ``skip_vbd``; 0.25 s with ``quick``)."""
+    landing_s = 0.25 if opts.quick else LANDING_S
+    runs = {n: r for n, r in LANDING_RUNS.items() if not (opts.skip_vbd and r["backend"] == "vbd")}
+    return {
+        "landing_s": landing_s,
+        "runs": {
+            name: {**run, "samples": landing_run(run, opts.device, landing_s)} for name, run in runs.items()
+        },
+    }
+
+
+def landing_summary(res: dict) -> list[str]:
+    """One line per solver setting: the last sample."""
+    lines = []
+    for name, r in res["runs"].items():
+        s = r["samples"][-1]
+        lines.append(
+            f"landing {name:14s} t+{s['t_after_release']:.2f} s: coverage {s['coverage']:.3f} "
+            f"projected {s['coverage_projected']:.3f} overlap {s['overlap_ratio']:.3f} "
+            f"max speed {s['max_speed']:.2f} m/s"
+        )
+    return lines
