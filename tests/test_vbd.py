@@ -95,16 +95,16 @@ def test_bad_input_names_the_field(vbd):
 
 
 def test_grid_colouring_separates_every_spring_and_triangle():
-    from clothfling.sim.vbd import _grid_colouring, _spring_pairs
+    from clothfling.sim.vbd_model import grid_colouring, spring_pairs
 
     e, rows_max, cols = 2, 7, 5
-    groups = _grid_colouring(e, rows_max, cols)
+    groups = grid_colouring(e, rows_max, cols)
     colour = torch.full((e * rows_max * cols,), -1)
     for c, idx in enumerate(groups):
         colour[torch.as_tensor(idx)] = c
     assert (colour >= 0).all()  # every particle coloured exactly once
     assert sum(len(g) for g in groups) == e * rows_max * cols
-    pairs = torch.cat([torch.as_tensor(p) for p, _ in _spring_pairs(rows_max, cols)])  # (K, 2)
+    pairs = torch.cat([torch.as_tensor(p) for p, _ in spring_pairs(rows_max, cols)])  # (K, 2)
     tris = grid_triangles(rows_max, cols, "cpu")  # (F, 3)
     tri_edges = torch.cat([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [0, 2]]])
     for world in range(e):
@@ -114,11 +114,11 @@ def test_grid_colouring_separates_every_spring_and_triangle():
 
 
 def test_spring_model_matches_the_xpbd_constraint_set():
-    from clothfling.sim.vbd import _spring_pairs
+    from clothfling.sim.vbd_model import spring_pairs
 
     rows, cols = 4, 3
-    kinds = {kind: 0 for _, kind in _spring_pairs(rows, cols)}
-    for pairs, kind in _spring_pairs(rows, cols):
+    kinds = {kind: 0 for _, kind in spring_pairs(rows, cols)}
+    for pairs, kind in spring_pairs(rows, cols):
         kinds[kind] += len(pairs)
     assert kinds == {
         "stretch": rows * (cols - 1) + (rows - 1) * cols,

@@ -10,29 +10,9 @@ Grasp: held corners are pinned particles (``ACTIVE`` flag cleared, mass 0) whose
 into both Newton states each substep, moving linearly to the frame's target with a consistent
 velocity; releasing restores flag and mass.
 
-Parameters from ``ClothCfg`` (metres, Newton defaults never used). Two constitutive models
-(``sim.vbd_material``):
+Parameters from ``ClothCfg`` (metres, Newton defaults never used): the constitutive models and the
+grid build are in ``sim.vbd_model``; further:
 
-- ``springs`` (default): the XPBD backend's model as Newton springs, k = 1 / compliance: structural
-  (edges), shear (both cell diagonals) and skip-one bending, with the membrane and dihedral bending
-  off. This is woven cloth: stiff along the threads, soft in shear (Kawabata shear rigidity of cotton
-  ~0.5-2 gf/(cm deg), i.e. ~30-110 N/m per radian; our shear springs give ~200 N/m), so the sheet
-  drapes in double curvature. The structural stiffness is capped at ``MAX_SPRING_KE`` = 1e4 N/m,
-  within woven cotton's tensile stiffness (~1e3-1e4 N/m). Measured on the fast fling: 1e3 and 1e4
-  both peak near 12 % stretch (VBD's 5 iterations, not the spring, bound it), while 1e5 ran over 2.3x
-  slower (stopped after 14 CPU-min for 6 envs, against 6.2 for 1e3).
-  Newton's ``color()`` ignores springs, so the 9-colour grid colouring ``_grid_colouring`` is used;
-- ``neo-hookean``: Newton's isotropic membrane with dihedral bending. Young's modulus
-  E = min(1 / stretch_compliance, ``MAX_MEMBRANE_KE``) [N/m] with Poisson ratio ``POISSON`` gives
-  ``tri_ke`` = mu = E / (2 (1 + nu)) and ``tri_ka`` = lambda = E nu / (1 - nu^2); bending
-  ``edge_ke = k_b h theta_ref^2 / 16`` (k_b = 1 / bend_compliance) matches the skip-one spring energy
-  k_b h^2 theta^4 / 32 at a hinge angle ``theta_ref`` = 20 deg. An isotropic membrane has no soft
-  shear: mu = 3.8e5 N/m is ~4 orders of magnitude above cotton, which makes a paper-like sheet that
-  buckles into sharp folds instead of draping. Measured on the slow lay-down of a 0.575 m cloth:
-  coverage 0.58 against 1.00 for ``springs`` and for XPBD; the fast fling peaks at 35 % stretch.
-  Kept as a material-model sensitivity check. (A soft mu with a stiff lambda only preserves area
-  and lets edges stretch 2x; ``MAX_MEMBRANE_KE`` exists because VBD at 8 substeps x 5 iterations does
-  not converge for stiffer membranes.)
 - lumped particle masses from ``areal_density``; velocity damping ``v *= exp(-damping dt)`` applied
   by our own kernel (the same semantics as the XPBD backend), so Newton's elastic damping is 0;
 - ground plane z = 0 and cloth-cloth contact at ``thickness``; Coulomb friction ``friction`` on the
@@ -56,85 +36,22 @@ import warp as wp
 from clothfling.config import ClothCfg, ConfigError, SimCfg, check_range
 from clothfling.sim._kernels import aero_vertex_force
 from clothfling.sim.base import ClothState, grid_triangles
+from clothfling.sim.vbd_model import (
+    add_springs,
+    cloth_rotation,
+    grid_colouring,
+    grid_shape,
+    lumped_masses,
+    membrane_params,
+    structural_edges,
+)
 
-THETA_REF = math.radians(20.0)
-"""Hinge angle at which the VBD dihedral bending energy matches the XPBD skip-one spring [rad]."""
 CONTACT_KE = 1.0e3
 """Default penalty stiffness of ground and self contact [N/m]; the implicit solve keeps it stable."""
 CONTACT_KD = 1.0e-2
 """Contact damping [N s/m]."""
-MAX_MEMBRANE_KE = 1.0e6
-"""Cap on the VBD membrane stiffness [N/m] (see the module docstring)."""
-MAX_SPRING_KE = 1.0e4
-"""Cap on the VBD structural spring stiffness [N/m] (see the module docstring)."""
-POISSON = 0.3
-"""Poisson ratio of the isotropic VBD membrane [1]."""
 PAD_LIFT = 5.0
 """Padding particles are parked this far above the grasp [m]."""
-
-
-def _membrane_params(cloth: ClothCfg, material: str) -> tuple[float, float, float]:
-    """(tri_ke, tri_ka, edge_ke) of Newton's membrane and dihedral bending; all 0 for ``springs``."""
-    if material == "springs":
-        return 0.0, 0.0, 0.0
-    young = min(1.0 / max(cloth.stretch_compliance, 1e-12), MAX_MEMBRANE_KE)  # [N/m]
-    mu = young / (2.0 * (1.0 + POISSON))
-    lam = young * POISSON / (1.0 - POISSON**2)
-    k_bend = 1.0 / max(cloth.bend_compliance, 1e-12)
-    return mu, lam, k_bend * cloth.spacing * THETA_REF**2 / 16.0
-
-
-def _spring_pairs(rows: int, cols: int) -> list[tuple[np.ndarray, str]]:
-    """Local particle pairs (K, 2) of the XPBD backend's constraints, each with its kind."""
-    idx = np.arange(rows * cols).reshape(rows, cols)
-    pair = lambda a, b: np.stack([a.reshape(-1), b.reshape(-1)], 1)  # noqa: E731
-    return [
-        (pair(idx[:, :-1], idx[:, 1:]), "stretch"),
-        (pair(idx[:-1, :], idx[1:, :]), "stretch"),
-        (pair(idx[:-1, :-1], idx[1:, 1:]), "shear"),
-        (pair(idx[:-1, 1:], idx[1:, :-1]), "shear"),
-        (pair(idx[:, :-2], idx[:, 2:]), "bend"),
-        (pair(idx[:-2, :], idx[2:, :]), "bend"),
-    ]
-
-
-def _add_springs(builder, start: int, rows: int, cols: int, cloth: ClothCfg) -> None:
-    """The XPBD backend's structural, shear and skip-one springs as Newton springs (k = 1 / compliance)."""
-    ke = {
-        "stretch": min(1.0 / max(cloth.stretch_compliance, 1e-12), MAX_SPRING_KE),
-        "shear": 1.0 / max(cloth.shear_compliance, 1e-12),
-        "bend": 1.0 / max(cloth.bend_compliance, 1e-12),
-    }
-    for pairs, kind in _spring_pairs(rows, cols):
-        for i, j in pairs.tolist():
-            builder.add_spring(start + i, start + j, ke[kind], 0.0, 0.0)
-
-
-def _grid_colouring(num_envs: int, rows_max: int, cols: int) -> list[np.ndarray]:
-    """9 particle colours (row mod 3, col mod 3): no spring, triangle or hinge joins two of one colour.
-
-    Newton's ``color()`` ignores springs; neighbours at grid offsets up to 2 along a row or column and
-    1 diagonally always differ in row or column modulo 3.
-    """
-    local = np.arange(rows_max * cols)
-    colour = 3 * ((local // cols) % 3) + (local % cols) % 3  # (n_max,)
-    glob = np.arange(num_envs * rows_max * cols)
-    colour_all = np.tile(colour, num_envs)
-    return [glob[colour_all == c] for c in range(9)]
-
-
-def grid_shape(cloth: ClothCfg, lengths: torch.Tensor) -> tuple[int, torch.Tensor, int]:
-    """cols, rows (E,) int64 and rows_max for a cloth config and per-env lengths (E,) [m]."""
-    lengths = lengths.detach().cpu().double()
-    if lengths.ndim != 1 or bool(
-        ((lengths < cloth.length_min - 1e-6) | (lengths > cloth.length_max + 1e-6)).any()
-    ):
-        allowed = f"[{cloth.length_min:g}, {cloth.length_max:g}] m"
-        raise ConfigError(f"lengths must be a 1-D tensor in {allowed}; got {lengths.tolist()}")
-    cols = max(3, round(cloth.width / cloth.spacing) + 1)
-    rows = torch.clamp(torch.round(lengths / cloth.spacing).long() + 1, min=3)  # (E,)
-    rows_max = max(3, round(cloth.length_max / cloth.spacing) + 1)
-    return cols, rows, rows_max
 
 
 @wp.kernel
@@ -183,38 +100,6 @@ def _aero(
     wp.atomic_add(f, k, fi)
 
 
-def _cloth_rotation(g0: np.ndarray, g1: np.ndarray) -> wp.quat:
-    """Rotation taking the grid's local x to the grasped edge direction and local y to -z."""
-    ex = g1 - g0
-    ex[2] = 0.0
-    norm = np.linalg.norm(ex)
-    ex = np.array([0.0, 1.0, 0.0]) if norm < 1e-9 else ex / norm
-    ey = np.array([0.0, 0.0, -1.0])
-    ez = np.cross(ex, ey)
-    m = np.stack([ex, ey, ez], axis=1)  # columns are the local axes in world
-    return wp.quat_from_matrix(wp.mat33(*m.reshape(-1).tolist()))
-
-
-def _lumped_masses(rows: int, cols: int, cell_x: float, cell_y: float, density: float) -> np.ndarray:
-    """(rows*cols,) [kg]: each particle carries a quarter of each adjacent cell."""
-    wx = np.full(cols, 1.0)
-    wx[[0, -1]] = 0.5
-    wy = np.full(rows, 1.0)
-    wy[[0, -1]] = 0.5
-    return (np.outer(wy, wx) * cell_x * cell_y * density).reshape(-1)
-
-
-def _structural_edges(rows_max: int, cols: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(K, 2) int64 local particle pairs of all padded structural edges and (K,) int64 their row."""
-    r, c = torch.meshgrid(torch.arange(rows_max), torch.arange(cols), indexing="ij")
-    idx = r * cols + c
-    horiz = torch.stack([idx[:, :-1].reshape(-1), idx[:, 1:].reshape(-1)], 1)
-    vert = torch.stack([idx[:-1, :].reshape(-1), idx[1:, :].reshape(-1)], 1)
-    pairs = torch.cat([horiz, vert], 0)
-    last_row = torch.cat([r[:, 1:].reshape(-1), r[1:, :].reshape(-1)], 0)  # deepest row the edge touches
-    return pairs, last_row
-
-
 class VbdCloth:
     """E cloths on Newton's ``SolverVBD``, one world each, behind the ``ClothBackend`` interface.
 
@@ -254,7 +139,7 @@ class VbdCloth:
         self.rows = rows.to(self.device)  # (E,) int64
         self.n_max = self.cols * self.rows_max
         self.lengths = lengths.detach().double().cpu().clone()  # (E,) [m]
-        pairs, edge_row = _structural_edges(self.rows_max, self.cols)
+        pairs, edge_row = structural_edges(self.rows_max, self.cols)
         self._edge_pairs = pairs.to(self.device)  # (K, 2)
         self._edge_row = edge_row.to(self.device)  # (K,)
         self._build(grasp_w.detach().double().cpu())
@@ -272,7 +157,7 @@ class VbdCloth:
         builder = newton.ModelBuilder(gravity=(0.0, 0.0, self.sim.gravity))
         ground = newton.ModelBuilder.ShapeConfig(mu=cloth.friction, ke=self.contact_ke, kd=CONTACT_KD)
         builder.add_ground_plane(cfg=ground)
-        tri_ke, tri_ka, edge_ke = _membrane_params(cloth, self.material)
+        tri_ke, tri_ka, edge_ke = membrane_params(cloth, self.material)
         cell_x = cloth.width / (self.cols - 1)
         g = grasp_w.numpy()  # (E, 2, 3)
         for e in range(e_count):
@@ -282,7 +167,7 @@ class VbdCloth:
             start = len(builder.particle_q)
             builder.add_cloth_grid(
                 pos=wp.vec3(*g[e, 0].tolist()),
-                rot=_cloth_rotation(g[e, 0], g[e, 1]),
+                rot=cloth_rotation(g[e, 0], g[e, 1]),
                 vel=wp.vec3(0.0, 0.0, 0.0),
                 dim_x=self.cols - 1,
                 dim_y=rows - 1,
@@ -298,16 +183,16 @@ class VbdCloth:
                 edge_kd=0.0,
                 particle_radius=cloth.thickness,
             )
-            masses = _lumped_masses(rows, self.cols, cell_x, cell_y, cloth.areal_density)
+            masses = lumped_masses(rows, self.cols, cell_x, cell_y, cloth.areal_density)
             builder.particle_mass[start : start + masses.size] = masses.tolist()
             if self.material == "springs":
-                _add_springs(builder, start, rows, self.cols, cloth)
+                add_springs(builder, start, rows, self.cols, cloth)
             pad = (g[e, 0] + np.array([0.0, 0.0, PAD_LIFT])).tolist()
             for _ in range(self.n_max - rows * self.cols):
                 builder.add_particle(wp.vec3(*pad), wp.vec3(0.0, 0.0, 0.0), 0.0, cloth.thickness, flags=0)
             builder.end_world()
         if self.material == "springs":
-            builder.set_coloring(_grid_colouring(e_count, self.rows_max, self.cols))
+            builder.set_coloring(grid_colouring(e_count, self.rows_max, self.cols))
         else:
             builder.color(include_bending=True)
         model = builder.finalize(device=wp_device)
