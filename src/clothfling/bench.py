@@ -17,7 +17,12 @@ from typing import Literal
 import torch
 
 from clothfling.atomic import atomic_write_text
-from clothfling.bench_fidelity import fidelity_section, fidelity_summary
+from clothfling.bench_fidelity import (
+    convergence_section,
+    convergence_summary,
+    fidelity_section,
+    fidelity_summary,
+)
 from clothfling.bench_scenes import HANG_Z, TIME_SCALES, edge_stretch, grasp_from_mid, motion_suite, swing_mid
 from clothfling.config import (
     ClothCfg,
@@ -214,6 +219,7 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
 SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {
     "cloth": cloth_section,
     "fidelity": fidelity_section,
+    "convergence": convergence_section,
     "features": features_section,
     **_task_sections(),
 }
@@ -242,6 +248,8 @@ def summary(results: dict) -> str:
             lines.append(f"speed-up xpbd vs vbd: {cloth['speedup_xpbd_vs_vbd']:.1f}x")
     if results.get("fidelity"):
         lines += fidelity_summary(results["fidelity"])
+    if results.get("convergence"):
+        lines += convergence_summary(results["convergence"])
     if results.get("landing"):
         from clothfling.bench_landing import landing_summary
 

@@ -195,3 +195,43 @@ def fidelity_summary(fid: dict) -> list[str]:
         for name, g in fid["motion_mean_gap_points"].items():
             lines.append(f"  {name}: mean gap {g:+.1f} points")
     return lines
+
+
+CONVERGENCE_RUNS: dict[str, dict] = {
+    "16x1": {},
+    "16x1_sp2": {"stretch_passes": 2},
+    "16x2": {"iterations": 2},
+    "32x1": {"substeps": 32},
+    "24x2": {"substeps": 24, "iterations": 2},
+    "64x1": {"substeps": 64},
+    "128x1": {"substeps": 128},
+}
+"""xpbd solver settings (substeps x iterations per frame, structural passes) of ``convergence``; the
+last is the reference."""
+
+
+def convergence_section(opts) -> dict:
+    """The xpbd suite per ``CONVERGENCE_RUNS`` setting: simulation cost and gaps to the finest one."""
+    names = [m.name for m in motion_suite() if not opts.motions or m.name in opts.motions]
+    names, lengths_1 = (names[:1], SUITE_LENGTHS[1:2]) if opts.quick else (names, SUITE_LENGTHS)
+    runs = dict(list(CONVERGENCE_RUNS.items())[:2]) if opts.quick else CONVERGENCE_RUNS
+    settle = 0.1 if opts.quick else 0.5
+    out: dict = {"reference": list(runs)[-1], "runs": {}}
+    for name, kw in runs.items():
+        sim = SimCfg(device=opts.device, **kw)
+        r = run_backend(ClothCfg(), sim, names, opts.time_scales, lengths_1, settle, opts.workers)
+        out["runs"][name] = {"sim": kw, "sim_wall_s": r["sim_wall_s"], "motions": r["motions"]}
+    ref = out["runs"][out["reference"]]["motions"]
+    for r in out["runs"].values():
+        r["gap_to_reference"] = gaps(r["motions"], ref)
+    return out
+
+
+def convergence_summary(res: dict) -> list[str]:
+    """One line per setting: cost and the largest ensemble-mean gap to the reference."""
+    base = next(iter(res["runs"].values()))["sim_wall_s"]
+    return [
+        f"xpbd {name:9s} cost {r['sim_wall_s'] / base:4.2f}x  max ensemble gap to {res['reference']} "
+        f"{r['gap_to_reference']['max_ensemble_gap_points']:.1f} points"
+        for name, r in res["runs"].items()
+    ]

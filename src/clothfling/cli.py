@@ -134,7 +134,16 @@ def bench(
     time_scales: tuple[float, ...] | None = None,
     workers: int = 1,
     quick: bool = False,
-    sections: tuple[str, ...] = ("cloth", "features", "motion", "env", "difficulty", "landing", "fidelity"),
+    sections: tuple[str, ...] = (
+        "cloth",
+        "features",
+        "motion",
+        "env",
+        "difficulty",
+        "landing",
+        "fidelity",
+        "convergence",
+    ),
 ) -> None:
     """Benchmark the cloth backends side by side (xpbd vs Newton VBD) and the scripted motion suite.
 
