@@ -50,7 +50,7 @@ def test_quick_bench_writes_schema(tmp_path):
         assert run["samples"][-1]["t_after_release"] == pytest.approx(0.25)
         assert all(_finite(v) for v in run["samples"][-1].values())
     conv = data["convergence"]
-    assert conv["reference"] == "16x1_sp2" and set(conv["runs"]) == {"16x1", "16x1_sp2"}
+    assert conv["reference"] == "16x1_sp2" and set(conv["runs"]) == {"16x1", "16x1_sp2"}  # quick: 2 runs
     assert conv["runs"]["16x1_sp2"]["gap_to_reference"]["max_ensemble_gap_points"] == 0.0
     diff = data["difficulty"]
     assert diff["best_fixed_mean"] <= diff["length_aware_mean"] + 1e-9

@@ -202,12 +202,15 @@ CONVERGENCE_RUNS: dict[str, dict] = {
     "16x1_sp2": {"stretch_passes": 2},
     "16x2": {"iterations": 2},
     "32x1": {"substeps": 32},
-    "24x2": {"substeps": 24, "iterations": 2},
     "64x1": {"substeps": 64},
-    "128x1": {"substeps": 128},
+    "16x4": {"iterations": 4},
+    "16x8": {"iterations": 8},
 }
 """xpbd solver settings (substeps x iterations per frame, structural passes) of ``convergence``; the
-last is the reference."""
+last is the reference. It refines iterations, not substeps: at 128 substeps the ground friction's
+per-substep correction, mu g dt^2 = 2e-8 m, is below float32's resolution of x and y at 0.5-1 m
+(6e-8 m), so friction rounds away (measured: the 0.575 m slow lay-down then ends at 0.67 against
+1.00 at 16 and 64 substeps); at 64 substeps it is 1.4 ulps."""
 
 
 def convergence_section(opts) -> dict:
