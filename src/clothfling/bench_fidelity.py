@@ -1,4 +1,5 @@
-"""``clothfling bench`` section ``fidelity``: issue 6's scripted motion suite on both backends.
+"""``clothfling bench`` sections ``fidelity`` (issue 6's motion suite on both backends) and
+``convergence`` (the suite on xpbd under solver refinement).
 
 Every motion runs on every suite length under each execution-time factor of ``TIME_SCALES``. A fling
 bifurcates: a 2 % timing change decides whether the free edge folds over on landing, which moves a
@@ -27,8 +28,8 @@ from clothfling.config import ClothCfg, SimCfg
 from clothfling.sim import collapse_padding, grid_triangles, make_cloth
 
 REFINED_SUBSTEPS = 64
-"""xpbd at 4x the default substeps: its gap to the default is the discretisation's own uncertainty,
-the floor against which the xpbd-vbd gap is read."""
+"""xpbd at 4x the default substeps, a quick refinement check beside the cross-check; 64 substeps is
+marginal in float32 (``CONVERGENCE_RUNS``), so ``convergence`` refines iterations instead."""
 
 
 def suite_metrics(cloth, lengths: torch.Tensor, width: float) -> dict[str, torch.Tensor]:
