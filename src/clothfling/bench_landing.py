@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import torch
 
+from clothfling.bench import PRE_SETTLE_S
 from clothfling.bench_fidelity import suite_metrics
 from clothfling.bench_scenes import grasp_from_mid, swing_mid
 from clothfling.config import ClothCfg, SimCfg
@@ -50,7 +51,7 @@ def landing_run(run: dict, device: str, landing_s: float) -> list[dict]:
     lengths = torch.full((1,), cloth_cfg.length_max)
     at = lambda t: grasp_from_mid(swing_mid(t, 1), cloth_cfg.width).to(device)  # noqa: E731
     cloth = _make(run, cloth_cfg, device, lengths, at(0.0))
-    for _ in range(60):  # hang at rest 0.5 s, as the swing scene does
+    for _ in range(round(PRE_SETTLE_S * 120)):  # hang at rest first, as the swing scene does
         cloth.step(at(0.0))
     for k in range(120):  # 1 s of swing
         cloth.step(at((k + 1) / 120))
