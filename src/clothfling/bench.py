@@ -90,6 +90,19 @@ class BenchOpts:
             raise ConfigError(f"bench.time_scales = {self.time_scales}: each in [0.5, 2], and 1.0 among them")
         check_choice("bench.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
 
+    def backends(self) -> list[str]:
+        """The cloth backends to compare."""
+        return ["xpbd"] if self.skip_vbd else ["xpbd", "vbd"]
+
+    def sim(self, backend: str) -> SimCfg:
+        """The default ``SimCfg`` of ``backend`` with this run's device and VBD settings."""
+        return SimCfg(
+            backend=backend,
+            device=self.device,
+            vbd_material=self.vbd_material,
+            vbd_iterations=self.vbd_iterations,
+        )
+
     def resolved(self) -> BenchOpts:
         """The options a ``quick`` run actually uses."""
         if not self.quick:
@@ -97,10 +110,6 @@ class BenchOpts:
         return replace(
             self, envs=min(self.envs, 2), big_envs=min(self.big_envs, 4), swing_s=0.1, settle_s=0.1
         )
-
-
-def _backends(opts: BenchOpts) -> list[str]:
-    return ["xpbd"] if opts.skip_vbd else ["xpbd", "vbd"]
 
 
 def _sync(device: str) -> None:
@@ -120,12 +129,7 @@ def _height_stats(cloth, band: float) -> tuple[float, float]:
 def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | None = None) -> dict:
     """The engine issue's scene: 0.7 m cloths swung ``swing_s``, released, settled ``settle_s``."""
     cloth_cfg = cloth_cfg or ClothCfg()
-    sim = SimCfg(
-        backend=backend,
-        device=opts.device,
-        vbd_material=opts.vbd_material,
-        vbd_iterations=opts.vbd_iterations,
-    )
+    sim = opts.sim(backend)
     lengths = torch.full((envs,), cloth_cfg.length_max)
     grasp0 = grasp_from_mid(swing_mid(0.0, envs), cloth_cfg.width)
     t0 = time.perf_counter()
@@ -175,7 +179,7 @@ def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | 
 
 def cloth_section(opts: BenchOpts) -> dict:
     """Both backends on the same scene, the xpbd/vbd speed ratio, and xpbd alone at ``big_envs``."""
-    backends = {name: swing_scene(name, opts.envs, opts) for name in _backends(opts)}
+    backends = {name: swing_scene(name, opts.envs, opts) for name in opts.backends()}
     out: dict = {
         "scene": {"length": 0.7, "hang_z": HANG_Z, "swing_s": opts.swing_s, "settle_s": opts.settle_s}
     }

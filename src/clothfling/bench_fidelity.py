@@ -138,13 +138,18 @@ def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, names: list[str], scales, leng
     }
 
 
+def _suite_plan(opts, quick_motions: int) -> tuple[list[str], tuple[float, ...], float]:
+    """Motion names (``opts.motions`` or all), lengths [m] and settle time [s]; tiny when quick."""
+    names = [m.name for m in motion_suite() if not opts.motions or m.name in opts.motions]
+    if opts.quick:
+        return names[:quick_motions], SUITE_LENGTHS[1:2], 0.1
+    return names, SUITE_LENGTHS, 0.5
+
+
 def fidelity_section(opts) -> dict:
     """Issue 6's motion suite on each backend (``opts``: a ``bench.BenchOpts``)."""
     cloth_cfg = ClothCfg()
-    names = [m.name for m in motion_suite() if not opts.motions or m.name in opts.motions]
-    names = names[:2] if opts.quick else names
-    lengths_1 = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
-    settle = 0.1 if opts.quick else 0.5
+    names, lengths_1, settle = _suite_plan(opts, quick_motions=2)
     out: dict = {
         "lengths": list(lengths_1),
         "time_scales": list(opts.time_scales),
@@ -153,15 +158,9 @@ def fidelity_section(opts) -> dict:
         "vbd_iterations": opts.vbd_iterations,
         "backends": {},
     }
-    for backend in ["xpbd"] if opts.skip_vbd else ["xpbd", "vbd"]:
-        sim = SimCfg(
-            backend=backend,
-            device=opts.device,
-            vbd_material=opts.vbd_material,
-            vbd_iterations=opts.vbd_iterations,
-        )
+    for backend in opts.backends():
         out["backends"][backend] = run_backend(
-            cloth_cfg, sim, names, opts.time_scales, lengths_1, settle, opts.workers
+            cloth_cfg, opts.sim(backend), names, opts.time_scales, lengths_1, settle, opts.workers
         )
     refined = SimCfg(device=opts.device, substeps=REFINED_SUBSTEPS)
     out["xpbd_refined"] = run_backend(
@@ -216,10 +215,8 @@ per-substep correction, mu g dt^2 = 2e-8 m, is below float32's resolution of x a
 
 def convergence_section(opts) -> dict:
     """The xpbd suite per ``CONVERGENCE_RUNS`` setting: simulation cost and gaps to the finest one."""
-    names = [m.name for m in motion_suite() if not opts.motions or m.name in opts.motions]
-    names, lengths_1 = (names[:1], SUITE_LENGTHS[1:2]) if opts.quick else (names, SUITE_LENGTHS)
+    names, lengths_1, settle = _suite_plan(opts, quick_motions=1)
     runs = dict(list(CONVERGENCE_RUNS.items())[:2]) if opts.quick else CONVERGENCE_RUNS
-    settle = 0.1 if opts.quick else 0.5
     out: dict = {"reference": list(runs)[-1], "runs": {}}
     for name, kw in runs.items():
         sim = SimCfg(device=opts.device, **kw)
