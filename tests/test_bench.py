@@ -42,7 +42,7 @@ def test_quick_bench_writes_schema(tmp_path):
     assert fid["workers"] == 2 and len(fid["motions"]) == 2  # split over two processes, merged back
     for motion in fid["motions"].values():
         assert len(motion["ensemble"]["coverage_mean"]) == len(data["fidelity"]["lengths"])
-    assert data["fidelity"]["xpbd_refined"]["substeps"] == 64
+    assert data["fidelity"]["xpbd_refined"]["sim"] == {"iterations": 8}
     assert data["fidelity"]["refinement"]["max_ensemble_gap_points"] >= 0.0
     landing = data["landing"]["runs"]
     assert set(landing) == {"xpbd_16x1", "xpbd_64x1", "xpbd_16x4"}  # --skip-vbd drops the VBD runs

@@ -6,7 +6,7 @@ bifurcates: a 2 % timing change decides whether the free edge folds over on land
 single run's coverage by 30-50 points on either backend. So the backends are compared on ensemble
 means per motion and length (``ensemble``), next to the nominal single runs (factor 1.0), which keep
 the same keys as before (``coverage``, ``coverage_projected``, ``flipped_fraction``,
-``overlap_ratio``). ``refinement`` holds the same gaps between xpbd and xpbd at ``REFINED_SUBSTEPS``.
+``overlap_ratio``). ``refinement`` holds the same gaps between xpbd and xpbd at ``REFINED``.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from clothfling.bench_scenes import (
 from clothfling.config import ClothCfg, SimCfg
 from clothfling.sim import collapse_padding, grid_triangles, make_cloth
 
-REFINED_SUBSTEPS = 64
-"""xpbd at 4x the default substeps, a quick refinement check beside the cross-check; 64 substeps is
-marginal in float32 (``CONVERGENCE_RUNS``), so ``convergence`` refines iterations instead."""
+REFINED = {"iterations": 8}
+"""xpbd at 2x the default iterations (16 x 8, the ``convergence`` reference), a refinement check
+beside the cross-check; finer substeps are marginal in float32 (``CONVERGENCE_RUNS``)."""
 
 
 def suite_metrics(cloth, lengths: torch.Tensor, width: float) -> dict[str, torch.Tensor]:
@@ -162,11 +162,11 @@ def fidelity_section(opts) -> dict:
         out["backends"][backend] = run_backend(
             cloth_cfg, opts.sim(backend), names, opts.time_scales, lengths_1, settle, opts.workers
         )
-    refined = SimCfg(device=opts.device, substeps=REFINED_SUBSTEPS)
+    refined = SimCfg(device=opts.device, **REFINED)
     out["xpbd_refined"] = run_backend(
         cloth_cfg, refined, names, opts.time_scales, lengths_1, settle, opts.workers
     )
-    out["xpbd_refined"]["substeps"] = REFINED_SUBSTEPS
+    out["xpbd_refined"]["sim"] = REFINED
     out["refinement"] = gaps(out["backends"]["xpbd"]["motions"], out["xpbd_refined"]["motions"])
     if len(out["backends"]) == 2:
         out |= gaps(out["backends"]["xpbd"]["motions"], out["backends"]["vbd"]["motions"])
@@ -184,7 +184,7 @@ def fidelity_summary(fid: dict) -> list[str]:
         )
     ref = fid["refinement"]
     lines.append(
-        f"xpbd {REFINED_SUBSTEPS} vs default substeps: nominal {ref['max_coverage_gap_points']:.1f}, "
+        f"xpbd {REFINED} vs default: nominal {ref['max_coverage_gap_points']:.1f}, "
         f"ensemble mean {ref['max_ensemble_gap_points']:.1f} points"
     )
     if "max_coverage_gap_points" in fid:
@@ -198,11 +198,11 @@ def fidelity_summary(fid: dict) -> list[str]:
 
 
 CONVERGENCE_RUNS: dict[str, dict] = {
-    "16x1": {},
-    "16x1_sp2": {"stretch_passes": 2},
+    "16x1": {"iterations": 1},
+    "16x1_sp2": {"iterations": 1, "stretch_passes": 2},
     "16x2": {"iterations": 2},
-    "32x1": {"substeps": 32},
-    "64x1": {"substeps": 64},
+    "32x1": {"substeps": 32, "iterations": 1},
+    "64x1": {"substeps": 64, "iterations": 1},
     "16x4": {"iterations": 4},
     "16x8": {"iterations": 8},
 }

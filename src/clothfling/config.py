@@ -131,8 +131,10 @@ class SimCfg:
     """Control frame [s]; the paper steps at 120 Hz."""
     substeps: int = 16
     """Physics substeps per control frame (small-steps XPBD)."""
-    iterations: int = 1
-    """Constraint iterations per substep."""
+    iterations: int = 4
+    """Constraint iterations per substep. 4 by measurement (``clothfling bench --sections
+    convergence``): at 1 the suite's cloths end 4-17 coverage points below the 16 x 8 solve on every
+    motion and land folds that a converged solve does not keep; 4 costs 2.0x and stays within ~9."""
     gravity: float = -9.81
     """Gravity along world z [m/s^2]."""
     max_speed: float = 30.0

@@ -25,7 +25,7 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
     check_choice("method", method, METHODS)
     if name == "ci":
         cfg = TrainCfg(
-            env=EnvCfg(num_envs=4, sim=SimCfg(substeps=8)),
+            env=EnvCfg(num_envs=4, sim=SimCfg(substeps=8, iterations=1)),
             ppo=PpoCfg(num_steps_per_env=1, num_mini_batches=2, num_learning_epochs=2),
             iterations=2,
             save_every=1,
