@@ -53,8 +53,10 @@ def test_quick_bench_writes_schema(tmp_path):
     assert conv["reference"] == "16x1_sp2" and set(conv["runs"]) == {"16x1", "16x1_sp2"}  # quick: 2 runs
     assert conv["runs"]["16x1_sp2"]["gap_to_reference"]["max_ensemble_gap_points"] == 0.0
     diff = data["difficulty"]
-    assert diff["best_fixed_mean"] <= diff["length_aware_mean"] + 1e-9
-    assert len(diff["coverage"]) == 1 and len(diff["coverage"][0]) == 1
+    assert diff["episodes"] == 1 * 2 * 2 * 1 + 2  # quick: 1 generation of 2 x 2 candidates, 1 held-out length
+    assert len(diff["search_best"]) == 2 and len(diff["held_out"]["fixed"]) == 1
+    assert all(0.0 <= v <= 1.05 for v in diff["held_out"]["fixed"] + diff["held_out"]["length_aware"])
+    assert diff["best_fixed"].keys() == {"start_x", "start_z", "goal_x", "goal_z", "tau"}
     assert not list(tmp_path.glob("*.tmp"))  # the atomic write leaves no temporary file
 
 
@@ -69,6 +71,19 @@ def test_bench_rejects_unknown_section():
 
 def _motion(cov: list[float]) -> dict:
     return {"coverage": cov, "ensemble": {"coverage_mean": cov, "coverage_projected_mean": cov}}
+
+
+def test_cem_update_finds_a_quadratic_optimum():
+    from clothfling.bench_difficulty import cem_update
+
+    gen = torch.Generator().manual_seed(0)
+    c = torch.tensor([0.7, -1.2, 0.3, 2.0, -0.4], dtype=torch.float64)
+    mean, std = torch.zeros(5, dtype=torch.float64), torch.ones(5, dtype=torch.float64)
+    for _ in range(15):
+        x = mean + std * torch.randn(24, 5, generator=gen, dtype=torch.float64)
+        mean, std = cem_update(x, -((x - c) ** 2).sum(1), 6)
+    assert float((mean - c).abs().max()) < 0.05
+    assert float(std.min()) >= 0.05  # the floor keeps the search alive
 
 
 def test_difficulty_and_gaps_on_hand_made_results():

@@ -10,7 +10,6 @@ from clothfling.config import ConfigError, DmpCfg
 from clothfling.motion.dmp import (
     action_dim,
     decode_action,
-    encode_action,
     integrate,
     placement_trajectory,
     rollout,
@@ -155,16 +154,3 @@ def test_placement_rejects_overlong_tau():
     cfg = DmpCfg(tau_range=(0.6, 2.8))
     with pytest.raises(ConfigError, match="tau_range"):
         placement_trajectory(torch.zeros(1, 55), torch.zeros(1, 2), cfg, 3.0, DT)
-
-
-def test_encode_action_inverts_decode_for_scripted_motions():
-    y0 = torch.tensor([[0.3, 0.9], [-0.15, 0.6]], dtype=torch.float64)
-    g = torch.tensor([[-0.19, 0.04], [0.0, 0.5]], dtype=torch.float64)
-    tau = torch.tensor([1.6, 0.8], dtype=torch.float64)
-    p = decode_action(encode_action(y0, g, tau, CFG), CFG)
-    torch.testing.assert_close(p.y0, y0)
-    torch.testing.assert_close(p.g, g)
-    torch.testing.assert_close(p.tau, tau)
-    assert bool((p.w == 0).all())
-    with pytest.raises(ValueError, match="g.z"):
-        encode_action(y0, torch.tensor([[0.0, 0.0], [0.0, 0.5]], dtype=torch.float64), tau, CFG)

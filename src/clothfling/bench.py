@@ -209,8 +209,9 @@ def features_section(opts: BenchOpts) -> dict:
 
 
 def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
+    from clothfling.bench_difficulty import difficulty_section
     from clothfling.bench_landing import landing_section
-    from clothfling.bench_task import difficulty_section, env_section, motion_section
+    from clothfling.bench_task import env_section, motion_section
 
     return {
         "motion": motion_section,

@@ -4,35 +4,21 @@
 cloth time of the same episode, so the share of the motion layer is visible (goal: < 10 %).
 ``env``: FlingEnv placement episodes per second and env-frames/s, with the share of wall time spent
 stepping the cloth (goal: >= 85 %).
-``difficulty``: the task's difficulty at the defaults, in the policy's own action space: a grid of
-zero-weight DMP placements (``DIFFICULTY_GRID``) through FlingEnv on the suite lengths; the best
-single fixed action's mean height-aware coverage against a length-aware choice (the best action per
-length).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 
 import torch
 
-from clothfling.bench_scenes import SUITE_LENGTHS
 from clothfling.config import EnvCfg, SimCfg
-from clothfling.motion.dmp import encode_action, placement_trajectory
+from clothfling.motion.dmp import placement_trajectory
 from clothfling.robot.dual_arm import make_scene, start_posture, track
 from clothfling.task.env import NUM_ACTIONS, FlingEnv
 
 MOTION_ENVS = (64, 4096)
-DIFFICULTY_GRID = {
-    "start_x": (-0.15, 0.1, 0.3),
-    "start_z": (0.6, 0.9),
-    "goal_x": (-0.19, -0.1, 0.0),
-    "goal_z": (0.04,),
-    "tau": (0.8, 1.6),
-}
-"""Zero-weight DMP placements [m, s] of the ``difficulty`` section: 36 motions (start, goal, tau)."""
 
 
 def _time(fn, repeats: int = 1) -> float:
@@ -101,38 +87,3 @@ def env_section(opts) -> dict:
     motion = _motion(envs, cfg)
     ep["motion_share"] = (motion["dmp_ms"] + motion["ik_ms"]) / 1e3 / ep["episode_wall_s"]
     return ep
-
-
-def _grid_actions(grid: dict[str, tuple[float, ...]], cfg: EnvCfg) -> tuple[list[tuple], torch.Tensor]:
-    """The grid's motions and their (M, 55) raw actions."""
-    motions = list(itertools.product(*grid.values()))
-    m = torch.tensor(motions, dtype=torch.float64)  # (M, 5)
-    return motions, encode_action(m[:, 0:2], m[:, 2:4], m[:, 4], cfg.dmp).float()
-
-
-def difficulty_section(opts) -> dict:
-    """Best fixed zero-weight DMP placement vs the best per length, through FlingEnv (see module doc)."""
-    grid = {k: v[:1] for k, v in DIFFICULTY_GRID.items()} if opts.quick else DIFFICULTY_GRID
-    lengths_1 = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
-    base = EnvCfg()
-    motions, actions = _grid_actions(grid, base)
-    n_l = len(lengths_1)
-    cfg = dataclasses.replace(base, num_envs=len(motions) * n_l, sim=SimCfg(device=opts.device))
-    env = FlingEnv(cfg, lengths=torch.tensor(lengths_1 * len(motions), dtype=torch.float64))
-    t = time.perf_counter()
-    env.step(actions.repeat_interleave(n_l, 0).to(cfg.sim.device))  # env m * L + l
-    wall = time.perf_counter() - t
-    cov = env.last.coverage_height_aware.double().cpu().reshape(len(motions), n_l)  # (M, L)
-    best = int(cov.mean(1).argmax())
-    return {
-        "lengths": list(lengths_1),
-        "grid": {k: list(v) for k, v in grid.items()},
-        "wall_s": wall,
-        "coverage": cov.tolist(),
-        "best_fixed": dict(zip(grid, motions[best], strict=True)),
-        "best_fixed_coverage": cov[best].tolist(),
-        "best_fixed_mean": float(cov[best].mean()),
-        "best_fixed_spread": float(cov[best].max() - cov[best].min()),
-        "length_aware_mean": float(cov.amax(0).mean()),
-        "length_aware_best": [dict(zip(grid, motions[i], strict=True)) for i in cov.argmax(0).tolist()],
-    }

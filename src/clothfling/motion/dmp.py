@@ -179,35 +179,6 @@ def _box(raw: torch.Tensor, lo: float, hi: float, zero: float | None = None) -> 
     return (lo + (hi - lo) * torch.sigmoid(raw + math.log(u / (1.0 - u)))).clamp(lo, hi)
 
 
-def _unbox(v: torch.Tensor, lo: float, hi: float, zero: float | None = None) -> torch.Tensor:
-    """Inverse of ``_box`` for values strictly inside (lo, hi)."""
-    u = 0.5 if zero is None else (zero - lo) / (hi - lo)
-    return torch.logit((v - lo) / (hi - lo)) - math.log(u / (1.0 - u))
-
-
-def encode_action(y0: torch.Tensor, g: torch.Tensor, tau: torch.Tensor, cfg: DmpCfg) -> torch.Tensor:
-    """(E, 55) raw action of a zero-weight DMP from y0 (E, 2) to g (E, 2) [m] in tau (E,) [s].
-
-    The inverse of ``decode_action`` for scripted motions (bench, tests); values must lie strictly
-    inside ``x_range``/``z_range``/``tau_range``.
-    """
-    (xl, xh), (zl, zh) = cfg.x_range, cfg.z_range
-    for name, v, lo, hi in (
-        ("y0.x", y0[:, 0], xl, xh),
-        ("y0.z", y0[:, 1], zl, zh),
-        ("g.x", g[:, 0], xl, xh),
-        ("g.z", g[:, 1], zl, zh),
-        ("tau", tau, *cfg.tau_range),
-    ):
-        if bool(((v <= lo) | (v >= hi)).any()):
-            raise ValueError(f"encode_action: {name} must lie strictly inside ({lo}, {hi}); got {v.tolist()}")
-    a = torch.zeros(y0.shape[0], action_dim(cfg), dtype=y0.dtype, device=y0.device)
-    a[:, 0], a[:, 1] = _unbox(y0[:, 0], xl, xh, cfg.y0_zero[0]), _unbox(y0[:, 1], zl, zh, cfg.y0_zero[1])
-    a[:, 2], a[:, 3] = _unbox(g[:, 0], xl, xh, cfg.g_zero[0]), _unbox(g[:, 1], zl, zh, cfg.g_zero[1])
-    a[:, -1] = _unbox(tau, *cfg.tau_range)
-    return a
-
-
 def decode_action(a: torch.Tensor, cfg: DmpCfg) -> DmpParams:
     """Policy output a (E, 55), unbounded -> physical DMP parameters.
 
