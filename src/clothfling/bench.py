@@ -23,7 +23,16 @@ from clothfling.bench_fidelity import (
     fidelity_section,
     fidelity_summary,
 )
-from clothfling.bench_scenes import HANG_Z, TIME_SCALES, edge_stretch, grasp_from_mid, motion_suite, swing_mid
+from clothfling.bench_scenes import (
+    HANG_Z,
+    TIME_SCALES,
+    edge_stretch,
+    grasp_from_mid,
+    hang,
+    motion_suite,
+    swing_mid,
+    swing_schedule,
+)
 from clothfling.config import (
     ClothCfg,
     ConfigError,
@@ -35,8 +44,6 @@ from clothfling.config import (
 )
 from clothfling.sim import make_cloth
 
-PRE_SETTLE_S = 0.5
-"""The scene's cloth hangs this long, untimed, before the swing: it is built straight, not at rest."""
 JUMP_TRANSIENT_S = 0.1
 """The 1 Hz sine starts with a 0.94 m/s velocity jump; ``max_stretch_pinned`` skips its first 0.1 s
 (reported separately as ``max_stretch_pinned_incl_start``)."""
@@ -139,16 +146,15 @@ def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | 
     _sync(opts.device)
     compile_s = time.perf_counter() - t0
     cloth.restore(start, torch.ones(envs, dtype=torch.bool, device=opts.device))
-    for _ in range(round(PRE_SETTLE_S / sim.frame_dt)):  # untimed: hang at rest before the swing
-        cloth.step(grasp0.to(opts.device))
-    n_swing, n_settle = round(opts.swing_s / sim.frame_dt), round(opts.settle_s / sim.frame_dt)
-    n_jump = round(JUMP_TRANSIENT_S / sim.frame_dt)
-    wall, max_stretch, max_stretch_jump = 0.0, 1.0, 1.0
-    for k in range(n_swing + n_settle):
-        if k == n_swing:
+    hang(cloth, grasp0.to(opts.device), sim.frame_dt)
+    n_swing, n_jump = round(opts.swing_s / sim.frame_dt), round(JUMP_TRANSIENT_S / sim.frame_dt)
+    wall, max_stretch, max_stretch_jump, frames = 0.0, 1.0, 1.0, 0
+    schedule = swing_schedule(envs, cloth_cfg.width, opts.swing_s, opts.settle_s, sim.frame_dt)
+    for k, target, release in schedule:
+        if release:
             cloth.set_grasped(torch.zeros(envs, 2, dtype=torch.bool, device=opts.device))
-        target = grasp_from_mid(swing_mid(min(k + 1, n_swing) * sim.frame_dt, envs), cloth_cfg.width)
         target = target.to(opts.device)
+        frames += 1
         _sync(opts.device)
         t = time.perf_counter()
         cloth.step(target)
@@ -159,7 +165,6 @@ def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | 
             max_stretch_jump = max(max_stretch_jump, s)
             if k >= n_jump:
                 max_stretch = max(max_stretch, s)
-    frames = n_swing + n_settle
     mean_h, flat = _height_stats(cloth, CoverageCfg().ground_band)
     return {
         "device": opts.device,

@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import torch
 
-from clothfling.bench import PRE_SETTLE_S
 from clothfling.bench_fidelity import suite_metrics
-from clothfling.bench_scenes import grasp_from_mid, swing_mid
+from clothfling.bench_scenes import grasp_from_mid, hang, swing_mid, swing_schedule
 from clothfling.config import ClothCfg, SimCfg
 
+SWING_S = 1.0
+"""The swing scene's default swing before the release [s]."""
 LANDING_S = 2.0
 """Followed time after the release [s]."""
 SAMPLE_EVERY = 30
@@ -49,24 +50,24 @@ def landing_run(run: dict, device: str, landing_s: float) -> list[dict]:
     """Samples after the release of one solver setting."""
     cloth_cfg = ClothCfg()
     lengths = torch.full((1,), cloth_cfg.length_max)
-    at = lambda t: grasp_from_mid(swing_mid(t, 1), cloth_cfg.width).to(device)  # noqa: E731
-    cloth = _make(run, cloth_cfg, device, lengths, at(0.0))
-    for _ in range(round(PRE_SETTLE_S * 120)):  # hang at rest first, as the swing scene does
-        cloth.step(at(0.0))
-    for k in range(120):  # 1 s of swing
-        cloth.step(at((k + 1) / 120))
-    cloth.set_grasped(torch.zeros(1, 2, dtype=torch.bool, device=device))
+    dt = SimCfg().frame_dt
+    grasp0 = grasp_from_mid(swing_mid(0.0, 1), cloth_cfg.width).to(device)
+    cloth = _make(run, cloth_cfg, device, lengths, grasp0)
+    hang(cloth, grasp0, dt)
     active = cloth.active_mask()[0]
     samples = []
-    for k in range(round(landing_s * 120)):
-        cloth.step(at(1.0))
-        if (k + 1) % SAMPLE_EVERY == 0:
+    for k, target, release in swing_schedule(1, cloth_cfg.width, SWING_S, landing_s, dt):
+        if release:
+            cloth.set_grasped(torch.zeros(1, 2, dtype=torch.bool, device=device))
+        cloth.step(target.to(device))
+        after = k + 1 - round(SWING_S / dt)  # frames since the release
+        if after > 0 and after % SAMPLE_EVERY == 0:
             m = suite_metrics(cloth, lengths, cloth_cfg.width)
             z = cloth.positions()[0, active, 2]  # (N,) [m]
             speed = cloth.velocities()[0, active].norm(dim=-1)  # (N,) [m/s]
             samples.append(
                 {
-                    "t_after_release": (k + 1) / 120,
+                    "t_after_release": after * dt,
                     "coverage": float(m["coverage"][0]),
                     "coverage_projected": float(m["coverage_projected"][0]),
                     "overlap_ratio": float(m["overlap_ratio"][0]),

@@ -15,6 +15,8 @@ from clothfling.sim.base import ClothBackend
 
 HANG_Z = 0.9
 """Height of the grasped edge at the start of every scene [m] (world)."""
+PRE_SETTLE_S = 0.5
+"""The swing scene's cloth hangs this long, untimed, before the swing: it is built straight, not at rest."""
 
 
 def grasp_from_mid(mid_w: torch.Tensor, width: float) -> torch.Tensor:
@@ -27,6 +29,23 @@ def swing_mid(t: float, envs: int, amplitude: float = 0.15, hz: float = 1.0) -> 
     """(E, 3) [m] edge midpoint of the swing scene: 1 Hz sine of ``amplitude`` in x and in z."""
     s = amplitude * math.sin(2.0 * math.pi * hz * t)
     return torch.tensor([s, 0.0, HANG_Z + s]).expand(envs, 3).clone()
+
+
+def hang(cloth: ClothBackend, grasp_w: torch.Tensor, frame_dt: float) -> None:
+    """Hold the cloth at ``grasp_w`` (E, 2, 3) for PRE_SETTLE_S, so the swing starts from rest."""
+    for _ in range(round(PRE_SETTLE_S / frame_dt)):
+        cloth.step(grasp_w)
+
+
+def swing_schedule(envs: int, width: float, swing_s: float, after_s: float, frame_dt: float):
+    """Frames of the swing scene after its hang: (k, grasp target (E, 2, 3) [m], open the grippers now).
+
+    The grippers follow ``swing_mid`` for ``swing_s``, open on the first frame after it, and the targets
+    then stay where the swing ended for ``after_s``.
+    """
+    n_swing = round(swing_s / frame_dt)
+    for k in range(n_swing + round(after_s / frame_dt)):
+        yield k, grasp_from_mid(swing_mid(min(k + 1, n_swing) * frame_dt, envs), width), k == n_swing
 
 
 def edge_stretch(positions: torch.Tensor, rows: torch.Tensor, cols: int, lengths: torch.Tensor, width: float):
