@@ -53,9 +53,11 @@ def test_quick_bench_writes_schema(tmp_path):
     assert conv["reference"] == "16x1_sp2" and set(conv["runs"]) == {"16x1", "16x1_sp2"}  # quick: 2 runs
     assert conv["runs"]["16x1_sp2"]["gap_to_reference"]["max_ensemble_gap_points"] == 0.0
     diff = data["difficulty"]
-    assert diff["episodes"] == 1 * 2 * 2 * 1 + 2  # quick: 1 generation of 2 x 2 candidates, 1 held-out length
-    assert len(diff["search_best"]) == 2 and len(diff["held_out"]["fixed"]) == 1
-    assert all(0.0 <= v <= 1.05 for v in diff["held_out"]["fixed"] + diff["held_out"]["length_aware"])
+    assert diff["episodes"] == 1 * 2 * 2 * 1 + 2  # quick: 1 generation, 2 x 2 candidates; 2 winners, 1 length
+    assert len(diff["search_best"]) == 2 and len(diff["held_out"]["coverage"]) == 2
+    held = diff["held_out"]
+    assert all(0.0 <= v <= 1.05 for v in held["coverage"][0] + held["coverage"][1] + held["length_aware"])
+    assert diff["best_fixed_mean"] == pytest.approx(max(sum(c) / len(c) for c in held["coverage"]))
     assert diff["best_fixed"].keys() == {"start_x", "start_z", "goal_x", "goal_z", "tau"}
     assert not list(tmp_path.glob("*.tmp"))  # the atomic write leaves no temporary file
 

@@ -8,9 +8,11 @@ motion), run through FlingEnv with the same number of episodes per length:
   lengths;
 - ``length_aware``: one search per suite length, scored on that length.
 
-A fling bifurcates (``bench_fidelity``), so the best sample of a search is an optimistic pick. The
-winners are therefore re-scored on held-out lengths drawn from the training range, the length-aware
-choice using the winner of the nearest suite length. Those held-out means are the comparison.
+A fling bifurcates (``bench_fidelity``), so the best sample of a search is an optimistic pick. Every
+search's winner is therefore re-scored on the same held-out lengths drawn from the training range.
+The best fixed motion is the winner with the best held-out mean (a per-length winner may generalise
+better than the fixed search's own); the length-aware choice uses the winner of the nearest suite
+length. Those held-out means are the comparison.
 """
 
 from __future__ import annotations
@@ -96,13 +98,17 @@ def _search(env: FlingEnv, n_l: int, gen: torch.Generator, generations: int, pop
 
 
 def _held_out(cfg: EnvCfg, best: torch.Tensor, suite: torch.Tensor, n: int, gen: torch.Generator) -> dict:
-    """Winners re-scored on n fresh lengths: the fixed one, and per length the nearest suite winner."""
+    """Every search's winner (S, 5) re-scored on the same n fresh lengths -> coverage (S, H) and lengths."""
     lengths = uniform_lengths(cfg.cloth, n, gen)  # (H,)
+    raw = best.repeat_interleave(n, 0)  # (S * H, 5): winner s on length h at s * H + h
+    env = FlingEnv(dataclasses.replace(cfg, num_envs=len(raw)), lengths=lengths.repeat(len(best)))
+    cov = _scores(env, _actions(raw).float()).reshape(len(best), n)  # (S, H)
     nearest = (lengths.unsqueeze(1) - suite.unsqueeze(0)).abs().argmin(1)  # (H,)
-    raw = torch.cat((best[0].expand(n, -1), best[1 + nearest]))  # (2H, 5)
-    env = FlingEnv(dataclasses.replace(cfg, num_envs=2 * n), lengths=lengths.repeat(2))
-    cov = _scores(env, _actions(raw).float())  # (2H,)
-    return {"lengths": lengths.tolist(), "fixed": cov[:n].tolist(), "length_aware": cov[n:].tolist()}
+    return {
+        "lengths": lengths.tolist(),
+        "coverage": cov.tolist(),
+        "length_aware": cov[1 + nearest, torch.arange(n)].tolist(),
+    }
 
 
 def difficulty_section(opts) -> dict:
@@ -118,16 +124,19 @@ def difficulty_section(opts) -> dict:
     t = time.perf_counter()
     found = _search(env, n_l, gen, generations, pop)
     held = _held_out(base, found["best"], suite, n_held, gen)
-    fixed, aware = torch.tensor(held["fixed"]), torch.tensor(held["length_aware"])
+    cov, aware = torch.tensor(held["coverage"]), torch.tensor(held["length_aware"])  # (S, H), (H,)
+    pick = int(cov.mean(1).argmax())  # any winner may serve as the one fixed motion
+    fixed = cov[pick]
     return {
         "lengths": list(lengths_1),
         "population": pop,
         "generations": generations,
-        "episodes": generations * len(env_lengths) + 2 * n_held,
+        "episodes": generations * len(env_lengths) + (1 + n_l) * n_held,
         "wall_s": time.perf_counter() - t,
         "search_best": found["best_score"].tolist(),
         "search_history": found["history"],
-        "best_fixed": _placement(found["best"][0], base.dmp),
+        "best_fixed": _placement(found["best"][pick], base.dmp),
+        "best_fixed_from": "fixed search" if pick == 0 else f"length {lengths_1[pick - 1]} search",
         "length_aware_best": [_placement(b, base.dmp) for b in found["best"][1:]],
         "held_out": held,
         "best_fixed_mean": float(fixed.mean()),
