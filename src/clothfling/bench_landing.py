@@ -22,27 +22,27 @@ LANDING_S = 2.0
 SAMPLE_EVERY = 30
 """Frames between samples (0.25 s at 120 Hz)."""
 LANDING_RUNS: dict[str, dict] = {
-    "xpbd_16x1": {"backend": "xpbd"},
-    "xpbd_64x1": {"backend": "xpbd", "substeps": 64},
-    "xpbd_16x4": {"backend": "xpbd", "iterations": 4},
-    "vbd_8x5": {"backend": "vbd"},
+    "xpbd_16x1": {"backend": "xpbd", "substeps": 16, "iterations": 1},
+    "xpbd_64x1": {"backend": "xpbd", "substeps": 64, "iterations": 1},
+    "xpbd_16x4": {"backend": "xpbd", "substeps": 16, "iterations": 4},
+    "vbd_8x5": {"backend": "vbd", "vbd_iterations": 5},
     "vbd_8x15": {"backend": "vbd", "vbd_iterations": 15},
-    "vbd_8x5_ke1e4": {"backend": "vbd", "vbd_contact_ke": 1.0e4},
+    "vbd_8x5_ke1e4": {"backend": "vbd", "vbd_iterations": 5, "vbd_contact_ke": 1.0e4},
 }
-"""Solver settings: substeps x iterations per 1/120 s frame (and VBD's contact stiffness [N/m])."""
+"""Solver settings, each spelled out (``SimCfg`` fields: substeps x iterations per 1/120 s frame), and
+VBD's contact stiffness [N/m] where it is not the default."""
 
 
 def _make(run: dict, cloth_cfg: ClothCfg, device: str, lengths: torch.Tensor, grasp: torch.Tensor):
     """The backend of one ``LANDING_RUNS`` entry."""
+    sim = SimCfg(device=device, **{k: v for k, v in run.items() if k != "vbd_contact_ke"})
     if run["backend"] == "vbd":
         from clothfling.sim.vbd import VbdCloth
 
-        sim = SimCfg(backend="vbd", device=device, vbd_iterations=run.get("vbd_iterations", 5))
         kw = {"contact_ke": run["vbd_contact_ke"]} if "vbd_contact_ke" in run else {}
         return VbdCloth(cloth_cfg, sim, lengths, grasp, **kw)
     from clothfling.sim.cloth import XpbdCloth
 
-    sim = SimCfg(device=device, substeps=run.get("substeps", 16), iterations=run.get("iterations", 1))
     return XpbdCloth(cloth_cfg, sim, lengths, grasp)
 
 
