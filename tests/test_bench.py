@@ -50,8 +50,8 @@ def test_quick_bench_writes_schema(tmp_path):
         assert run["samples"][-1]["t_after_release"] == pytest.approx(0.25)
         assert all(_finite(v) for v in run["samples"][-1].values())
     conv = data["convergence"]
-    assert conv["reference"] == "16x1_sp2" and set(conv["runs"]) == {"16x1", "16x1_sp2"}  # quick: 2 runs
-    assert conv["runs"]["16x1_sp2"]["gap_to_reference"]["max_ensemble_gap_points"] == 0.0
+    assert conv["reference"] == "16x2" and set(conv["runs"]) == {"16x1", "16x2"}  # quick: 2 runs
+    assert conv["runs"]["16x2"]["gap_to_reference"]["max_ensemble_gap_points"] == 0.0
     diff = data["difficulty"]
     assert diff["episodes"] == 1 * 2 * 2 * 1 + 2  # quick: 1 generation, 2 x 2 candidates; 2 winners, 1 length
     assert len(diff["search_best"]) == 2 and len(diff["held_out"]["coverage"]) == 2
@@ -124,3 +124,21 @@ def test_bench_options_name_the_field():
         BenchOpts(time_scales=(0.9,))
     with pytest.raises(ConfigError, match="bench.vbd_iterations"):
         BenchOpts(vbd_iterations=0)
+
+
+def test_vbd_reference_reuses_matching_results_and_names_a_mismatch(tmp_path):
+    from clothfling.bench_fidelity import REFERENCE_KEYS, reference_backend
+
+    plan = {"lengths": [0.45], "time_scales": [1.0], "settle_s": 0.5, "vbd_material": "springs"}
+    plan |= {"vbd_iterations": 15, "vbd_substeps": 8}
+    assert set(plan) == set(REFERENCE_KEYS)
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({"fidelity": plan | {"backends": {"vbd": {"motions": {"m0": _motion([0.4])}}}}}))
+    legacy = {k: v for k, v in plan.items() if k != "vbd_substeps"}  # written before the key existed: 8
+    b.write_text(json.dumps(legacy | {"backends": {"vbd": {"motions": {"m1": _motion([0.9])}}}}))
+    ref = reference_backend((str(a), str(b)), plan, ["m1", "m0"])
+    assert list(ref["motions"]) == ["m1", "m0"] and ref["difficulty"]["best_motion"] == "m1"
+    with pytest.raises(ConfigError, match="motions \\['m2'\\]"):
+        reference_backend((str(a),), plan, ["m0", "m2"])
+    with pytest.raises(ConfigError, match="vbd_iterations = 15"):
+        reference_backend((str(a),), plan | {"vbd_iterations": 5}, ["m0"])

@@ -69,12 +69,17 @@ class BenchOpts:
     """VBD constitutive model (``sim.vbd``)."""
     vbd_iterations: int = 5
     """VBD iterations per substep."""
+    vbd_substeps: int = 8
+    """VBD substeps per frame."""
     motions: tuple[str, ...] = ()
     """Fidelity suite motions to run (empty: all six)."""
     time_scales: tuple[float, ...] = TIME_SCALES
     """Fidelity ensemble's execution-time factors; must contain 1.0 (the nominal run)."""
     sections: tuple[str, ...] = ("cloth", "fidelity")
     """Sections to run, in order."""
+    vbd_reference: tuple[str, ...] = ()
+    """Fidelity JSON files of earlier runs whose VBD results stand in for running VBD again (the VBD
+    backend does not change when xpbd does); their suite settings must match this run's."""
     workers: int = 1
     """Processes for the fidelity suite (each runs whole motions; Warp CPU kernels are 1-thread)."""
     quick: bool = False
@@ -90,6 +95,7 @@ class BenchOpts:
             check_choice("bench.sections", name, tuple(SECTIONS))
         check_range("bench.workers", self.workers, 1, 256)
         check_range("bench.vbd_iterations", self.vbd_iterations, 1, 1000)
+        check_range("bench.vbd_substeps", self.vbd_substeps, 1, 1000)
         names = [m.name for m in motion_suite()]
         for name in self.motions:
             check_choice("bench.motions", name, tuple(names))
@@ -108,6 +114,7 @@ class BenchOpts:
             device=self.device,
             vbd_material=self.vbd_material,
             vbd_iterations=self.vbd_iterations,
+            vbd_substeps=self.vbd_substeps,
         )
 
     def resolved(self) -> BenchOpts:

@@ -11,6 +11,7 @@ the same keys as before (``coverage``, ``coverage_projected``, ``flipped_fractio
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -24,7 +25,7 @@ from clothfling.bench_scenes import (
     motion_suite,
     run_suite,
 )
-from clothfling.config import ClothCfg, SimCfg
+from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import collapse_padding, grid_triangles, make_cloth
 
 REFINED = {"iterations": 8}
@@ -138,6 +139,33 @@ def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, names: list[str], scales, leng
     }
 
 
+REFERENCE_KEYS = ("lengths", "time_scales", "settle_s", "vbd_material", "vbd_iterations", "vbd_substeps")
+"""Suite settings that a reused VBD result must share with the run it is compared against."""
+REFERENCE_DEFAULTS = {"vbd_substeps": 8}
+"""Values of keys that files written before the key existed did not record (they all ran at these)."""
+
+
+def reference_backend(paths: tuple[str, ...], plan: dict, names: list[str]) -> dict:
+    """VBD motions ``names`` taken from earlier fidelity JSON files whose settings match ``plan``."""
+    motions: dict = {}
+    for path in paths:
+        with open(path) as f:
+            fid = json.load(f)
+        fid = fid.get("fidelity", fid)
+        for key in REFERENCE_KEYS:
+            value = fid.get(key, REFERENCE_DEFAULTS.get(key))
+            if value != plan[key]:
+                raise ConfigError(
+                    f"bench.vbd_reference: {path} has {key} = {value!r}; this run needs {plan[key]!r}"
+                )
+        motions |= fid["backends"]["vbd"]["motions"]
+    missing = [n for n in names if n not in motions]
+    if missing:
+        raise ConfigError(f"bench.vbd_reference: no VBD result for motions {missing} in {list(paths)}")
+    picked = {n: motions[n] for n in names}
+    return {"reference_files": list(paths), "motions": picked, "difficulty": difficulty(picked)}
+
+
 def _suite_plan(opts, quick_motions: int) -> tuple[list[str], tuple[float, ...], float]:
     """Motion names (``opts.motions`` or all), lengths [m] and settle time [s]; tiny when quick."""
     names = [m.name for m in motion_suite() if not opts.motions or m.name in opts.motions]
@@ -156,9 +184,13 @@ def fidelity_section(opts) -> dict:
         "settle_s": settle,
         "vbd_material": opts.vbd_material,
         "vbd_iterations": opts.vbd_iterations,
+        "vbd_substeps": opts.vbd_substeps,
         "backends": {},
     }
     for backend in opts.backends():
+        if backend == "vbd" and opts.vbd_reference:
+            out["backends"]["vbd"] = reference_backend(opts.vbd_reference, out, names)
+            continue
         out["backends"][backend] = run_backend(
             cloth_cfg, opts.sim(backend), names, opts.time_scales, lengths_1, settle, opts.workers
         )
@@ -199,18 +231,19 @@ def fidelity_summary(fid: dict) -> list[str]:
 
 CONVERGENCE_RUNS: dict[str, dict] = {
     "16x1": {"iterations": 1},
-    "16x1_sp2": {"iterations": 1, "stretch_passes": 2},
     "16x2": {"iterations": 2},
-    "32x1": {"substeps": 32, "iterations": 1},
-    "64x1": {"substeps": 64, "iterations": 1},
     "16x4": {"iterations": 4},
     "16x8": {"iterations": 8},
+    "32x1": {"substeps": 32, "iterations": 1},
+    "32x2": {"substeps": 32, "iterations": 2},
+    "64x1": {"substeps": 64, "iterations": 1},
+    "32x8": {"substeps": 32, "iterations": 8},
 }
-"""xpbd solver settings (substeps x iterations per frame, structural passes) of ``convergence``; the
-last is the reference. It refines iterations, not substeps: at 128 substeps the ground friction's
-per-substep correction, mu g dt^2 = 2e-8 m, is below float32's resolution of x and y at 0.5-1 m
-(6e-8 m), so friction rounds away (measured: the 0.575 m slow lay-down then ends at 0.67 against
-1.00 at 16 and 64 substeps); at 64 substeps it is 1.4 ulps."""
+"""xpbd solver settings (substeps x iterations per frame) of ``convergence``; the last is the
+reference. Substeps stop at 64: at 128 the ground friction's per-substep correction,
+mu g dt^2 = 2e-8 m, is below float32's resolution of x and y at 0.5-1 m (6e-8 m), so friction rounds
+away (measured: the 0.575 m slow lay-down then ends at 0.67 against 1.00 at 16 and 64 substeps); at 64
+substeps it is 1.4 ulps."""
 
 
 def convergence_section(opts) -> dict:

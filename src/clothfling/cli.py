@@ -130,8 +130,10 @@ def bench(
     skip_vbd: bool = False,
     vbd_material: Literal["springs", "neo-hookean"] = "springs",
     vbd_iterations: int = 5,
+    vbd_substeps: int = 8,
     motions: tuple[str, ...] = (),
     time_scales: tuple[float, ...] | None = None,
+    vbd_reference: tuple[str, ...] = (),
     workers: int = 1,
     quick: bool = False,
     sections: tuple[str, ...] = (
@@ -148,6 +150,7 @@ def bench(
     """Benchmark the cloth backends side by side (xpbd vs Newton VBD) and the scripted motion suite.
 
     Writes JSON to ``--json PATH`` (atomically) and prints a summary. ``--quick`` is a smoke run.
+    ``--vbd-reference F.json ...`` reuses the VBD side of earlier fidelity runs instead of rerunning it.
     """
     from clothfling.bench import BenchOpts, run
 
@@ -160,7 +163,9 @@ def bench(
         skip_vbd=skip_vbd,
         vbd_material=vbd_material,
         vbd_iterations=vbd_iterations,
+        vbd_substeps=vbd_substeps,
         motions=motions,
+        vbd_reference=vbd_reference,
         workers=workers,
         quick=quick,
         sections=sections,

@@ -124,7 +124,9 @@ class SimCfg:
     """VBD constitutive model: the XPBD backend's springs (woven cloth, the default) or Newton's
     isotropic Neo-Hookean membrane with dihedral bending (shear-stiff like paper; ``sim.vbd``)."""
     vbd_iterations: int = 5
-    """VBD iterations per substep (8 substeps per frame); 5 is the measured stable setting."""
+    """VBD iterations per substep; 5 is the measured stable setting."""
+    vbd_substeps: int = 8
+    """VBD substeps per control frame (implicit Euler steps of 1/960 s at 8)."""
     device: str = "cpu"
     """Warp/torch device: cpu, cuda or cuda:N."""
     frame_dt: float = 1.0 / 120.0
@@ -132,9 +134,12 @@ class SimCfg:
     substeps: int = 16
     """Physics substeps per control frame (small-steps XPBD)."""
     iterations: int = 4
-    """Constraint iterations per substep. 4 by measurement (``clothfling bench --sections
-    convergence``): at 1 the suite's cloths end 4-17 coverage points below the 16 x 8 solve on every
-    motion and land folds that a converged solve does not keep; 4 costs 2.0x and stays within ~9."""
+    """Constraint iterations per substep (XPBD proper: multipliers accumulate, so iterations converge
+    the same material). 4 by measurement on the swung 0.7 m cloth (the swing scene of ``clothfling
+    bench --sections cloth`` at each setting): peak pinned stretch 4.95 / 2.5 / 1.2 / 0.5 % at 1 / 2 / 4 / 8 iterations,
+    and only from 4 on does the released cloth land flat (flat fraction 1.00 against 0.80). In
+    ``--sections convergence`` every setting from 16 x 1 to 64 x 1 lies within -11..+8 points of the
+    32 x 8 solve per motion, the size of a 5-member fling ensemble's noise."""
     gravity: float = -9.81
     """Gravity along world z [m/s^2]."""
     max_speed: float = 30.0
@@ -158,6 +163,7 @@ class SimCfg:
         check_choice("sim.backend", self.backend, ("xpbd", "vbd"))
         check_choice("sim.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
         check_range("sim.vbd_iterations", self.vbd_iterations, 1, 1000)
+        check_range("sim.vbd_substeps", self.vbd_substeps, 1, 1000)
         check_device("sim.device", self.device)
         check_range("sim.frame_dt", self.frame_dt, 0.0, 0.1, lo_open=True)
         check_range("sim.substeps", self.substeps, 1, 1000)

@@ -9,9 +9,12 @@ bitwise equal to each cloth run alone. The same kernel runs on CUDA, one thread 
 Layout: flat arrays of length ``E * n_max``, env ``e`` at ``e * n_max + row * cols + col``; only rows
 ``0 .. rows[e] - 1`` are touched. ``w`` is the inverse mass with held corners zeroed (kinematic).
 
-Small-steps XPBD (Macklin et al. 2019): one sweep per substep with the multipliers starting at 0, so
-no lambda is stored. With ``sim.iterations > 1`` every sweep restarts at 0 as well (PBD-style with
-compliance), which makes compliant constraints stiffer than XPBD proper; the default uses 1.
+XPBD proper (Macklin et al. 2016) in small steps (Macklin et al. 2019): every constraint keeps its
+multiplier ``lam`` across the iterations of a substep (reset to 0 at each substep), so more iterations
+converge to the same compliant material instead of stiffening it. Restarting the multiplier every
+sweep instead (PBD with compliance) makes ``k`` sweeps act like ~``k`` times the bending stiffness and,
+for shear (alpha-tilde ~2.3 x the pair's inverse mass at 16 substeps), ~7x at 4 sweeps.
+``lam`` holds ``LAM_SLOTS`` multipliers per particle slot, one per constraint that starts there.
 """
 
 from __future__ import annotations
@@ -23,14 +26,26 @@ from clothfling.sim.contact import project_pairs
 # forward only: no adjoints to compile (halves the first-use compile time)
 wp.set_module_options({"enable_backward": False})
 
+LAM_SLOTS = 6
+"""Multipliers per particle slot: stretch along row, along column, the cell's two diagonals, bend
+along row, along column."""
+
 
 @wp.func
 def _project(
-    x: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), i: int, j: int, rest: float, alpha_t: float
+    x: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
+    slot: int,
+    i: int,
+    j: int,
+    rest: float,
+    alpha_t: float,
 ):
-    """One XPBD distance-constraint projection (single iteration, lambda starts at 0).
+    """One XPBD distance-constraint projection; ``lam[slot]`` accumulates its multiplier.
 
-    Each array element is loaded once into a register (Warp cannot assume x[i] and x[j] do not alias).
+    d_lambda = (-C - alpha_t * lambda) / (w_i + w_j + alpha_t). Each array element is loaded once into
+    a register (Warp cannot assume x[i] and x[j] do not alias).
     """
     wi = w[i]
     wj = w[j]
@@ -40,7 +55,9 @@ def _project(
     d = xi - xj
     length = wp.length(d)
     if wsum > 0.0 and length > 1.0e-9:
-        corr = ((rest - length) / ((wsum + alpha_t) * length)) * d
+        num = (rest - length) - alpha_t * lam[slot]
+        lam[slot] = lam[slot] + num / (wsum + alpha_t)
+        corr = (num / ((wsum + alpha_t) * length)) * d
         x[i] = xi + wi * corr
         x[j] = xj - wj * corr
 
@@ -117,6 +134,8 @@ def _aero_env(
 def _colour_h(
     x: wp.array(dtype=wp.vec3),
     w: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
+    slot: int,
     base: int,
     rows: int,
     cols: int,
@@ -130,13 +149,15 @@ def _colour_h(
         for c0 in range(first, cols - span, 2 * span):
             for c in range(c0, wp.min(c0 + span, cols - span)):
                 i = base + r * cols + c
-                _project(x, w, i, i + span, rest, alpha_t)
+                _project(x, w, lam, i * LAM_SLOTS + slot, i, i + span, rest, alpha_t)
 
 
 @wp.func
 def _colour_v(
     x: wp.array(dtype=wp.vec3),
     w: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
+    slot: int,
     base: int,
     rows: int,
     cols: int,
@@ -150,13 +171,14 @@ def _colour_v(
         for r in range(r0, wp.min(r0 + span, rows - span)):
             for c in range(cols):
                 i = base + r * cols + c
-                _project(x, w, i, i + span * cols, rest, alpha_t)
+                _project(x, w, lam, i * LAM_SLOTS + slot, i, i + span * cols, rest, alpha_t)
 
 
 @wp.func
 def _colour_shear(
     x: wp.array(dtype=wp.vec3),
     w: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
     base: int,
     rows: int,
     cols: int,
@@ -169,14 +191,15 @@ def _colour_shear(
     for r in range(pr, rows - 1, 2):
         for c in range(pc, cols - 1, 2):
             i = base + r * cols + c
-            _project(x, w, i, i + cols + 1, rest, alpha_t)
-            _project(x, w, i + 1, i + cols, rest, alpha_t)
+            _project(x, w, lam, i * LAM_SLOTS + 2, i, i + cols + 1, rest, alpha_t)
+            _project(x, w, lam, i * LAM_SLOTS + 3, i + 1, i + cols, rest, alpha_t)
 
 
 @wp.func
 def _constraints_env(
     x: wp.array(dtype=wp.vec3),
     w: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
     base: int,
     rows: int,
     cols: int,
@@ -198,20 +221,20 @@ def _constraints_env(
     ``stretch_passes`` repeats the structural sweep.
     """
     for first in range(2):
-        _colour_h(x, w, base, rows, cols, 2, 2 * first, 2.0 * dx, a_bend)
+        _colour_h(x, w, lam, 4, base, rows, cols, 2, 2 * first, 2.0 * dx, a_bend)
     for first in range(2):
-        _colour_v(x, w, base, rows, cols, 2, 2 * first, 2.0 * dy, a_bend)
+        _colour_v(x, w, lam, 5, base, rows, cols, 2, 2 * first, 2.0 * dy, a_bend)
     diag = wp.sqrt(dx * dx + dy * dy)
     for k in range(4):
-        _colour_shear(x, w, base, rows, cols, k // 2, k % 2, diag, a_shear)
+        _colour_shear(x, w, lam, base, rows, cols, k // 2, k % 2, diag, a_shear)
     for _rep in range(stretch_passes):
         for r in range(rows):
             for c in range(cols):
                 i = base + r * cols + c
                 if c + 1 < cols:
-                    _project(x, w, i, i + 1, dx, a_stretch)
+                    _project(x, w, lam, i * LAM_SLOTS, i, i + 1, dx, a_stretch)
                 if r + 1 < rows:
-                    _project(x, w, i, i + cols, dy, a_stretch)
+                    _project(x, w, lam, i * LAM_SLOTS + 1, i, i + cols, dy, a_stretch)
 
 
 @wp.func
@@ -236,6 +259,7 @@ def frame_kernel(
     x_prev: wp.array(dtype=wp.vec3),
     f: wp.array(dtype=wp.vec3),
     w: wp.array(dtype=float),
+    lam: wp.array(dtype=float),
     rows_arr: wp.array(dtype=int),
     rest: wp.array(dtype=wp.vec2),
     grasp_from: wp.array(dtype=wp.vec3),
@@ -302,8 +326,10 @@ def frame_kernel(
                 x[ci] = grasp_from[2 * e + k] + t * step
                 x_prev[ci] = x[ci]
                 v[ci] = step / (dt * float(substeps))
+        for k in range(n * LAM_SLOTS):
+            lam[base * LAM_SLOTS + k] = 0.0
         for _it in range(iterations):
-            _constraints_env(x, w, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend, stretch_passes)
+            _constraints_env(x, w, lam, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend, stretch_passes)
             project_pairs(
                 x, w, e, pair_cap, pair_p, pair_tri, pair_side, pair_count, thickness, x_prev, v, dt, mu_self
             )

@@ -79,6 +79,7 @@ class XpbdCloth:
         self._x_prev = wp.zeros(n, **zeros3)  # substep scratch
         self._f = wp.zeros(n, **zeros3)  # (E*n_max,) [N] aerodynamic force scratch
         self._w = wp.zeros(n, dtype=float, device=self._wp_device)  # (E*n_max,) [1/kg], held = 0
+        self._lam = wp.zeros(n * K.LAM_SLOTS, dtype=float, device=self._wp_device)  # XPBD multipliers
         self._rows = wp.zeros(e, dtype=int, device=self._wp_device)  # (E,)
         self._rest = wp.zeros(e, dtype=wp.vec2, device=self._wp_device)  # (E,) [m] (col, row) spacing
         self._g_from = wp.zeros(2 * e, **zeros3)  # (E*2,) [m] grasp at frame start
@@ -279,7 +280,7 @@ class XpbdCloth:
         """Advance one control frame; held corners move linearly to ``grasp_w`` (E, 2, 3) [m]."""
         self._t["g_to3"].copy_(grasp_w)
         d = self._wp_device
-        K_args = [self._x, self._v, self._x_prev, self._f, self._w, self._rows, self._rest]
+        K_args = [self._x, self._v, self._x_prev, self._f, self._w, self._lam, self._rows, self._rest]
         K_args += [self._g_from, self._g_to, self._held, self._flags]
         K_args += [self._pair_p, self._pair_tri, self._pair_side, self._pair_count, self._pair_cap]
         if self._grid is not None:

@@ -103,8 +103,8 @@ def _aero(
 class VbdCloth:
     """E cloths on Newton's ``SolverVBD``, one world each, behind the ``ClothBackend`` interface.
 
-    ``substeps`` and ``iterations`` default to 8 x ``sim.vbd_iterations`` (5: VBD's measured stable
-    setting for this scene);
+    ``substeps`` and ``iterations`` default to ``sim.vbd_substeps`` x ``sim.vbd_iterations`` (8 x 5:
+    VBD's measured stable setting for this scene);
     ``sim.substeps``/``sim.iterations`` are tuned for XPBD and are not used here; ``sim.vbd_material``
     picks the constitutive model (module docstring).
     ``reshape`` rebuilds the Newton model (kernels stay compiled) and keeps the other envs' state.
@@ -117,11 +117,12 @@ class VbdCloth:
         lengths: torch.Tensor,  # (E,) [m]
         grasp_w: torch.Tensor,  # (E, 2, 3) [m] world
         *,
-        substeps: int = 8,
+        substeps: int | None = None,
         iterations: int | None = None,
         contact_ke: float = CONTACT_KE,
     ) -> None:
         iterations = sim.vbd_iterations if iterations is None else iterations
+        substeps = sim.vbd_substeps if substeps is None else substeps
         self.material = sim.vbd_material
         check_range("vbd.substeps", substeps, 1, 1000)
         check_range("vbd.iterations", iterations, 1, 1000)
