@@ -130,11 +130,11 @@ def test_vbd_reference_reuses_matching_results_and_names_a_mismatch(tmp_path):
     from clothfling.bench_fidelity import REFERENCE_KEYS, reference_backend
 
     plan = {"lengths": [0.45], "time_scales": [1.0], "settle_s": 0.5, "vbd_material": "springs"}
-    plan |= {"vbd_iterations": 15, "vbd_substeps": 8}
+    plan |= {"vbd_iterations": 15, "vbd_substeps": 8, "vbd_contact_ke": 1.0e3}
     assert set(plan) == set(REFERENCE_KEYS)
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     a.write_text(json.dumps({"fidelity": plan | {"backends": {"vbd": {"motions": {"m0": _motion([0.4])}}}}}))
-    legacy = {k: v for k, v in plan.items() if k != "vbd_substeps"}  # written before the key existed: 8
+    legacy = {k: v for k, v in plan.items() if k not in ("vbd_substeps", "vbd_contact_ke")}  # before them
     b.write_text(json.dumps(legacy | {"backends": {"vbd": {"motions": {"m1": _motion([0.9])}}}}))
     ref = reference_backend((str(a), str(b)), plan, ["m1", "m0"])
     assert list(ref["motions"]) == ["m1", "m0"] and ref["difficulty"]["best_motion"] == "m1"

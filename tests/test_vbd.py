@@ -90,8 +90,8 @@ def test_bad_input_names_the_field(vbd):
         VbdCloth(CLOTH, SIM, torch.tensor([0.9, 0.5]), GRASP)
     with pytest.raises(ConfigError, match="vbd.iterations"):
         VbdCloth(CLOTH, SIM, LENGTHS, GRASP, iterations=0)
-    with pytest.raises(ConfigError, match="vbd.contact_ke"):
-        VbdCloth(CLOTH, SIM, LENGTHS, GRASP, contact_ke=0.0)
+    with pytest.raises(ConfigError, match="sim.vbd_contact_ke"):
+        SimCfg(backend="vbd", vbd_contact_ke=0.0)
 
 
 def test_grid_colouring_separates_every_spring_and_triangle():

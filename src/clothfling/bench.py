@@ -71,6 +71,8 @@ class BenchOpts:
     """VBD iterations per substep."""
     vbd_substeps: int = 8
     """VBD substeps per frame."""
+    vbd_contact_ke: float = 1.0e4
+    """VBD contact penalty stiffness [N/m] (``SimCfg.vbd_contact_ke``)."""
     motions: tuple[str, ...] = ()
     """Fidelity suite motions to run (empty: all six)."""
     time_scales: tuple[float, ...] = TIME_SCALES
@@ -95,6 +97,7 @@ class BenchOpts:
             check_choice("bench.sections", name, tuple(SECTIONS))
         check_range("bench.workers", self.workers, 1, 256)
         check_range("bench.vbd_iterations", self.vbd_iterations, 1, 1000)
+        check_range("bench.vbd_contact_ke", self.vbd_contact_ke, 0.0, 1e9, lo_open=True)
         check_range("bench.vbd_substeps", self.vbd_substeps, 1, 1000)
         names = [m.name for m in motion_suite()]
         for name in self.motions:
@@ -115,6 +118,7 @@ class BenchOpts:
             vbd_material=self.vbd_material,
             vbd_iterations=self.vbd_iterations,
             vbd_substeps=self.vbd_substeps,
+            vbd_contact_ke=self.vbd_contact_ke,
         )
 
     def resolved(self) -> BenchOpts:

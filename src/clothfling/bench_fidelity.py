@@ -139,9 +139,17 @@ def run_backend(cloth_cfg: ClothCfg, sim: SimCfg, names: list[str], scales, leng
     }
 
 
-REFERENCE_KEYS = ("lengths", "time_scales", "settle_s", "vbd_material", "vbd_iterations", "vbd_substeps")
+REFERENCE_KEYS = (
+    "lengths",
+    "time_scales",
+    "settle_s",
+    "vbd_material",
+    "vbd_iterations",
+    "vbd_substeps",
+    "vbd_contact_ke",
+)
 """Suite settings that a reused VBD result must share with the run it is compared against."""
-REFERENCE_DEFAULTS = {"vbd_substeps": 8}
+REFERENCE_DEFAULTS = {"vbd_substeps": 8, "vbd_contact_ke": 1.0e3}
 """Values of keys that files written before the key existed did not record (they all ran at these)."""
 
 
@@ -185,6 +193,7 @@ def fidelity_section(opts) -> dict:
         "vbd_material": opts.vbd_material,
         "vbd_iterations": opts.vbd_iterations,
         "vbd_substeps": opts.vbd_substeps,
+        "vbd_contact_ke": opts.vbd_contact_ke,
         "backends": {},
     }
     for backend in opts.backends():

@@ -14,6 +14,7 @@ import torch
 from clothfling.bench_fidelity import suite_metrics
 from clothfling.bench_scenes import grasp_from_mid, hang, swing_mid, swing_schedule
 from clothfling.config import ClothCfg, SimCfg
+from clothfling.sim import make_cloth
 
 SWING_S = 1.0
 """The swing scene's default swing before the release [s]."""
@@ -25,9 +26,10 @@ LANDING_RUNS: dict[str, dict] = {
     "xpbd_16x1": {"backend": "xpbd", "substeps": 16, "iterations": 1},
     "xpbd_64x1": {"backend": "xpbd", "substeps": 64, "iterations": 1},
     "xpbd_16x4": {"backend": "xpbd", "substeps": 16, "iterations": 4},
-    "vbd_8x5": {"backend": "vbd", "vbd_iterations": 5},
-    "vbd_8x15": {"backend": "vbd", "vbd_iterations": 15},
+    "vbd_8x5": {"backend": "vbd", "vbd_iterations": 5, "vbd_contact_ke": 1.0e3},
+    "vbd_8x15": {"backend": "vbd", "vbd_iterations": 15, "vbd_contact_ke": 1.0e3},
     "vbd_8x5_ke1e4": {"backend": "vbd", "vbd_iterations": 5, "vbd_contact_ke": 1.0e4},
+    "vbd_8x15_ke1e4": {"backend": "vbd", "vbd_iterations": 15, "vbd_contact_ke": 1.0e4},
 }
 """Solver settings, each spelled out (``SimCfg`` fields: substeps x iterations per 1/120 s frame), and
 VBD's contact stiffness [N/m] where it is not the default."""
@@ -35,15 +37,7 @@ VBD's contact stiffness [N/m] where it is not the default."""
 
 def _make(run: dict, cloth_cfg: ClothCfg, device: str, lengths: torch.Tensor, grasp: torch.Tensor):
     """The backend of one ``LANDING_RUNS`` entry."""
-    sim = SimCfg(device=device, **{k: v for k, v in run.items() if k != "vbd_contact_ke"})
-    if run["backend"] == "vbd":
-        from clothfling.sim.vbd import VbdCloth
-
-        kw = {"contact_ke": run["vbd_contact_ke"]} if "vbd_contact_ke" in run else {}
-        return VbdCloth(cloth_cfg, sim, lengths, grasp, **kw)
-    from clothfling.sim.cloth import XpbdCloth
-
-    return XpbdCloth(cloth_cfg, sim, lengths, grasp)
+    return make_cloth(cloth_cfg, SimCfg(device=device, **run), lengths, grasp)
 
 
 def landing_run(run: dict, device: str, landing_s: float) -> list[dict]:

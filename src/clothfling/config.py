@@ -127,6 +127,11 @@ class SimCfg:
     """VBD iterations per substep; 5 is the measured stable setting."""
     vbd_substeps: int = 8
     """VBD substeps per control frame (implicit Euler steps of 1/960 s at 8)."""
+    vbd_contact_ke: float = 1.0e4
+    """VBD's penalty stiffness of ground and self contact [N/m]. Its friction force is mu times the
+    penalty's normal force, so a soft penalty under-resolves Coulomb friction: measured on a flat sheet
+    sliding from 1 and 2 m/s (VBD 8 x 15), 1e3 slid 2.5x and 2.0x the distance v0^2 / (2 mu g) and was
+    still moving, 1e4 slid 0.94x and 0.91x (xpbd 0.97x, 0.95x)."""
     device: str = "cpu"
     """Warp/torch device: cpu, cuda or cuda:N."""
     frame_dt: float = 1.0 / 120.0
@@ -136,10 +141,10 @@ class SimCfg:
     iterations: int = 4
     """Constraint iterations per substep (XPBD proper: multipliers accumulate, so iterations converge
     the same material). 4 by measurement on the swung 0.7 m cloth (the swing scene of ``clothfling
-    bench --sections cloth`` at each setting): peak pinned stretch 4.95 / 2.5 / 1.2 / 0.5 % at 1 / 2 / 4 / 8 iterations,
-    and only from 4 on does the released cloth land flat (flat fraction 1.00 against 0.80). In
-    ``--sections convergence`` every setting from 16 x 1 to 64 x 1 lies within -11..+8 points of the
-    32 x 8 solve per motion, the size of a 5-member fling ensemble's noise."""
+    bench --sections cloth`` at each setting): peak pinned stretch 4.95 / 2.5 / 1.2 / 0.5 % at
+    1 / 2 / 4 / 8 iterations, and only from 4 on does the released cloth land flat (flat fraction 1.00
+    against 0.80). In ``--sections convergence`` every setting from 16 x 1 to 64 x 1 lies within
+    -11..+8 points of the 32 x 8 solve per motion, the size of a 5-member fling ensemble's noise."""
     gravity: float = -9.81
     """Gravity along world z [m/s^2]."""
     max_speed: float = 30.0
@@ -164,6 +169,7 @@ class SimCfg:
         check_choice("sim.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
         check_range("sim.vbd_iterations", self.vbd_iterations, 1, 1000)
         check_range("sim.vbd_substeps", self.vbd_substeps, 1, 1000)
+        check_range("sim.vbd_contact_ke", self.vbd_contact_ke, 0.0, 1e9, lo_open=True)
         check_device("sim.device", self.device)
         check_range("sim.frame_dt", self.frame_dt, 0.0, 0.1, lo_open=True)
         check_range("sim.substeps", self.substeps, 1, 1000)

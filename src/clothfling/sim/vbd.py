@@ -46,8 +46,6 @@ from clothfling.sim.vbd_model import (
     structural_edges,
 )
 
-CONTACT_KE = 1.0e3
-"""Default penalty stiffness of ground and self contact [N/m]; the implicit solve keeps it stable."""
 CONTACT_KD = 1.0e-2
 """Contact damping [N s/m]."""
 PAD_LIFT = 5.0
@@ -119,15 +117,13 @@ class VbdCloth:
         *,
         substeps: int | None = None,
         iterations: int | None = None,
-        contact_ke: float = CONTACT_KE,
     ) -> None:
         iterations = sim.vbd_iterations if iterations is None else iterations
         substeps = sim.vbd_substeps if substeps is None else substeps
         self.material = sim.vbd_material
         check_range("vbd.substeps", substeps, 1, 1000)
         check_range("vbd.iterations", iterations, 1, 1000)
-        check_range("vbd.contact_ke", contact_ke, 0.0, 1e9, lo_open=True)
-        self.contact_ke = contact_ke
+        self.contact_ke = sim.vbd_contact_ke
         if grasp_w.shape != (lengths.shape[0], 2, 3):
             raise ConfigError(
                 f"grasp_w must have shape ({lengths.shape[0]}, 2, 3); got {tuple(grasp_w.shape)}"
