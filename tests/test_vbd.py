@@ -138,3 +138,29 @@ def test_neo_hookean_material_is_selectable():
     assert not neo.diverged().any() and bool((neo.max_stretch() < 1.05).all())
     with pytest.raises(ConfigError, match="sim.vbd_material"):
         replace(SIM, vbd_material="rubber")
+
+
+def test_ground_friction_slide_matches_coulomb():
+    # A flat sheet sliding from 1 m/s stops after v0^2 / (2 mu g) (0.102 m at mu 0.5). VBD's friction
+    # is mu times the contact penalty's force, so it holds only with a stiff enough penalty: at the
+    # default 1e4 N/m it slid 0.93x (damping 0.2/s alone accounts for ~3 % less); at 1e3, 3.0x.
+    from dataclasses import replace
+
+    from clothfling.sim.cloth import flat_positions
+    from clothfling.sim.vbd import VbdCloth
+
+    cfg = replace(CLOTH, self_contact=False)
+    lengths = torch.tensor([0.5])
+    c = VbdCloth(cfg, SIM, lengths, GRASP[:1])
+    s = c.snapshot()
+    s.positions = flat_positions(c.rows, c.cols, c.n_max, cfg.width, lengths, cfg.thickness)
+    s.velocities = torch.where(c.active_mask()[..., None], torch.tensor([1.0, 0.0, 0.0]), 0.0)
+    s.grasped[:] = False
+    c.restore(s, torch.tensor([True]))
+    active = c.active_mask()
+    x0 = c.positions()[..., 0][active].mean()
+    for _ in range(48):  # 0.4 s: the analytic stop is at 0.20 s
+        c.step(GRASP[:1])
+    slide = float(c.positions()[..., 0][active].mean() - x0)
+    assert float(c.velocities()[active].norm(dim=-1).max()) < 5e-3
+    assert 0.85 < slide / (1.0 / (2 * cfg.friction * 9.81)) < 1.02

@@ -17,7 +17,9 @@ grid build are in ``sim.vbd_model``; further:
   by our own kernel (the same semantics as the XPBD backend), so Newton's elastic damping is 0;
 - ground plane z = 0 and cloth-cloth contact at ``thickness``; Coulomb friction ``friction`` on the
   ground shape and ``self_friction`` as the model's particle friction, which VBD uses between layers
-  (and, combined with the shape's, against the ground: equal at the defaults).
+  (and, combined with the shape's, against the ground: equal at the defaults). Both contacts are
+  penalties of stiffness ``sim.vbd_contact_ke``; friction is mu times the penalty force, so the
+  penalty must be stiff enough to resolve it (measured in ``SimCfg.vbd_contact_ke``).
 
 Aerodynamics: Newton has per-triangle drag/lift (``tri_drag``/``tri_lift``) only in
 ``SolverSemiImplicit``; ``SolverVBD`` ignores them. We therefore apply the XPBD backend's drag/lift
