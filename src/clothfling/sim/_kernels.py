@@ -55,9 +55,11 @@ def _project(
     d = xi - xj
     length = wp.length(d)
     if wsum > 0.0 and length > 1.0e-9:
-        num = (rest - length) - alpha_t * lam[slot]
-        lam[slot] = lam[slot] + num / (wsum + alpha_t)
-        corr = (num / ((wsum + alpha_t) * length)) * d
+        den = wsum + alpha_t
+        lam0 = lam[slot]
+        num = (rest - length) - alpha_t * lam0
+        lam[slot] = lam0 + num / den
+        corr = (num / (den * length)) * d
         x[i] = xi + wi * corr
         x[j] = xj - wj * corr
 
