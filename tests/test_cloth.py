@@ -11,7 +11,8 @@ import torch
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
 from clothfling.sim.base import ClothState
-from clothfling.sim.cloth import XpbdCloth, flat_positions
+from clothfling.sim.cloth import XpbdCloth, flat_positions, xpbd_shortcuts
+from clothfling.sim.materials import PAPER_PHYSX
 
 G = 9.81
 SIM = SimCfg()
@@ -267,8 +268,8 @@ def _energy_minimum(c: XpbdCloth, cfg: ClothCfg) -> torch.Tensor:
     return x.reshape(-1, 3)
 
 
-@pytest.mark.parametrize("iterations", [1, 8])
-def test_compliant_cloth_rests_at_its_energy_minimum_at_any_iteration_count(iterations):
+@pytest.mark.parametrize(("iterations", "shortcuts"), [(1, True), (8, True), (8, False)])
+def test_compliant_cloth_rests_at_its_energy_minimum_at_any_iteration_count(iterations, shortcuts):
     # soft springs: XPBD with accumulated multipliers comes to rest within 0.02-0.14 mm of the
     # compliant equilibrium (measured); restarting them every sweep (PBD with compliance, the solver
     # before) made 8 sweeps stiffer and missed it by 16 mm
@@ -281,9 +282,34 @@ def test_compliant_cloth_rests_at_its_energy_minimum_at_any_iteration_count(iter
         bend_compliance=0.5,
         damping=8.0,
     )
-    c = XpbdCloth(cfg, SimCfg(iterations=iterations), torch.tensor([0.7]), grasp(1))
+    c = XpbdCloth(cfg, SimCfg(iterations=iterations, xpbd_shortcuts=shortcuts), torch.tensor([0.7]), grasp(1))
+    assert c._params[5:7] == ((1, 0) if shortcuts else (0, 0))  # soft bend once; stretch keeps lambda
     run(c, 600, grasp(1))
     ref = _energy_minimum(c, cfg)
     sim = c.positions()[0, : ref.shape[0]].double()
     assert float((sim - ref).norm(dim=-1).max()) < 2e-3
     assert float(c.velocities().norm(dim=-1).max()) < 5e-3  # at rest: the comparison is of statics
+
+
+def test_xpbd_shortcut_thresholds():
+    # alpha-tilde / (w_i + w_j): near-rigid below 1e-3, soft above 20 (sim.cloth.NEAR_RIGID, SOFT)
+    assert xpbd_shortcuts(a_stretch=1.1, a_bend=3.9e3, w_min=1000.0, w_max=100.0) == (0, 0)
+    assert xpbd_shortcuts(a_stretch=0.9, a_bend=4.1e3, w_min=1000.0, w_max=100.0) == (1, 1)
+    assert xpbd_shortcuts(a_stretch=1.1, a_bend=4.1e3, w_min=1000.0, w_max=100.0) == (1, 0)
+    cotton = XpbdCloth(ClothCfg(), SimCfg(), torch.tensor([0.45, 0.7]), grasp(2))
+    assert cotton._params[5:7] == (1, 1)
+    physx = XpbdCloth(PAPER_PHYSX, SimCfg(), torch.tensor([0.45, 0.7]), grasp(2))
+    assert physx._params[5:7] == (0, 1)  # its 500 N/m bend is not soft: every sweep projects it
+    exact = XpbdCloth(ClothCfg(), SimCfg(xpbd_shortcuts=False), torch.tensor([0.45, 0.7]), grasp(2))
+    assert exact._params[5:7] == (0, 0)
+
+
+def test_shortcuts_keep_the_hanging_cloths_shape():
+    # a hanging cotton cloth sags for 1 s with and without the shortcuts: measured 1-4 um apart,
+    # while a 1 um nudge of the start alone moves the same cloth ~1 cm (it buckles another way)
+    lengths = torch.tensor([0.7, 0.45])
+    fast, exact = (XpbdCloth(ClothCfg(), SimCfg(xpbd_shortcuts=f), lengths, grasp(2)) for f in (True, False))
+    run(fast, 120, grasp(2))
+    run(exact, 120, grasp(2))
+    assert float((fast.positions() - exact.positions()).norm(dim=-1).max()) < 2e-5
+    assert float(exact.velocities().norm(dim=-1).max()) < 0.01

@@ -157,6 +157,10 @@ class SimCfg:
     cpu_threads: int = 2
     """CPU threads that step disjoint env ranges in parallel (Warp CPU kernels are single-threaded;
     ctypes drops the GIL). Bitwise equal to 1 thread; 1.46x wall speed-up at 64 envs on 2 cores."""
+    xpbd_shortcuts: bool = True
+    """Skip the sweeps that cannot matter (``sim.cloth.xpbd_shortcuts``): bending only in a substep's
+    first sweep when it is very soft, no multiplier on near-rigid structural edges. False runs every
+    constraint with its multiplier in every sweep, the reference the shortcuts are tested against."""
     aero_every: int = 4
     """Recompute the aerodynamic forces every this many substeps and hold them in between.
 

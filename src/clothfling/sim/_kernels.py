@@ -10,7 +10,7 @@ Layout: flat arrays of length ``E * n_max``, env ``e`` at ``e * n_max + row * co
 ``0 .. rows[e] - 1`` are touched. ``w`` is the inverse mass with held corners zeroed (kinematic).
 
 XPBD proper (Macklin et al. 2016) in small steps (Macklin et al. 2019): every constraint keeps its
-multiplier ``lam`` across the iterations of a substep (reset to 0 at each substep), so more iterations
+multiplier ``lam`` across the iterations of a substep (from 0 in its first sweep), so more iterations
 converge to the same compliant material instead of stiffening it. Restarting the multiplier every
 sweep instead (PBD with compliance) makes ``k`` sweeps act like ~``k`` times the bending stiffness and,
 for shear (alpha-tilde ~2.3 x the pair's inverse mass at 16 substeps), ~7x at 4 sweeps.
@@ -31,6 +31,14 @@ LAM_SLOTS = 6
 along row, along column."""
 
 
+LAM_ACC = wp.constant(0)
+"""``_project`` mode: load the constraint's multiplier and store the sum (a later sweep)."""
+LAM_FRESH = wp.constant(1)
+"""``_project`` mode: the multiplier starts at 0 (the substep's first sweep), so no reset pass."""
+LAM_NONE = wp.constant(2)
+"""``_project`` mode: no multiplier kept, for near-rigid constraints (``near_rigid``)."""
+
+
 @wp.func
 def _project(
     x: wp.array(dtype=wp.vec3),
@@ -41,8 +49,9 @@ def _project(
     j: int,
     rest: float,
     alpha_t: float,
+    mode: int,
 ):
-    """One XPBD distance-constraint projection; ``lam[slot]`` accumulates its multiplier.
+    """One XPBD distance-constraint projection; ``lam[slot]`` accumulates its multiplier (``mode``).
 
     d_lambda = (-C - alpha_t * lambda) / (w_i + w_j + alpha_t). Each array element is loaded once into
     a register (Warp cannot assume x[i] and x[j] do not alias).
@@ -54,14 +63,19 @@ def _project(
     xj = x[j]
     d = xi - xj
     length = wp.length(d)
+    lam0 = 0.0
+    if mode == LAM_ACC:
+        lam0 = lam[slot]
+    d_lam = 0.0
     if wsum > 0.0 and length > 1.0e-9:
         den = wsum + alpha_t
-        lam0 = lam[slot]
         num = (rest - length) - alpha_t * lam0
-        lam[slot] = lam0 + num / den
+        d_lam = num / den
         corr = (num / (den * length)) * d
         x[i] = xi + wi * corr
         x[j] = xj - wj * corr
+    if mode != LAM_NONE:
+        lam[slot] = lam0 + d_lam
 
 
 @wp.func
@@ -145,13 +159,14 @@ def _colour_h(
     first: int,
     rest: float,
     alpha_t: float,
+    mode: int,
 ):
     """One colour of along-row constraints (c, c + span) with c in first, first + 1 .. (blocks of span)."""
     for r in range(rows):
         for c0 in range(first, cols - span, 2 * span):
             for c in range(c0, wp.min(c0 + span, cols - span)):
                 i = base + r * cols + c
-                _project(x, w, lam, i * LAM_SLOTS + slot, i, i + span, rest, alpha_t)
+                _project(x, w, lam, i * LAM_SLOTS + slot, i, i + span, rest, alpha_t, mode)
 
 
 @wp.func
@@ -167,13 +182,14 @@ def _colour_v(
     first: int,
     rest: float,
     alpha_t: float,
+    mode: int,
 ):
     """One colour of along-column constraints (r, r + span), rows in blocks of span like ``_colour_h``."""
     for r0 in range(first, rows - span, 2 * span):
         for r in range(r0, wp.min(r0 + span, rows - span)):
             for c in range(cols):
                 i = base + r * cols + c
-                _project(x, w, lam, i * LAM_SLOTS + slot, i, i + span * cols, rest, alpha_t)
+                _project(x, w, lam, i * LAM_SLOTS + slot, i, i + span * cols, rest, alpha_t, mode)
 
 
 @wp.func
@@ -188,13 +204,14 @@ def _colour_shear(
     pc: int,
     rest: float,
     alpha_t: float,
+    mode: int,
 ):
     """Both diagonals of the cells with row parity pr and column parity pc (they share no particle)."""
     for r in range(pr, rows - 1, 2):
         for c in range(pc, cols - 1, 2):
             i = base + r * cols + c
-            _project(x, w, lam, i * LAM_SLOTS + 2, i, i + cols + 1, rest, alpha_t)
-            _project(x, w, lam, i * LAM_SLOTS + 3, i + 1, i + cols, rest, alpha_t)
+            _project(x, w, lam, i * LAM_SLOTS + 2, i, i + cols + 1, rest, alpha_t, mode)
+            _project(x, w, lam, i * LAM_SLOTS + 3, i + 1, i + cols, rest, alpha_t, mode)
 
 
 @wp.func
@@ -211,8 +228,9 @@ def _constraints_env(
     a_shear: float,
     a_bend: float,
     stretch_passes: int,
+    sweep_flags: wp.vec3i,
 ):
-    """One Gauss-Seidel sweep: bending and shear colour by colour, then structural row-major.
+    """Gauss-Seidel sweep ``sweep`` of a substep: bending and shear colour by colour, then structural.
 
     Within a colour no two constraints share a particle, so consecutive projections are independent
     and the CPU overlaps them (a row-major chain waits on each previous sqrt: 7 against 17 ns per
@@ -220,23 +238,38 @@ def _constraints_env(
     tension down from the grasped edge within one sweep. Measured on the swung 0.7 m cloth (peak
     stretch, s per sim-s per env at 8 envs, same process): all row-major 4.0 %, 0.061; all colours
     5.5 %, 0.052; all colours + a second structural pass 3.1 %, 0.067; this hybrid 3.9 %, 0.055.
-    ``stretch_passes`` repeats the structural sweep.
+    ``stretch_passes`` repeats the structural sweep. ``sweep_flags`` = (sweep, bend_once,
+    stretch_rigid): ``bend_once`` projects bending in the first sweep only and ``stretch_rigid`` keeps
+    no structural multiplier (``xpbd_shortcuts`` in cloth.py).
     """
-    for first in range(2):
-        _colour_h(x, w, lam, 4, base, rows, cols, 2, 2 * first, 2.0 * dx, a_bend)
-    for first in range(2):
-        _colour_v(x, w, lam, 5, base, rows, cols, 2, 2 * first, 2.0 * dy, a_bend)
+    sweep, bend_once, stretch_rigid = sweep_flags[0], sweep_flags[1], sweep_flags[2]
+    mode = LAM_ACC
+    if sweep == 0:
+        mode = LAM_FRESH
+    if sweep == 0 or bend_once == 0:
+        b_mode = mode
+        if bend_once != 0:
+            b_mode = LAM_NONE
+        for first in range(2):
+            _colour_h(x, w, lam, 4, base, rows, cols, 2, 2 * first, 2.0 * dx, a_bend, b_mode)
+        for first in range(2):
+            _colour_v(x, w, lam, 5, base, rows, cols, 2, 2 * first, 2.0 * dy, a_bend, b_mode)
     diag = wp.sqrt(dx * dx + dy * dy)
     for k in range(4):
-        _colour_shear(x, w, lam, base, rows, cols, k // 2, k % 2, diag, a_shear)
-    for _rep in range(stretch_passes):
+        _colour_shear(x, w, lam, base, rows, cols, k // 2, k % 2, diag, a_shear, mode)
+    for rep in range(stretch_passes):
+        s_mode = LAM_NONE
+        if stretch_rigid == 0:
+            s_mode = LAM_ACC
+            if sweep == 0 and rep == 0:
+                s_mode = LAM_FRESH
         for r in range(rows):
             for c in range(cols):
                 i = base + r * cols + c
                 if c + 1 < cols:
-                    _project(x, w, lam, i * LAM_SLOTS, i, i + 1, dx, a_stretch)
+                    _project(x, w, lam, i * LAM_SLOTS, i, i + 1, dx, a_stretch, s_mode)
                 if r + 1 < rows:
-                    _project(x, w, lam, i * LAM_SLOTS + 1, i, i + cols, dy, a_stretch)
+                    _project(x, w, lam, i * LAM_SLOTS + 1, i, i + cols, dy, a_stretch, s_mode)
 
 
 @wp.func
@@ -279,6 +312,8 @@ def frame_kernel(
     substeps: int,
     iterations: int,
     stretch_passes: int,
+    bend_once: int,
+    stretch_rigid: int,
     aero_every: int,
     dt: float,
     gravity: float,
@@ -328,10 +363,11 @@ def frame_kernel(
                 x[ci] = grasp_from[2 * e + k] + t * step
                 x_prev[ci] = x[ci]
                 v[ci] = step / (dt * float(substeps))
-        for k in range(n * LAM_SLOTS):
-            lam[base * LAM_SLOTS + k] = 0.0
-        for _it in range(iterations):
-            _constraints_env(x, w, lam, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend, stretch_passes)
+        for it in range(iterations):
+            sweep_flags = wp.vec3i(it, bend_once, stretch_rigid)
+            _constraints_env(
+                x, w, lam, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend, stretch_passes, sweep_flags
+            )
             project_pairs(
                 x, w, e, pair_cap, pair_p, pair_tri, pair_side, pair_count, thickness, x_prev, v, dt, mu_self
             )

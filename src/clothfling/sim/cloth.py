@@ -26,6 +26,24 @@ def rows_for_length(length: float, spacing: float) -> int:
     return max(3, round(length / spacing) + 1)
 
 
+NEAR_RIGID = 1.0e-3
+"""alpha-tilde / (w_i + w_j) below which a constraint keeps no multiplier: its compliant equilibrium
+offset alpha-tilde * lambda is then < 0.1 % of any residual the sweep corrects (cotton's 1e-6 m/N
+stretch at 16 substeps: 4.5e-4 at the heaviest particle)."""
+SOFT = 20.0
+"""alpha-tilde / (w_i + w_j) above which a constraint is projected in a substep's first sweep only:
+XPBD answers a later sweep's residual with gain (w_i + w_j) / (w_i + w_j + alpha-tilde) < 5 %, and
+the first sweep already meets its own equation (cotton's 1 m/N bend at 16 substeps: >= 112)."""
+
+
+def xpbd_shortcuts(a_stretch: float, a_bend: float, w_min: float, w_max: float) -> tuple[int, int]:
+    """(bend_once, stretch_rigid) flags for alpha-tildes ``a_*`` and free inverse masses in [w_min, w_max].
+
+    A pair's w_i + w_j lies in [w_min, 2 w_max] (one end may be held, w = 0).
+    """
+    return int(a_bend >= SOFT * 2.0 * w_max), int(a_stretch <= NEAR_RIGID * w_min)
+
+
 def _voronoi_weights(rows: int, cols: int) -> torch.Tensor:
     """(rows, cols) fraction of a cell area each particle owns: 1 inside, 1/2 edges, 1/4 corners."""
     wr = torch.ones(rows, dtype=torch.float64)
@@ -97,7 +115,6 @@ class XpbdCloth:
         self._t["g_to3"] = self._t["g_to"].view(e, 2, 3)
         self._t["g_from3"] = self._t["g_from"].view(e, 2, 3)
         self._t["held2"] = self._t["held"].view(e, 2)
-        self._params = self._kernel_params()
         self._ranges, self._pool = self._thread_ranges(sim.cpu_threads)
         all_envs = torch.ones(e, dtype=torch.bool, device=self.device)
         self.reshape(all_envs, lengths, grasp_w)
@@ -147,19 +164,25 @@ class XpbdCloth:
         """Scalar kernel arguments; compliances become alpha-tilde = alpha / dt_sub^2."""
         c, s = self.cloth, self.sim
         dt = s.frame_dt / s.substeps
+        a_stretch, a_bend = c.stretch_compliance / dt**2, c.bend_compliance / dt**2
+        shortcuts = (0, 0)
+        if s.xpbd_shortcuts:
+            w = self._inv_mass[self._inv_mass > 0]  # free inverse masses of all envs
+            shortcuts = xpbd_shortcuts(a_stretch, a_bend, float(w.min()), float(w.max()))
         return (
             self.cols,
             self.n_max,
             s.substeps,
             s.iterations,
             s.stretch_passes,
+            *shortcuts,
             s.aero_every,
             dt,
             s.gravity,
             math.exp(-c.damping * dt),
-            c.stretch_compliance / dt**2,
+            a_stretch,
             c.shear_compliance / dt**2,
-            c.bend_compliance / dt**2,
+            a_bend,
             0.5 * c.air_density * c.drag,
             0.5 * c.air_density * c.lift,
             c.thickness,
@@ -234,6 +257,7 @@ class XpbdCloth:
         self._t["flags"].copy_(torch.where(env_mask, torch.zeros_like(self._t["flags"]), self._t["flags"]))
         self._sync_inverse_mass()
         self.rows = self._t["rows"].to(torch.int64)
+        self._params = self._kernel_params()  # the shortcuts depend on the particle masses
         env_id = torch.arange(self.num_envs, device=dev, dtype=torch.int32)[:, None]
         local = torch.arange(self.n_max, device=dev)
         has_cell = (local[None] < ((self.rows - 1) * self.cols)[:, None]) & (
