@@ -27,6 +27,7 @@ def test_quick_bench_writes_schema(tmp_path):
     path = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--skip-vbd", "--workers", "2", "--json", str(path)]) == 0
     data = json.loads(path.read_text())
+    assert data["defaults"]["sim"]["xpbd_shortcuts"] is True and data["defaults"]["cloth"]["friction"] == 0.5
     xpbd = data["cloth"]["backends"]["xpbd"]
     assert xpbd["device"] == "cpu" and xpbd["envs"] == 2
     for key in KEYS[2:] + ("compile_s", "flat_fraction"):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -304,7 +304,8 @@ def run(opts: BenchOpts, json_path: str | None = None) -> dict:
 
     wp.config.quiet = True
     opts = opts.resolved()
-    results: dict = {}
+    # the defaults every section starts from, so a JSON says which solver settings it measured
+    results: dict = {"defaults": {"sim": asdict(opts.sim("xpbd")), "cloth": asdict(ClothCfg())}}
     for name in opts.sections:  # write after every section, so a long run keeps what it finished
         results[name] = SECTIONS[name](opts)
         if json_path:
