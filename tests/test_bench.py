@@ -72,8 +72,9 @@ def test_bench_rejects_unknown_section():
         BenchOpts(envs=0)
 
 
-def _motion(cov: list[float]) -> dict:
-    return {"coverage": cov, "ensemble": {"coverage_mean": cov, "coverage_projected_mean": cov}}
+def _motion(cov: list[float], std: float = 0.0) -> dict:
+    ens = {"coverage_mean": cov, "coverage_projected_mean": cov, "coverage_std": [std] * len(cov)}
+    return {"coverage": cov, "ensemble": ens}
 
 
 def test_cem_update_finds_a_quadratic_optimum():
@@ -98,12 +99,16 @@ def test_difficulty_and_gaps_on_hand_made_results():
     assert d["best_motion"] == "a"
     assert d["mean_coverage"] == pytest.approx(2.5 / 3) and d["spread"] == pytest.approx(0.5)
     assert d["length_aware_mean"] == pytest.approx(1.0)
-    v = {"a": _motion([0.4, 1.0, 0.9]), "b": _motion([1.0, 0.6, 0.7])}
-    g = gaps(x, v)
+    v = {"a": _motion([0.4, 1.0, 0.9], std=0.06), "b": _motion([1.0, 0.6, 0.7])}
+    g = gaps(x, v, members=5)
     assert g["max_coverage_gap_points"] == pytest.approx(30.0)
     assert g["max_ensemble_gap_points"] == pytest.approx(30.0)
     assert g["motion_mean_gap_points"]["a"] == pytest.approx(20.0 / 3)
     assert g["motion_mean_gap_points"]["b"] == pytest.approx(-10.0)
+    # 3 lengths, each ensemble mean +- 6 / sqrt(4) points on one side only: sqrt(3 * 9) / 3
+    assert g["motion_mean_gap_se_points"]["a"] == pytest.approx(3.0**0.5)
+    assert g["motion_mean_gap_se_points"]["b"] == 0.0
+    assert gaps(x, v, members=1)["motion_mean_gap_se_points"]["a"] is None
 
 
 def test_per_motion_splits_nominal_and_ensemble():

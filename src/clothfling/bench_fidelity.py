@@ -83,8 +83,21 @@ def difficulty(motions: dict[str, dict]) -> dict:
     }
 
 
-def gaps(x: dict[str, dict], v: dict[str, dict]) -> dict:
-    """xpbd - vbd coverage gaps in points: nominal runs, ensemble means, and per motion (signed)."""
+def _gap_se(x: dict, v: dict, members: int) -> float | None:
+    """Standard error [points] of one motion's mean xpbd - vbd ensemble gap over its lengths.
+
+    Each length's ensemble mean has s.e. std / sqrt(K - 1) (std stored with correction 0), the
+    lengths and backends are independent; None for a single member.
+    """
+    if members < 2:
+        return None
+    sx, sv = (torch.tensor(m["ensemble"]["coverage_std"], dtype=torch.float64) for m in (x, v))  # (L,)
+    var = (sx.square() + sv.square()) / (members - 1)
+    return 100.0 * float(var.sum().sqrt()) / len(sx)
+
+
+def gaps(x: dict[str, dict], v: dict[str, dict], members: int) -> dict:
+    """xpbd - vbd coverage gaps in points: nominal runs, ensemble means, per motion (signed, +- s.e.)."""
 
     def diff(key: str, ensemble: bool) -> dict[str, torch.Tensor]:
         get = (lambda m: m["ensemble"][f"{key}_mean"]) if ensemble else (lambda m: m[key])
@@ -97,6 +110,7 @@ def gaps(x: dict[str, dict], v: dict[str, dict]) -> dict:
         "max_ensemble_gap_points": max(float(d.abs().max()) for d in ens.values()),
         "max_ensemble_gap_projected_points": max(float(d.abs().max()) for d in ens_proj.values()),
         "motion_mean_gap_points": {n: float(d.mean()) for n, d in ens.items()},
+        "motion_mean_gap_se_points": {n: _gap_se(x[n], v[n], members) for n in x},
     }
 
 
@@ -208,9 +222,10 @@ def fidelity_section(opts) -> dict:
         cloth_cfg, refined, names, opts.time_scales, lengths_1, settle, opts.workers
     )
     out["xpbd_refined"]["sim"] = REFINED
-    out["refinement"] = gaps(out["backends"]["xpbd"]["motions"], out["xpbd_refined"]["motions"])
+    k = len(opts.time_scales)
+    out["refinement"] = gaps(out["backends"]["xpbd"]["motions"], out["xpbd_refined"]["motions"], k)
     if len(out["backends"]) == 2:
-        out |= gaps(out["backends"]["xpbd"]["motions"], out["backends"]["vbd"]["motions"])
+        out |= gaps(out["backends"]["xpbd"]["motions"], out["backends"]["vbd"]["motions"], k)
     return out
 
 
@@ -233,8 +248,10 @@ def fidelity_summary(fid: dict) -> list[str]:
             f"max xpbd-vbd coverage gap: nominal {fid['max_coverage_gap_points']:.1f}, ensemble mean "
             f"{fid['max_ensemble_gap_points']:.1f} points"
         )
+        se = fid.get("motion_mean_gap_se_points", {})
         for name, g in fid["motion_mean_gap_points"].items():
-            lines.append(f"  {name}: mean gap {g:+.1f} points")
+            err = f" +- {se[name]:.1f}" if se.get(name) is not None else ""
+            lines.append(f"  {name}: mean gap {g:+.1f}{err} points")
     return lines
 
 
@@ -266,7 +283,7 @@ def convergence_section(opts) -> dict:
         out["runs"][name] = {"sim": kw, "sim_wall_s": r["sim_wall_s"], "motions": r["motions"]}
     ref = out["runs"][out["reference"]]["motions"]
     for r in out["runs"].values():
-        r["gap_to_reference"] = gaps(r["motions"], ref)
+        r["gap_to_reference"] = gaps(r["motions"], ref, len(opts.time_scales))
     return out
 
 
