@@ -36,7 +36,7 @@ LAM_ACC = wp.constant(0)
 LAM_FRESH = wp.constant(1)
 """``_project`` mode: the multiplier starts at 0 (the substep's first sweep), so no reset pass."""
 LAM_NONE = wp.constant(2)
-"""``_project`` mode: no multiplier kept, for near-rigid constraints (``near_rigid``)."""
+"""``_project`` mode: no multiplier kept, for near-rigid constraints (``cloth.NEAR_RIGID``)."""
 
 
 @wp.func
