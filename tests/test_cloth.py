@@ -283,7 +283,7 @@ def test_compliant_cloth_rests_at_its_energy_minimum_at_any_iteration_count(iter
         damping=8.0,
     )
     c = XpbdCloth(cfg, SimCfg(iterations=iterations, xpbd_shortcuts=shortcuts), torch.tensor([0.7]), grasp(1))
-    assert c._params[5:7] == ((1, 0) if shortcuts else (0, 0))  # soft bend once; stretch keeps lambda
+    assert c.shortcuts == ((1, 0) if shortcuts else (0, 0))  # soft bend once; stretch keeps lambda
     run(c, 600, grasp(1))
     ref = _energy_minimum(c, cfg)
     sim = c.positions()[0, : ref.shape[0]].double()
@@ -297,11 +297,11 @@ def test_xpbd_shortcut_thresholds():
     assert xpbd_shortcuts(a_stretch=0.9, a_bend=4.1e3, w_min=1000.0, w_max=100.0) == (1, 1)
     assert xpbd_shortcuts(a_stretch=1.1, a_bend=4.1e3, w_min=1000.0, w_max=100.0) == (1, 0)
     cotton = XpbdCloth(ClothCfg(), SimCfg(), torch.tensor([0.45, 0.7]), grasp(2))
-    assert cotton._params[5:7] == (1, 1)
+    assert cotton.shortcuts == (1, 1)
     physx = XpbdCloth(PAPER_PHYSX, SimCfg(), torch.tensor([0.45, 0.7]), grasp(2))
-    assert physx._params[5:7] == (0, 1)  # its 500 N/m bend is not soft: every sweep projects it
+    assert physx.shortcuts == (0, 1)  # its 500 N/m bend is not soft: every sweep projects it
     exact = XpbdCloth(ClothCfg(), SimCfg(xpbd_shortcuts=False), torch.tensor([0.45, 0.7]), grasp(2))
-    assert exact._params[5:7] == (0, 0)
+    assert exact.shortcuts == (0, 0)
 
 
 def test_shortcuts_keep_the_hanging_cloths_shape():

@@ -228,7 +228,9 @@ def _constraints_env(
     a_shear: float,
     a_bend: float,
     stretch_passes: int,
-    sweep_flags: wp.vec3i,
+    sweep: int,
+    bend_once: int,
+    stretch_rigid: int,
 ):
     """Gauss-Seidel sweep ``sweep`` of a substep: bending and shear colour by colour, then structural.
 
@@ -238,11 +240,9 @@ def _constraints_env(
     tension down from the grasped edge within one sweep. Measured on the swung 0.7 m cloth (peak
     stretch, s per sim-s per env at 8 envs, same process): all row-major 4.0 %, 0.061; all colours
     5.5 %, 0.052; all colours + a second structural pass 3.1 %, 0.067; this hybrid 3.9 %, 0.055.
-    ``stretch_passes`` repeats the structural sweep. ``sweep_flags`` = (sweep, bend_once,
-    stretch_rigid): ``bend_once`` projects bending in the first sweep only and ``stretch_rigid`` keeps
-    no structural multiplier (``xpbd_shortcuts`` in cloth.py).
+    ``stretch_passes`` repeats the structural sweep. ``bend_once`` projects bending in the first
+    sweep only and ``stretch_rigid`` keeps no structural multiplier (``xpbd_shortcuts`` in cloth.py).
     """
-    sweep, bend_once, stretch_rigid = sweep_flags[0], sweep_flags[1], sweep_flags[2]
     mode = LAM_ACC
     if sweep == 0:
         mode = LAM_FRESH
@@ -364,9 +364,22 @@ def frame_kernel(
                 x_prev[ci] = x[ci]
                 v[ci] = step / (dt * float(substeps))
         for it in range(iterations):
-            sweep_flags = wp.vec3i(it, bend_once, stretch_rigid)
             _constraints_env(
-                x, w, lam, base, rows, cols, dx, dy, a_stretch, a_shear, a_bend, stretch_passes, sweep_flags
+                x,
+                w,
+                lam,
+                base,
+                rows,
+                cols,
+                dx,
+                dy,
+                a_stretch,
+                a_shear,
+                a_bend,
+                stretch_passes,
+                it,
+                bend_once,
+                stretch_rigid,
             )
             project_pairs(
                 x, w, e, pair_cap, pair_p, pair_tri, pair_side, pair_count, thickness, x_prev, v, dt, mu_self

@@ -165,17 +165,17 @@ class XpbdCloth:
         c, s = self.cloth, self.sim
         dt = s.frame_dt / s.substeps
         a_stretch, a_bend = c.stretch_compliance / dt**2, c.bend_compliance / dt**2
-        shortcuts = (0, 0)
+        self.shortcuts = (0, 0)  # (bend_once, stretch_rigid) of this batch
         if s.xpbd_shortcuts:
             w = self._inv_mass[self._inv_mass > 0]  # free inverse masses of all envs
-            shortcuts = xpbd_shortcuts(a_stretch, a_bend, float(w.min()), float(w.max()))
+            self.shortcuts = xpbd_shortcuts(a_stretch, a_bend, float(w.min()), float(w.max()))
         return (
             self.cols,
             self.n_max,
             s.substeps,
             s.iterations,
             s.stretch_passes,
-            *shortcuts,
+            *self.shortcuts,
             s.aero_every,
             dt,
             s.gravity,
