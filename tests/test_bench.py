@@ -54,12 +54,20 @@ def test_quick_bench_writes_schema(tmp_path):
     assert conv["reference"] == "16x2" and set(conv["runs"]) == {"16x1", "16x2"}  # quick: 2 runs
     assert conv["runs"]["16x2"]["gap_to_reference"]["max_ensemble_gap_points"] == 0.0
     diff = data["difficulty"]
-    assert diff["episodes"] == 1 * 2 * 2 * 1 + 2  # quick: 1 generation, 2 x 2 candidates; 2 winners, 1 length
+    # quick: 1 generation, 2 x 2 candidates; 2 winners on 1 held-out length and 4 near the suite length
+    assert diff["episodes"] == 1 * 2 * 2 * 1 + 2 * (1 + 4)
+    near, means = diff["near_suite"], [sum(c) / len(c) for c in diff["held_out"]["coverage"]]
+    pick = means.index(max(means))  # the fixed motion: best held-out mean of the objective (coverage)
+    assert near["fixed_reward"] == pytest.approx(sum(near["reward"][pick][0]) / 4)
+    assert near["length_aware_reward"] == pytest.approx(sum(near["reward"][1][0]) / 4)
     assert len(diff["search_best"]) == 2 and len(diff["held_out"]["coverage"]) == 2
     held = diff["held_out"]
     assert all(0.0 <= v <= 1.05 for v in held["coverage"][0] + held["coverage"][1] + held["length_aware"])
+    assert diff["objective"] == "coverage"
     assert diff["best_fixed_mean"] == pytest.approx(max(sum(c) / len(c) for c in held["coverage"]))
-    assert diff["best_fixed"].keys() == {"start_x", "start_z", "goal_x", "goal_z", "tau"}
+    rew = held["reward"][pick]
+    assert diff["best_fixed_reward_mean"] == pytest.approx(sum(rew) / len(rew))
+    assert diff["best_fixed"].keys() == {"start_x", "start_z", "goal_x", "goal_z", "tau", "weight_blocks_raw"}
     assert not list(tmp_path.glob("*.tmp"))  # the atomic write leaves no temporary file
 
 
@@ -70,6 +78,8 @@ def test_bench_rejects_unknown_section():
         BenchOpts(sections=("nope",))
     with pytest.raises(ConfigError, match="bench.envs"):
         BenchOpts(envs=0)
+    with pytest.raises(ConfigError, match="bench.difficulty_objective"):
+        BenchOpts(difficulty_objective="spread")
 
 
 def _motion(cov: list[float], std: float = 0.0) -> dict:
@@ -88,6 +98,27 @@ def test_cem_update_finds_a_quadratic_optimum():
         mean, std = cem_update(x, -((x - c) ** 2).sum(1), 6)
     assert float((mean - c).abs().max()) < 0.05
     assert float(std.min()) >= 0.05  # the floor keeps the search alive
+
+
+def test_search_basis_sets_start_goal_tau_and_weight_blocks():
+    from clothfling.bench_difficulty import SEARCHED, search_basis
+    from clothfling.config import DmpCfg
+    from clothfling.motion.dmp import decode_action
+
+    cfg = DmpCfg()
+    straight = search_basis(0, cfg.n_weights)
+    raw = torch.tensor([[0.3, -0.2, 1.0, 0.5, -1.0]], dtype=torch.float64)
+    want = torch.zeros(1, 55, dtype=torch.float64)
+    want[0, list(SEARCHED)] = raw[0]
+    assert torch.equal(raw @ straight, want)
+    blocks = search_basis(2, cfg.n_weights)  # kernels 0-12 and 13-24
+    assert blocks.shape == (9, 55)
+    p = decode_action(torch.tensor([[0.0] * 5 + [1.0, 0.0, 0.0, -0.5]], dtype=torch.float64) @ blocks, cfg)
+    w = p.w[0]  # (2, M): x then z
+    scale = cfg.weight_scale
+    assert torch.allclose(w[0, :13], torch.full((13,), scale * math.tanh(1.0), dtype=torch.float64))
+    assert torch.all(w[0, 13:] == 0.0) and torch.all(w[1, :13] == 0.0)
+    assert torch.allclose(w[1, 13:], torch.full((12,), scale * math.tanh(-0.5), dtype=torch.float64))
 
 
 def test_difficulty_and_gaps_on_hand_made_results():

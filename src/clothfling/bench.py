@@ -84,6 +84,12 @@ class BenchOpts:
     backend does not change when xpbd does); their suite settings must match this run's."""
     workers: int = 1
     """Processes for the fidelity suite (each runs whole motions; Warp CPU kernels are 1-thread)."""
+    difficulty_objective: Literal["coverage", "reward"] = "coverage"
+    """What the ``difficulty`` searches maximise: height-aware coverage, or the paper's r_T (Eq. 16,
+    with the safety penalty), which is what the policy is trained on."""
+    difficulty_weight_blocks: int = 0
+    """Blocks of RBF weights per axis the ``difficulty`` searches also vary (0: straight start-to-goal
+    lines, the zero-weight placements)."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 
@@ -105,6 +111,8 @@ class BenchOpts:
         if 1.0 not in self.time_scales or any(not 0.5 <= s <= 2.0 for s in self.time_scales):
             raise ConfigError(f"bench.time_scales = {self.time_scales}: each in [0.5, 2], and 1.0 among them")
         check_choice("bench.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
+        check_choice("bench.difficulty_objective", self.difficulty_objective, ("coverage", "reward"))
+        check_range("bench.difficulty_weight_blocks", self.difficulty_weight_blocks, 0, 25)
 
     def backends(self) -> list[str]:
         """The cloth backends to compare."""
@@ -285,8 +293,9 @@ def summary(results: dict) -> str:
     diff = results.get("difficulty")
     if diff:
         lines.append(
-            f"difficulty: best fixed action {diff['best_fixed_mean']:.3f} (spread "
-            f"{diff['best_fixed_spread']:.3f}), length-aware {diff['length_aware_mean']:.3f}"
+            f"difficulty ({diff['objective']}): best fixed action coverage {diff['best_fixed_mean']:.3f} "
+            f"(spread {diff['best_fixed_spread']:.3f}, r_T {diff['best_fixed_reward_mean']:.2f}), "
+            f"length-aware {diff['length_aware_mean']:.3f} (r_T {diff['length_aware_reward_mean']:.2f})"
         )
     env = results.get("env")
     if env:

@@ -4,15 +4,20 @@ Two cross-entropy searches over zero-weight DMP placements, in the policy's own 
 start, goal and tau entries of the 55-D action; the weights stay zero, so each sample is a scripted
 motion), run through FlingEnv with the same number of episodes per length:
 
-- ``fixed``: one placement for every cloth, scored by its mean height-aware coverage over the suite
-  lengths;
+- ``fixed``: one placement for every cloth, scored by its mean objective over the suite lengths;
 - ``length_aware``: one search per suite length, scored on that length.
+
+The objective is height-aware coverage, or the paper's r_T (Eq. 16 with the safety penalty). They ask
+different things: coverage is met by laying any length flat while pulling back, r_T's corner-x and
+direction terms (weights 10 and 15) pay for landing the cloth far out, as the paper's policy learns.
 
 A fling bifurcates (``bench_fidelity``), so the best sample of a search is an optimistic pick. Every
 search's winner is therefore re-scored on the same held-out lengths drawn from the training range.
 The best fixed motion is the winner with the best held-out mean (a per-length winner may generalise
 better than the fixed search's own); the length-aware choice uses the winner of the nearest suite
-length. Those held-out means are the comparison.
+length. Those held-out means, of coverage and r_T for either objective, are the comparison. Nearest-length
+transfer penalises the length-aware side for the distance to the nearest suite length, so every
+winner is also re-scored within 1 cm of each suite length, where the per-length winners were tuned.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from clothfling.motion.dmp import decode_action
 from clothfling.task.env import NUM_ACTIONS, FlingEnv, uniform_lengths
 
 SEARCHED = (0, 1, 2, 3, NUM_ACTIONS - 1)
-"""Raw action entries searched: start x, z; goal x, z; tau (``dmp.decode_action``)."""
+"""Raw action entries searched directly: start x, z; goal x, z; tau (``dmp.decode_action``)."""
 POPULATION = 24
 ELITES = 6
 GENERATIONS = 6
@@ -37,6 +42,24 @@ INIT_STD = 1.0
 MIN_STD = 0.05
 HELD_OUT = 12
 """Held-out lengths for re-scoring the winners."""
+NEAR = (-0.01, -0.005, 0.005, 0.01)
+"""Offsets [m] of the suite lengths on which the winners are also re-scored (``_near_suite``)."""
+
+
+def search_basis(groups: int, n_weights: int) -> torch.Tensor:
+    """(D, 55) map from a searched vector (D = 5 + 2 groups) to a raw action: ``a = raw @ basis``.
+
+    Rows 0-4 set ``SEARCHED``. With groups > 0 the rest set the raw RBF weights of the x and then the z
+    axis in that many contiguous blocks of kernels, each block one shared value: straight start-to-goal
+    lines (groups = 0) cannot curve, and a fling must.
+    """
+    basis = torch.zeros(len(SEARCHED) + 2 * groups, NUM_ACTIONS, dtype=torch.float64)
+    basis[torch.arange(len(SEARCHED)), list(SEARCHED)] = 1.0
+    blocks = torch.tensor_split(torch.arange(n_weights), groups) if groups else ()
+    for b, kernels in enumerate(blocks):
+        for axis in (0, 1):  # interleaved per kernel: w_1x, w_1z, w_2x, ...
+            basis[len(SEARCHED) + 2 * b + axis, 4 + 2 * kernels + axis] = 1.0
+    return basis
 
 
 def cem_update(samples: torch.Tensor, scores: torch.Tensor, elites: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -45,47 +68,49 @@ def cem_update(samples: torch.Tensor, scores: torch.Tensor, elites: int) -> tupl
     return top.mean(0), top.std(0).clamp_min(MIN_STD)
 
 
-def _actions(raw: torch.Tensor) -> torch.Tensor:
-    """(N, 55) zero-weight actions from the searched entries (N, 5)."""
-    a = torch.zeros(raw.shape[0], NUM_ACTIONS, dtype=raw.dtype)
-    a[:, list(SEARCHED)] = raw
-    return a
-
-
-def _placement(raw: torch.Tensor, dmp: DmpCfg) -> dict[str, float]:
-    """Physical start, goal [m] and tau [s] of one searched vector (5,)."""
-    p = decode_action(_actions(raw.unsqueeze(0)).double(), dmp)
+def _placement(raw: torch.Tensor, basis: torch.Tensor, dmp: DmpCfg) -> dict:
+    """Physical start, goal [m], tau [s] and the raw weight blocks of one searched vector (D,)."""
+    p = decode_action((raw @ basis).unsqueeze(0), dmp)
     return {
         "start_x": float(p.y0[0, 0]),
         "start_z": float(p.y0[0, 1]),
         "goal_x": float(p.g[0, 0]),
         "goal_z": float(p.g[0, 1]),
         "tau": float(p.tau[0]),
+        "weight_blocks_raw": raw[len(SEARCHED) :].tolist(),
     }
 
 
+OBJECTIVES = ("coverage", "reward")
+"""Columns of ``_scores``: height-aware coverage, r_T."""
+
+
 def _scores(env: FlingEnv, actions: torch.Tensor) -> torch.Tensor:
-    """(E,) height-aware coverage of one placement episode per env."""
+    """(E, 2) height-aware coverage and r_T of one placement episode per env (``OBJECTIVES``)."""
     env.step(actions.to(env.device))
-    return env.last.coverage_height_aware.double().cpu()
+    r = env.last
+    return torch.stack((r.coverage_height_aware, r.total), dim=1).double().cpu()
 
 
-def _search(env: FlingEnv, n_l: int, gen: torch.Generator, generations: int, pop: int) -> dict:
-    """Both searches in one env: envs [fixed candidate p on length l] then [length l's candidate p].
+def _search(
+    env: FlingEnv, basis: torch.Tensor, n_l: int, gen: torch.Generator, generations: int, pop: int, col: int
+) -> dict:
+    """Both searches in one env, maximising ``_scores`` column col: envs [fixed candidate p on length l]
+    then [length l's candidate p].
 
     Env layout: the first pop * n_l envs hold fixed candidate p on length l at p * n_l + l, the next
     n_l * pop hold length l's candidate p at pop * n_l + l * pop + p.
     """
-    d = len(SEARCHED)
+    d = len(basis)
     mean = torch.zeros(1 + n_l, d, dtype=torch.float64)  # (S, 5): search 0 fixed, 1 + l per length
     std = torch.full((1 + n_l, d), INIT_STD, dtype=torch.float64)
-    best_score = torch.full((1 + n_l,), -1.0, dtype=torch.float64)
+    best_score = torch.full((1 + n_l,), -torch.inf, dtype=torch.float64)
     best = torch.zeros(1 + n_l, d, dtype=torch.float64)
     history = []
     for _ in range(generations):
         samples = mean.unsqueeze(1) + std.unsqueeze(1) * torch.randn(1 + n_l, pop, d, generator=gen)
         raw = torch.cat((samples[0].repeat_interleave(n_l, 0), samples[1:].reshape(-1, d)))  # (E, 5)
-        cov = _scores(env, _actions(raw).float())  # (E,)
+        cov = _scores(env, (raw @ basis).float())[:, col]  # (E,)
         fixed = cov[: pop * n_l].reshape(1, pop, n_l).mean(-1)  # (1, P)
         scores = torch.cat((fixed, cov[pop * n_l :].reshape(n_l, pop)))  # (S, P)
         for s in range(1 + n_l):
@@ -97,17 +122,42 @@ def _search(env: FlingEnv, n_l: int, gen: torch.Generator, generations: int, pop
     return {"best": best, "best_score": best_score, "history": history}
 
 
-def _held_out(cfg: EnvCfg, best: torch.Tensor, suite: torch.Tensor, n: int, gen: torch.Generator) -> dict:
-    """Every search's winner (S, 5) re-scored on the same n fresh lengths -> coverage (S, H) and lengths."""
-    lengths = uniform_lengths(cfg.cloth, n, gen)  # (H,)
-    raw = best.repeat_interleave(n, 0)  # (S * H, 5): winner s on length h at s * H + h
+def _rescore(cfg: EnvCfg, best: torch.Tensor, basis: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """Every search's winner (S, D) on every length (H,) in one FlingEnv -> coverage and r_T (S, H, 2)."""
+    raw = best.repeat_interleave(len(lengths), 0)  # (S * H, D): winner s on length h at s * H + h
     env = FlingEnv(dataclasses.replace(cfg, num_envs=len(raw)), lengths=lengths.repeat(len(best)))
-    cov = _scores(env, _actions(raw).float()).reshape(len(best), n)  # (S, H)
-    nearest = (lengths.unsqueeze(1) - suite.unsqueeze(0)).abs().argmin(1)  # (H,)
+    return _scores(env, (raw @ basis).float()).reshape(len(best), len(lengths), 2)
+
+
+def _held_out(sc: torch.Tensor, lengths: torch.Tensor, suite: torch.Tensor) -> dict:
+    """Winners' scores (S, H, 2) on fresh lengths (H,); ``length_aware*`` (H,) take, at each length,
+    the winner of the nearest suite length."""
+    nearest = 1 + (lengths.unsqueeze(1) - suite.unsqueeze(0)).abs().argmin(1)  # (H,) winner index
+    aware = sc[nearest, torch.arange(len(lengths))]  # (H, 2)
     return {
         "lengths": lengths.tolist(),
-        "coverage": cov.tolist(),
-        "length_aware": cov[1 + nearest, torch.arange(n)].tolist(),
+        "coverage": sc[..., 0].tolist(),
+        "reward": sc[..., 1].tolist(),
+        "length_aware": aware[:, 0].tolist(),
+        "length_aware_reward": aware[:, 1].tolist(),
+    }
+
+
+def _near_suite(sc: torch.Tensor, pick: int) -> dict:
+    """Winners' scores (S, L, J, 2) on each suite length moved by ``NEAR``: the fixed motion (winner
+    pick) against each length's own winner, where each was tuned (fresh rollouts: a fling bifurcates)."""
+    n_l = sc.shape[1]
+    own = sc[1 + torch.arange(n_l), torch.arange(n_l)]  # (L, J, 2)
+    return {
+        "offsets": list(NEAR),
+        "coverage": sc[..., 0].tolist(),
+        "reward": sc[..., 1].tolist(),
+        "fixed_coverage": float(sc[pick, ..., 0].mean()),
+        "fixed_reward": float(sc[pick, ..., 1].mean()),
+        "fixed_reward_per_length": sc[pick, ..., 1].mean(-1).tolist(),
+        "length_aware_coverage": float(own[..., 0].mean()),
+        "length_aware_reward": float(own[..., 1].mean()),
+        "length_aware_reward_per_length": own[..., 1].mean(-1).tolist(),
     }
 
 
@@ -122,25 +172,36 @@ def difficulty_section(opts) -> dict:
     env = FlingEnv(dataclasses.replace(base, num_envs=len(env_lengths)), lengths=env_lengths)
     gen = torch.Generator().manual_seed(0)
     t = time.perf_counter()
-    found = _search(env, n_l, gen, generations, pop)
-    held = _held_out(base, found["best"], suite, n_held, gen)
-    cov, aware = torch.tensor(held["coverage"]), torch.tensor(held["length_aware"])  # (S, H), (H,)
-    pick = int(cov.mean(1).argmax())  # any winner may serve as the one fixed motion
+    col = OBJECTIVES.index(opts.difficulty_objective)
+    basis = search_basis(opts.difficulty_weight_blocks, base.dmp.n_weights)  # (D, 55)
+    found = _search(env, basis, n_l, gen, generations, pop, col)
+    fresh = uniform_lengths(base.cloth, n_held, gen)  # (H,)
+    near = (suite.unsqueeze(1) + torch.tensor(NEAR, dtype=torch.float64)).flatten()  # (L * J,)
+    sc = _rescore(base, found["best"], basis, torch.cat((fresh, near)))  # (S, H + L J, 2)
+    held = _held_out(sc[:, :n_held], fresh, suite)
+    cov, rew = sc[:, :n_held, 0], sc[:, :n_held, 1]  # (S, H) each
+    pick = int((cov, rew)[col].mean(1).argmax())  # any winner may serve as the one fixed motion
     fixed = cov[pick]
+    aware = torch.tensor(held["length_aware"])  # (H,)
     return {
+        "objective": opts.difficulty_objective,
+        "weight_blocks": opts.difficulty_weight_blocks,
         "lengths": list(lengths_1),
         "population": pop,
         "generations": generations,
-        "episodes": generations * len(env_lengths) + (1 + n_l) * n_held,
+        "episodes": generations * len(env_lengths) + (1 + n_l) * (n_held + len(near)),
         "wall_s": time.perf_counter() - t,
         "search_best": found["best_score"].tolist(),
         "search_history": found["history"],
-        "best_fixed": _placement(found["best"][pick], base.dmp),
+        "best_fixed": _placement(found["best"][pick], basis, base.dmp),
         "best_fixed_from": "fixed search" if pick == 0 else f"length {lengths_1[pick - 1]} search",
-        "length_aware_best": [_placement(b, base.dmp) for b in found["best"][1:]],
+        "length_aware_best": [_placement(b, basis, base.dmp) for b in found["best"][1:]],
         "held_out": held,
         "best_fixed_mean": float(fixed.mean()),
         "best_fixed_spread": float(fixed.max() - fixed.min()),
+        "best_fixed_reward_mean": float(rew[pick].mean()),
         "length_aware_mean": float(aware.mean()),
         "length_aware_spread": float(aware.max() - aware.min()),
+        "length_aware_reward_mean": float(torch.tensor(held["length_aware_reward"]).mean()),
+        "near_suite": _near_suite(sc[:, n_held:].reshape(1 + n_l, n_l, len(NEAR), 2), pick),
     }

@@ -136,6 +136,8 @@ def bench(
     time_scales: tuple[float, ...] | None = None,
     vbd_reference: tuple[str, ...] = (),
     workers: int = 1,
+    difficulty_objective: Literal["coverage", "reward"] = "coverage",
+    difficulty_weight_blocks: int = 0,
     quick: bool = False,
     sections: tuple[str, ...] = (
         "cloth",
@@ -169,6 +171,8 @@ def bench(
         motions=motions,
         vbd_reference=vbd_reference,
         workers=workers,
+        difficulty_objective=difficulty_objective,
+        difficulty_weight_blocks=difficulty_weight_blocks,
         quick=quick,
         sections=sections,
         **scales,
