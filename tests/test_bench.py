@@ -121,6 +121,16 @@ def test_search_basis_sets_start_goal_tau_and_weight_blocks():
     assert torch.allclose(w[1, 13:], torch.full((12,), scale * math.tanh(-0.5), dtype=torch.float64))
 
 
+def test_near_suite_lengths_step_inward_and_stay_in_range():
+    from clothfling.bench_difficulty import NEAR, near_lengths
+
+    got = near_lengths(torch.tensor([0.45, 0.575, 0.70], dtype=torch.float64), (0.45, 0.70)).reshape(3, -1)
+    steps = torch.tensor(NEAR, dtype=torch.float64)
+    assert torch.allclose(got[0], 0.45 + steps) and torch.allclose(got[2], 0.70 - steps)
+    assert torch.allclose(got[1], 0.575 - steps)  # the middle itself steps down
+    assert bool(((got >= 0.45) & (got <= 0.70)).all())
+
+
 def test_difficulty_and_gaps_on_hand_made_results():
     from clothfling.bench_fidelity import difficulty, gaps
 

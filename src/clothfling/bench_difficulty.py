@@ -42,8 +42,9 @@ INIT_STD = 1.0
 MIN_STD = 0.05
 HELD_OUT = 12
 """Held-out lengths for re-scoring the winners."""
-NEAR = (-0.01, -0.005, 0.005, 0.01)
-"""Offsets [m] of the suite lengths on which the winners are also re-scored (``_near_suite``)."""
+NEAR = (0.0025, 0.005, 0.0075, 0.01)
+"""Steps [m] toward the middle of the length range by which each suite length is moved for the near-suite
+re-score (``_near_suite``); inward, so that the range's ends stay inside it."""
 
 
 def search_basis(groups: int, n_weights: int) -> torch.Tensor:
@@ -143,6 +144,13 @@ def _held_out(sc: torch.Tensor, lengths: torch.Tensor, suite: torch.Tensor) -> d
     }
 
 
+def near_lengths(suite: torch.Tensor, length_range: tuple[float, float]) -> torch.Tensor:
+    """(L * J,) [m] each suite length (L,) moved by every ``NEAR`` step toward the range's middle."""
+    mid = 0.5 * (length_range[0] + length_range[1])
+    sign = torch.where(suite < mid, 1.0, -1.0).to(suite.dtype)  # (L,)
+    return (suite.unsqueeze(1) + sign.unsqueeze(1) * torch.tensor(NEAR, dtype=suite.dtype)).flatten()
+
+
 def _near_suite(sc: torch.Tensor, pick: int) -> dict:
     """Winners' scores (S, L, J, 2) on each suite length moved by ``NEAR``: the fixed motion (winner
     pick) against each length's own winner, where each was tuned (fresh rollouts: a fling bifurcates)."""
@@ -176,7 +184,7 @@ def difficulty_section(opts) -> dict:
     basis = search_basis(opts.difficulty_weight_blocks, base.dmp.n_weights)  # (D, 55)
     found = _search(env, basis, n_l, gen, generations, pop, col)
     fresh = uniform_lengths(base.cloth, n_held, gen)  # (H,)
-    near = (suite.unsqueeze(1) + torch.tensor(NEAR, dtype=torch.float64)).flatten()  # (L * J,)
+    near = near_lengths(suite, (base.cloth.length_min, base.cloth.length_max))  # (L * J,)
     sc = _rescore(base, found["best"], basis, torch.cat((fresh, near)))  # (S, H + L J, 2)
     held = _held_out(sc[:, :n_held], fresh, suite)
     cov, rew = sc[:, :n_held, 0], sc[:, :n_held, 1]  # (S, H) each
