@@ -297,6 +297,12 @@ def summary(results: dict) -> str:
             f"(spread {diff['best_fixed_spread']:.3f}, r_T {diff['best_fixed_reward_mean']:.2f}), "
             f"length-aware {diff['length_aware_mean']:.3f} (r_T {diff['length_aware_reward_mean']:.2f})"
         )
+        near = diff["near_suite"]
+        lines.append(
+            f"difficulty near the suite lengths: fixed coverage {near['fixed_coverage']:.3f} (r_T "
+            f"{near['fixed_reward']:.2f}), length-aware {near['length_aware_coverage']:.3f} "
+            f"(r_T {near['length_aware_reward']:.2f})"
+        )
     env = results.get("env")
     if env:
         lines.append(
