@@ -1,8 +1,9 @@
 """``clothfling bench`` section ``difficulty``: the task's difficulty at the defaults.
 
-Two cross-entropy searches over zero-weight DMP placements, in the policy's own action space (the raw
-start, goal and tau entries of the 55-D action; the weights stay zero, so each sample is a scripted
-motion), run through FlingEnv with the same number of episodes per length:
+Two cross-entropy searches over DMP placements in the policy's own action space (the raw start, goal
+and tau entries of the 55-D action; the RBF weights stay zero, or with ``difficulty_weight_blocks``
+share one value per block of kernels so that the path can curve), run through FlingEnv with the same
+number of episodes per length:
 
 - ``fixed``: one placement for every cloth, scored by its mean objective over the suite lengths;
 - ``length_aware``: one search per suite length, scored on that length.
@@ -11,13 +12,16 @@ The objective is height-aware coverage, or the paper's r_T (Eq. 16 with the safe
 different things: coverage is met by laying any length flat while pulling back, r_T's corner-x and
 direction terms (weights 10 and 15) pay for landing the cloth far out, as the paper's policy learns.
 
-A fling bifurcates (``bench_fidelity``), so the best sample of a search is an optimistic pick. Every
-search's winner is therefore re-scored on the same held-out lengths drawn from the training range.
-The best fixed motion is the winner with the best held-out mean (a per-length winner may generalise
-better than the fixed search's own); the length-aware choice uses the winner of the nearest suite
-length. Those held-out means, of coverage and r_T for either objective, are the comparison. Nearest-length
-transfer penalises the length-aware side for the distance to the nearest suite length, so every
-winner is also re-scored within 1 cm of each suite length, where the per-length winners were tuned.
+A fling bifurcates (``bench_fidelity``), so the best sample of a search is an optimistic pick, and
+every winner is re-scored on fresh rollouts:
+
+- near the suite (``_near_suite``): each suite length moved by ``NEAR``, where the per-length winners
+  were tuned; this compares the fixed motion with a length-aware one;
+- held out (``_held_out``): lengths drawn from the training range. The best fixed motion is the
+  winner with the best held-out mean of the objective (a per-length winner may generalise better than
+  the fixed search's own). The nearest suite length's winner stands in for a length-aware motion
+  there, which penalises it for the distance to that length; each winner on every length is also
+  what one motion tuned on one length does to the others (the paper's single-length ablation).
 """
 
 from __future__ import annotations
@@ -170,7 +174,7 @@ def _near_suite(sc: torch.Tensor, pick: int) -> dict:
 
 
 def difficulty_section(opts) -> dict:
-    """Best fixed zero-weight placement vs the best per length, by CEM through FlingEnv (module doc)."""
+    """Best fixed placement vs the best per length, by CEM through FlingEnv (module doc)."""
     lengths_1 = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
     generations, pop, n_held = (1, 2, 1) if opts.quick else (GENERATIONS, POPULATION, HELD_OUT)
     n_l = len(lengths_1)
