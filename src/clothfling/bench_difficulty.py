@@ -107,17 +107,17 @@ def _search(
     n_l * pop hold length l's candidate p at pop * n_l + l * pop + p.
     """
     d = len(basis)
-    mean = torch.zeros(1 + n_l, d, dtype=torch.float64)  # (S, 5): search 0 fixed, 1 + l per length
+    mean = torch.zeros(1 + n_l, d, dtype=torch.float64)  # (S, D): search 0 fixed, 1 + l per length
     std = torch.full((1 + n_l, d), INIT_STD, dtype=torch.float64)
     best_score = torch.full((1 + n_l,), -torch.inf, dtype=torch.float64)
     best = torch.zeros(1 + n_l, d, dtype=torch.float64)
     history = []
     for _ in range(generations):
         samples = mean.unsqueeze(1) + std.unsqueeze(1) * torch.randn(1 + n_l, pop, d, generator=gen)
-        raw = torch.cat((samples[0].repeat_interleave(n_l, 0), samples[1:].reshape(-1, d)))  # (E, 5)
-        cov = _scores(env, (raw @ basis).float())[:, col]  # (E,)
-        fixed = cov[: pop * n_l].reshape(1, pop, n_l).mean(-1)  # (1, P)
-        scores = torch.cat((fixed, cov[pop * n_l :].reshape(n_l, pop)))  # (S, P)
+        raw = torch.cat((samples[0].repeat_interleave(n_l, 0), samples[1:].reshape(-1, d)))  # (E, D)
+        score = _scores(env, (raw @ basis).float())[:, col]  # (E,)
+        fixed = score[: pop * n_l].reshape(1, pop, n_l).mean(-1)  # (1, P)
+        scores = torch.cat((fixed, score[pop * n_l :].reshape(n_l, pop)))  # (S, P)
         for s in range(1 + n_l):
             i = int(scores[s].argmax())
             if scores[s, i] > best_score[s]:
@@ -155,20 +155,24 @@ def near_lengths(suite: torch.Tensor, length_range: tuple[float, float]) -> torc
     return (suite.unsqueeze(1) + sign.unsqueeze(1) * torch.tensor(NEAR, dtype=suite.dtype)).flatten()
 
 
-def _near_suite(sc: torch.Tensor, pick: int) -> dict:
-    """Winners' scores (S, L, J, 2) on each suite length moved by ``NEAR``: the fixed motion (winner
-    pick) against each length's own winner, where each was tuned (fresh rollouts: a fling bifurcates)."""
+def _near_suite(sc: torch.Tensor, lengths: torch.Tensor, pick: int) -> dict:
+    """Winners' scores (S, L, J, 2) on the suite lengths moved by ``NEAR`` (L * J,): the fixed motion
+    (winner pick) against each length's own winner, where each was tuned (fresh rollouts: a fling
+    bifurcates)."""
     n_l = sc.shape[1]
     own = sc[1 + torch.arange(n_l), torch.arange(n_l)]  # (L, J, 2)
     return {
         "offsets": list(NEAR),
+        "lengths": lengths.reshape(n_l, -1).tolist(),
         "coverage": sc[..., 0].tolist(),
         "reward": sc[..., 1].tolist(),
         "fixed_coverage": float(sc[pick, ..., 0].mean()),
         "fixed_reward": float(sc[pick, ..., 1].mean()),
+        "fixed_coverage_per_length": sc[pick, ..., 0].mean(-1).tolist(),
         "fixed_reward_per_length": sc[pick, ..., 1].mean(-1).tolist(),
         "length_aware_coverage": float(own[..., 0].mean()),
         "length_aware_reward": float(own[..., 1].mean()),
+        "length_aware_coverage_per_length": own[..., 0].mean(-1).tolist(),
         "length_aware_reward_per_length": own[..., 1].mean(-1).tolist(),
     }
 
@@ -215,5 +219,5 @@ def difficulty_section(opts) -> dict:
         "length_aware_mean": float(aware.mean()),
         "length_aware_spread": float(aware.max() - aware.min()),
         "length_aware_reward_mean": float(torch.tensor(held["length_aware_reward"]).mean()),
-        "near_suite": _near_suite(sc[:, n_held:].reshape(1 + n_l, n_l, len(NEAR), 2), pick),
+        "near_suite": _near_suite(sc[:, n_held:].reshape(1 + n_l, n_l, len(NEAR), 2), near, pick),
     }
