@@ -88,7 +88,7 @@ def _motion(cov: list[float], std: float = 0.0) -> dict:
 
 
 def test_cem_update_finds_a_quadratic_optimum():
-    from clothfling.bench_difficulty import cem_update
+    from clothfling.bench.difficulty import cem_update
 
     gen = torch.Generator().manual_seed(0)
     c = torch.tensor([0.7, -1.2, 0.3, 2.0, -0.4], dtype=torch.float64)
@@ -101,7 +101,7 @@ def test_cem_update_finds_a_quadratic_optimum():
 
 
 def test_search_basis_sets_start_goal_tau_and_weight_blocks():
-    from clothfling.bench_difficulty import SEARCHED, search_basis
+    from clothfling.bench.difficulty import SEARCHED, search_basis
     from clothfling.config import DmpCfg
     from clothfling.motion.dmp import decode_action
 
@@ -122,7 +122,7 @@ def test_search_basis_sets_start_goal_tau_and_weight_blocks():
 
 
 def test_near_suite_lengths_step_inward_and_stay_in_range():
-    from clothfling.bench_difficulty import NEAR, near_lengths
+    from clothfling.bench.difficulty import NEAR, near_lengths
 
     got = near_lengths(torch.tensor([0.45, 0.575, 0.70], dtype=torch.float64), (0.45, 0.70)).reshape(3, -1)
     steps = torch.tensor(NEAR, dtype=torch.float64)
@@ -132,7 +132,7 @@ def test_near_suite_lengths_step_inward_and_stay_in_range():
 
 
 def test_difficulty_and_gaps_on_hand_made_results():
-    from clothfling.bench_fidelity import difficulty, gaps
+    from clothfling.bench.fidelity import difficulty, gaps
 
     # a: good on long cloths, b: good on short ones; a length-aware choice gets 1.0 everywhere
     x = {"a": _motion([0.5, 1.0, 1.0]), "b": _motion([1.0, 0.6, 0.4])}
@@ -153,7 +153,7 @@ def test_difficulty_and_gaps_on_hand_made_results():
 
 
 def test_per_motion_splits_nominal_and_ensemble():
-    from clothfling.bench_fidelity import per_motion
+    from clothfling.bench.fidelity import per_motion
 
     cov = torch.tensor([0.1, 0.2, 0.3, 0.5, 0.9, 0.7])  # motions m0, m1 x scales (0.9, 1.0, 1.1) x 1 length
     out = per_motion({"coverage": cov}, ["m0", "m1"], (0.9, 1.0, 1.1))
@@ -174,7 +174,7 @@ def test_bench_options_name_the_field():
 
 
 def test_vbd_reference_reuses_matching_results_and_names_a_mismatch(tmp_path):
-    from clothfling.bench_fidelity import REFERENCE_KEYS, reference_backend
+    from clothfling.bench.fidelity import REFERENCE_KEYS, reference_backend
 
     plan = {"lengths": [0.45], "time_scales": [1.0], "settle_s": 0.5, "vbd_material": "springs"}
     plan |= {"vbd_iterations": 15, "vbd_substeps": 8, "vbd_contact_ke": 1.0e3}

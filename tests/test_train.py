@@ -7,12 +7,11 @@ import pytest
 import torch
 
 from clothfling.cli import main
-from clothfling.config import ConfigError
+from clothfling.config import ConfigError, EvalCfg
 from clothfling.eval.evaluate import evaluate
 from clothfling.presets import train_preset
 from clothfling.rl.checkpoint import CheckpointError, checkpoints, load_checkpoint, resolve_checkpoint
 from clothfling.rl.train import train
-from clothfling.run_config import EvalCfg
 
 torch.set_num_threads(1)
 EV = EvalCfg(n_cloths=3, batch_envs=3)

@@ -106,9 +106,9 @@ def evaluate(
     Writes Tables I and II as JSON (--json, default <run>/eval.json) and Markdown beside it.
     --untrained evaluates the run's freshly initialised policy instead (the learning baseline).
     """
+    from clothfling.config import EvalCfg
     from clothfling.eval.evaluate import evaluate as run_eval
     from clothfling.eval.evaluate import write_results
-    from clothfling.run_config import EvalCfg
 
     _setup_torch("cpu")
     result = run_eval(target, EvalCfg(n_cloths=cloths, seed=seed, batch_envs=batch_envs), untrained=untrained)
@@ -195,8 +195,8 @@ def reproduce(
 
     Re-running the same command resumes: finished runs and evaluations are reused, partial runs resumed.
     """
+    from clothfling.config import EvalCfg
     from clothfling.eval.reproduce import reproduce as run_reproduce
-    from clothfling.run_config import EvalCfg
 
     cfg = _resolved(preset, methods[0], device=device, iterations=iterations, seed=seed)
     ev = EvalCfg(n_cloths=cloths, batch_envs=min(cloths, 100))

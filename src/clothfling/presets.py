@@ -9,8 +9,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from clothfling.config import METHODS, ConfigError, EnvCfg, SimCfg, check_choice
-from clothfling.run_config import PpoCfg, TrainCfg
+from clothfling.config import METHODS, ConfigError, EnvCfg, PpoCfg, SimCfg, TrainCfg, check_choice
 
 PRESETS: tuple[str, ...] = ("ci", "quick", "paper")
 

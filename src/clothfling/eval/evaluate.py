@@ -14,13 +14,13 @@ from pathlib import Path
 import torch
 
 from clothfling.atomic import atomic_write_text
+from clothfling.config import EvalCfg, TrainCfg
 from clothfling.rl.checkpoint import (
     CheckpointError,
     load_checkpoint,
     load_config,
     resolve_checkpoint,
 )
-from clothfling.run_config import EvalCfg, TrainCfg
 from clothfling.task.rewards import TERMS
 
 COVERAGE_THRESHOLD = 0.8

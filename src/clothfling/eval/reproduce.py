@@ -13,11 +13,11 @@ from pathlib import Path
 import torch
 
 from clothfling.atomic import atomic_write_text
+from clothfling.config import EvalCfg, TrainCfg
 from clothfling.eval.evaluate import evaluate, run_policy, write_results
 from clothfling.eval.report import length_table, table_i, table_ii
 from clothfling.rl.checkpoint import checkpoints
 from clothfling.rl.train import train
-from clothfling.run_config import EvalCfg, TrainCfg
 
 FIG_LENGTHS = (0.45, 0.53, 0.62, 0.70)  # four cloths for Fig. 4 and the video, shortest to longest
 RECORD_EVERY = 4  # frames: 120 Hz / 4 = 30 fps

@@ -20,12 +20,13 @@ from clothfling.config import (
     CoverageCfg,
     DmpCfg,
     EnvCfg,
+    PpoCfg,
     ProbeCfg,
     RewardCfg,
     RobotCfg,
     SimCfg,
+    TrainCfg,
 )
-from clothfling.run_config import PpoCfg, TrainCfg
 
 _CKPT = re.compile(r"^model_(\d+)\.pt$")
 CONFIG_NAME = "config.json"

@@ -21,7 +21,7 @@ import torch
 from tqdm import tqdm
 
 from clothfling.atomic import atomic_torch_save
-from clothfling.config import ConfigError
+from clothfling.config import ConfigError, PpoCfg, TrainCfg
 from clothfling.rl.checkpoint import (
     CheckpointError,
     checkpoints,
@@ -29,7 +29,6 @@ from clothfling.rl.checkpoint import (
     load_config,
     save_config,
 )
-from clothfling.run_config import PpoCfg, TrainCfg
 
 METRICS_NAME = "metrics.csv"
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from clothfling.config import ConfigError, EnvCfg, check_choice, check_range
+from clothfling.config.checks import ConfigError, check_choice, check_range
+from clothfling.config.task import EnvCfg
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ import time
 
 import torch
 
-from clothfling.bench_scenes import SUITE_LENGTHS
+from clothfling.bench.scenes import SUITE_LENGTHS
 from clothfling.config import DmpCfg, EnvCfg, SimCfg
 from clothfling.motion.dmp import decode_action
 from clothfling.task.env import NUM_ACTIONS, FlingEnv, uniform_lengths

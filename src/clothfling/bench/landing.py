@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import torch
 
-from clothfling.bench_fidelity import suite_metrics
-from clothfling.bench_scenes import grasp_from_mid, hang, swing_mid, swing_schedule
+from clothfling.bench.fidelity import suite_metrics
+from clothfling.bench.scenes import grasp_from_mid, hang, swing_mid, swing_schedule
 from clothfling.config import ClothCfg, SimCfg
 from clothfling.sim import make_cloth
 

@@ -18,7 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import torch
 
-from clothfling.bench_scenes import (
+from clothfling.bench.scenes import (
     HANG_Z,
     SUITE_LENGTHS,
     grasp_from_mid,

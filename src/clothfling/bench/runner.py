@@ -17,13 +17,13 @@ from typing import Literal
 import torch
 
 from clothfling.atomic import atomic_write_text
-from clothfling.bench_fidelity import (
+from clothfling.bench.fidelity import (
     convergence_section,
     convergence_summary,
     fidelity_section,
     fidelity_summary,
 )
-from clothfling.bench_scenes import (
+from clothfling.bench.scenes import (
     HANG_Z,
     TIME_SCALES,
     edge_stretch,
@@ -233,9 +233,9 @@ def features_section(opts: BenchOpts) -> dict:
 
 
 def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
-    from clothfling.bench_difficulty import difficulty_section
-    from clothfling.bench_landing import landing_section
-    from clothfling.bench_task import env_section, motion_section
+    from clothfling.bench.difficulty import difficulty_section
+    from clothfling.bench.landing import landing_section
+    from clothfling.bench.task import env_section, motion_section
 
     return {
         "motion": motion_section,
@@ -280,7 +280,7 @@ def summary(results: dict) -> str:
     if results.get("convergence"):
         lines += convergence_summary(results["convergence"])
     if results.get("landing"):
-        from clothfling.bench_landing import landing_summary
+        from clothfling.bench.landing import landing_summary
 
         lines += landing_summary(results["landing"])
     for name, r in results.get("features", {}).get("runs", {}).items():

@@ -1,0 +1,111 @@
+"""Rewards, coverage and the FlingEnv itself (configures ``clothfling.task``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from clothfling.config.checks import check_choice, check_range
+from clothfling.config.motion import DmpCfg, ProbeCfg, RobotCfg
+from clothfling.config.sim import ClothCfg, SimCfg
+
+
+@dataclass(frozen=True)
+class RewardCfg:
+    """Terminal reward weights (paper Eq. 16: 1, 1, 10, 15) and the safety penalty (``task.rewards``)."""
+
+    w_area: float = 1.0
+    """gamma_a: weight of r_area, the sum of the 6 corner-to-corner distances (Eq. 12)."""
+    w_height: float = 1.0
+    """gamma_h: weight of r_height = 1 / (1 + mean particle height [m]) (Eq. 13)."""
+    w_corner_x: float = 10.0
+    """gamma_x: weight of r_corner-x, the free corners' mean x beyond x_origin [m] (Eq. 14)."""
+    w_direction: float = 15.0
+    """gamma_d: weight of r_direction, free minus grasped corners' mean x [m] (Eq. 15)."""
+    safety_penalty: float = 5.0
+    """Subtracted once if any control step breaks the gripper-distance band or min height."""
+    gripper_distance_band: tuple[float, float] = (0.65, 0.75)
+    """Allowed distance between the two TCPs [m] (inclusive); the cloth is 0.7 m wide."""
+    gripper_min_height: float = 0.02
+    """Lowest allowed TCP height above the ground [m]; a Panda's fingertips reach ~1-2 cm."""
+    divergence_penalty: float = 10.0
+    """Reward given instead of r_T to an env whose simulation diverged (then it is reset): -this."""
+    x_origin: float = 0.0
+    """x of the robot base frame used by corner-x and direction rewards [m] (world)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "w_area",
+            "w_height",
+            "w_corner_x",
+            "w_direction",
+            "safety_penalty",
+            "divergence_penalty",
+        ):
+            check_range(f"reward.{name}", getattr(self, name), 0.0, 1e4)
+        lo, hi = self.gripper_distance_band
+        check_range("reward.gripper_distance_band[0]", lo, 0.0, 5.0)
+        check_range("reward.gripper_distance_band[1]", hi, lo, 5.0, lo_open=True)
+        check_range("reward.gripper_min_height", self.gripper_min_height, 0.0, 0.5)
+        check_range("reward.x_origin", self.x_origin, -10.0, 10.0)
+
+
+@dataclass(frozen=True)
+class CoverageCfg:
+    """Top-down coverage raster (``clothfling.task.coverage``)."""
+
+    cell: float = 0.0025
+    """Raster cell size [m] (<= 5 mm); outline error <= perimeter * cell / 2: ~0.7 % at 0.7 x 0.45 m."""
+    ground_band: float = 0.015
+    """A triangle counts as on the ground if all its vertices are at z <= this [m]. ~4 cloth thicknesses
+    (4 mm): a resting sheet sits at ~1 thickness, a fold's upper layer at ~2-3, wrinkles add a few mm.
+    Keep it below ``RewardCfg.gripper_min_height`` (20 mm) so a still-held edge is not counted."""
+    max_extent: float = 8.0
+    """Largest raster extent per env and axis [m]; only a diverged cloth spans more (then it is clipped)."""
+
+    def __post_init__(self) -> None:
+        check_range("coverage.cell", self.cell, 0.0005, 0.005)
+        check_range("coverage.ground_band", self.ground_band, 0.0, 0.2, lo_open=True)
+        check_range("coverage.max_extent", self.max_extent, 0.1, 100.0)
+        check_range("coverage.max_extent", self.max_extent, None, 16384 * self.cell)  # <= 2^14 cells/axis
+
+
+Method = Literal["full", "static-start", "single-length"]
+METHODS: tuple[str, ...] = ("full", "static-start", "single-length")
+
+
+@dataclass(frozen=True)
+class EnvCfg:
+    """FlingEnv: one step is one whole placement episode."""
+
+    num_envs: int = 64
+    method: Method = "full"
+    """full (varying lengths + probing), static-start (zero probing obs), single-length (0.7 x 0.7)."""
+    probe_mode: Literal["once", "resample"] = "once"
+    """once: lengths and probing obs fixed at the start (the paper); resample: redraw every K episodes."""
+    resample_every: int = 50
+    """K for probe_mode=resample [episodes]."""
+    episode_s: float = 3.0
+    """Placement episode length [s]."""
+    release: bool = True
+    """Open the grippers at the end of the trajectory and let the cloth settle."""
+    settle_s: float = 0.5
+    """Settling time after release [s]."""
+    seed: int = 0
+    """Seed for cloth lengths and everything random in the env."""
+    cloth: ClothCfg = field(default_factory=ClothCfg)
+    sim: SimCfg = field(default_factory=SimCfg)
+    robot: RobotCfg = field(default_factory=RobotCfg)
+    dmp: DmpCfg = field(default_factory=DmpCfg)
+    probe: ProbeCfg = field(default_factory=ProbeCfg)
+    reward: RewardCfg = field(default_factory=RewardCfg)
+    coverage: CoverageCfg = field(default_factory=CoverageCfg)
+
+    def __post_init__(self) -> None:
+        check_range("env.num_envs", self.num_envs, 1, 1 << 20)
+        check_choice("env.method", self.method, METHODS)
+        check_choice("env.probe_mode", self.probe_mode, ("once", "resample"))
+        check_range("env.resample_every", self.resample_every, 1, 1 << 30)
+        check_range("env.episode_s", self.episode_s, 0.0, 30.0, lo_open=True)
+        check_range("env.settle_s", self.settle_s, 0.0, 10.0)
+        check_range("env.seed", self.seed, 0, 2**31 - 1)
