@@ -1,5 +1,6 @@
 """Batched planar DMP: closed form, goal, batching, movement_primitives reference, action map."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,6 +10,7 @@ import torch
 from clothfling.config import ConfigError, DmpCfg
 from clothfling.motion.dmp import (
     action_dim,
+    basis_centres_widths,
     decode_action,
     integrate,
     placement_trajectory,
@@ -64,32 +66,80 @@ def test_velocity_is_derivative_of_position():
     assert ((central - v[:, 1:-1]).abs() / scale).max() < 5e-4
 
 
-def _movement_primitives(y0, g, w, tau_s, dt, step_function):
-    """The movement_primitives trajectory (T, 2) for our Eq. 5 parameters: its weights are w * (g - y0)."""
-    dmp_mod = pytest.importorskip("movement_primitives.dmp")
-    ref = dmp_mod.DMP(n_dims=2, execution_time=tau_s, dt=dt, n_weights_per_dim=CFG.n_weights)
-    ref.configure(start_y=y0[0].numpy(), goal_y=g[0].numpy())
-    ref.set_weights((w[0] * (g - y0)[0, :, None]).numpy().ravel())
-    return ref.open_loop(step_function=step_function)[1]
+def _large_draws(n, seed):
+    """Large draws: w ~ N(0, 100^2) (paper scaling), tau in [1.1, 2.75] s, y0 and g in the unit square."""
+    gen = torch.Generator().manual_seed(seed)
+    y0 = torch.rand(n, 2, generator=gen, dtype=torch.float64)  # (E, 2) [m]
+    g = torch.rand(n, 2, generator=gen, dtype=torch.float64)  # (E, 2) [m]
+    w = 100.0 * torch.randn(n, 2, CFG.n_weights, generator=gen, dtype=torch.float64)  # (E, 2, M)
+    tau = 1.1 + 1.65 * torch.rand(n, generator=gen, dtype=torch.float64)  # (E,) [s]
+    return y0, g, w, tau
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize(("dt", "step_function"), [(1e-3, "rk4"), (DT, "euler")])
-def test_matches_movement_primitives(seed, dt, step_function):
-    """Our DMP equals movement_primitives (weights w * (g - y0)) within 1 % of the trajectory range.
+def _reference(y0, g, w, tau_s, exact_stages):
+    """movement_primitives' RK4 trajectory (T, 2) at 120 Hz for our Eq. 5 parameters (weights w (g - y0)).
 
-    Its RK4 evaluates the phase one output step ahead of the state; at 120 Hz output that lead
-    (8.3 ms) shifts its trajectory by up to ~3 % of the range, so we compare its RK4 at 1 ms steps
-    (~0.4 %) and its Euler stepper, which integrates internally at 1 ms, at our 120 Hz (~0.5 %).
+    Its ``dmp_step_rk4(last_t, t, ...)`` takes the phase at (t, t + dt/2, t + dt), one output step ahead
+    of the state at last_t. ``exact_stages`` moves its phase clock back one step (start_t = dt,
+    goal_t = tau + dt, so x(t) = exp(-alpha_x (t - dt) / tau)): stages at (last_t, last_t + dt/2, t).
     """
-    y0, g, w, tau = _random_params(1, seed)
-    tau_s = float(tau[0])
-    n = int(round(tau_s / dt))
-    ours = integrate(y0, g, w, tau, dt, n)[0].numpy()  # (n+1, 2)
-    y_ref = _movement_primitives(y0, g, w, tau_s, dt, step_function)
-    m = min(len(y_ref), len(ours))  # its arange(0, tau + dt, dt) may hold one sample more
-    err = np.abs(ours[:m] - y_ref[:m]).max(0) / np.ptp(y_ref[:m], axis=0)
-    assert err.max() < 0.01, err
+    dmp_mod = pytest.importorskip("movement_primitives.dmp")
+    ref = dmp_mod.DMP(n_dims=2, execution_time=tau_s, dt=DT, n_weights_per_dim=CFG.n_weights)
+    ref.configure(start_y=y0.numpy(), goal_y=g.numpy())
+    ref.set_weights((w * (g - y0)[:, None]).numpy().ravel())
+    if exact_stages:
+        ref.forcing_term.start_t, ref.forcing_term.goal_t = DT, tau_s + DT
+    t, y = ref.open_loop(step_function="rk4")
+    return t, y
+
+
+def _rel_err(ours, ref):
+    """Largest |ours - ref| over the common samples, per axis as a fraction of ref's range -> max."""
+    m = min(len(ours), len(ref))  # its arange(0, tau + dt, dt) holds one sample more in about half the draws
+    return float((np.abs(ours[:m] - ref[:m]).max(0) / np.ptp(ref[:m], axis=0)).max())
+
+
+def test_basis_matches_movement_primitives():
+    """Same RBF centres (evenly spaced in time) and widths (overlap 0.8) as the reference, to rounding."""
+    dmp_mod = pytest.importorskip("movement_primitives.dmp")
+    c, h = basis_centres_widths(CFG, dtype=torch.float64)  # (M,), (M,)
+    for tau_s in (1.1, 2.75):
+        ft = dmp_mod.DMP(n_dims=2, execution_time=tau_s, dt=DT, n_weights_per_dim=CFG.n_weights).forcing_term
+        assert ft.alpha_z == pytest.approx(CFG.alpha_x, rel=1e-15)
+        np.testing.assert_allclose(ft.centers, c.numpy(), rtol=1e-13, atol=0)
+        np.testing.assert_allclose(ft.widths, h.numpy(), rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_matches_movement_primitives_at_its_stage_times(seed):
+    """With the reference's phase clock at the textbook stage times the two DMPs are the same integrator.
+
+    Measured on 200 such draws: one RK4 step per frame agrees to 5e-15 of the range (same RBFs, same
+    classical RK4 on (y, v), same t = k dt); our default two substeps per frame to 1.5e-6.
+    """
+    y0, g, w, tau = _large_draws(3, seed)
+    one_step = dataclasses.replace(CFG, integration_substeps=1)
+    for e in range(3):
+        tau_s = float(tau[e])
+        t_ref, y_ref = _reference(y0[e], g[e], w[e], tau_s, exact_stages=True)
+        n = len(t_ref) - 1
+        np.testing.assert_allclose(t_ref, np.arange(n + 1) * DT, rtol=0, atol=1e-12)
+        args = (y0[e : e + 1], g[e : e + 1], w[e : e + 1], tau[e : e + 1], DT, n)
+        assert _rel_err(integrate(*args, one_step)[0].numpy(), y_ref) < 1e-10
+        assert _rel_err(integrate(*args)[0].numpy(), y_ref) < 1e-5  # the issue asked for 0.3 %
+
+
+def test_movement_primitives_phase_lead_is_the_whole_difference():
+    """Ours against the reference as shipped differs by its phase lead alone (0.93 % median, 2.7 % max)."""
+    y0, g, w, tau = _large_draws(3, 7)
+    for e in range(3):
+        tau_s = float(tau[e])
+        _, y_lead = _reference(y0[e], g[e], w[e], tau_s, exact_stages=False)
+        _, y_exact = _reference(y0[e], g[e], w[e], tau_s, exact_stages=True)
+        ours = integrate(y0[e : e + 1], g[e : e + 1], w[e : e + 1], tau[e : e + 1], DT, len(y_lead) - 1)
+        lead = _rel_err(y_exact, y_lead)  # what the one-step lead does to the reference itself
+        assert 1e-3 < lead < 0.05
+        assert abs(_rel_err(ours[0].numpy(), y_lead) - lead) < 1e-5
 
 
 def test_decode_zero_action_is_the_default_motion():

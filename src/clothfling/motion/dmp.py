@@ -11,9 +11,15 @@ c_i = exp(-alpha_x i / (M - 1)), and whose widths make neighbours overlap at ``b
 (h_i = -ln(overlap) / (c_{i+1} - c_i)^2, the last equal to the one before). These are the conventions of
 ``movement_primitives``; its forcing term lacks the (g - y0) factor, so its weights equal ours times g - y0.
 
-Phase convention: we integrate with textbook RK4, evaluating the phase at the exact stage times
-(t, t + h/2, t + h). ``movement_primitives``' RK4 evaluates the phase one step ahead of the state
-(at t + h, t + 3h/2, t + 2h); at 120 Hz that shifts its trajectories by well under 1 % of their range.
+Integrator and phase convention: classical RK4 on the first-order system (y, dy/dt), with
+``integration_substeps`` steps per frame, evaluating the phase at the exact stage times (t, t + h/2, t + h).
+``movement_primitives`` (0.9.1, the test-only reference) uses the same RK4 algebra, RBFs and time grid
+t = k dt, one step per output sample, but its ``dmp_step_rk4(last_t, t)`` takes the phase at
+(t, t + dt/2, t + dt): one output step ahead of the state. Measured at 120 Hz on 200 draws with
+w ~ N(0, 100^2) and tau in [1.1, 2.75] s, that lead alone moves its trajectories by 0.93 % of their
+range (median; 2.7 % max) from ours; with its phase clock shifted back one step the two agree to 5e-15
+of the range at one substep and 1.5e-6 at our two (``tests/test_dmp.py``). Its ``arange(0, tau + dt, dt)``
+holds one sample more than round(tau / dt) + 1 in about half the draws; compare the common samples.
 
 For t > tau the system keeps integrating: x keeps decaying towards 0, the forcing term vanishes and
 the critically damped spring converges to g without overshoot, so the motion "holds" at g smoothly.
