@@ -72,6 +72,8 @@ class CoverageCfg:
 
 Method = Literal["full", "static-start", "single-length"]
 METHODS: tuple[str, ...] = ("full", "static-start", "single-length")
+LimitsMode = Literal["time-scale", "off"]
+LIMITS_MODES: tuple[str, ...] = ("time-scale", "off")
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,14 @@ class EnvCfg:
     """Open the grippers at the end of the trajectory and let the cloth settle."""
     settle_s: float = 0.5
     """Settling time after release [s]."""
+    limits: LimitsMode = "time-scale"
+    """Panda joint limits in the loop (``task.limits``). time-scale: every placement is checked with
+    ``robot.dual_arm.feasibility`` (joint position, velocity, acceleration at the control rate) and an
+    infeasible one is slowed down where it is too fast until it passes; the path is kept, the episode
+    grows by the added time (median 3.0 -> 4.1 s on random actions). off: the paper's behaviour, the DMP
+    runs as commanded whatever the arms could do. Chosen by measurement: the zero action and 512 of 512
+    random actions break the limits (2.9x velocity, 7.6x acceleration for the zero action), so a
+    rejection penalty would give every early action the same reward."""
     seed: int = 0
     """Seed for cloth lengths and everything random in the env."""
     cloth: ClothCfg = field(default_factory=ClothCfg)
@@ -108,4 +118,5 @@ class EnvCfg:
         check_range("env.resample_every", self.resample_every, 1, 1 << 30)
         check_range("env.episode_s", self.episode_s, 0.0, 30.0, lo_open=True)
         check_range("env.settle_s", self.settle_s, 0.0, 10.0)
+        check_choice("env.limits", self.limits, LIMITS_MODES)
         check_range("env.seed", self.seed, 0, 2**31 - 1)

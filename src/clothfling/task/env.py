@@ -11,15 +11,21 @@ from tensordict import TensorDict
 from clothfling.config import ClothCfg, EnvCfg
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.motion.probing import probe_trajectory, sample_frames
-from clothfling.robot.dual_arm import Tracking, make_scene, start_posture, track
+from clothfling.robot import panda
+from clothfling.robot.dual_arm import Feasibility, Tracking, feasibility, make_scene, start_posture, track
 from clothfling.sim import make_cloth
 from clothfling.sim.base import collapse_padding, grid_triangles
 from clothfling.task import coverage as cov
+from clothfling.task import limits as lim
 from clothfling.task import rewards as rew
 from clothfling.task.observations import build_observation
 
 NUM_ACTIONS = 55
 SETTLE_HANG_S = 1.5  # the hanging cloth comes to rest from its straight build (measured: KE < 1e-4 J)
+FLING_AHEAD = 0.2
+"""[m] The fling flag needs both free corners this far ahead (+x) of both grasped corners (issue 15)."""
+FLING_HEIGHT = 0.2
+"""[m] ... and both free corners higher than this, before any free corner reaches the ground band."""
 
 
 def uniform_lengths(cloth: ClothCfg, n: int, generator: torch.Generator) -> torch.Tensor:
@@ -58,8 +64,18 @@ class EpisodeResult:
     coverage_projected: torch.Tensor
     flipped: torch.Tensor
     overlap: torch.Tensor
-    abs_xz: torch.Tensor  # (E, T+1, 2) [m] commanded absolute trajectory
+    abs_xz: torch.Tensor  # (E, J+1, 2) [m] executed absolute trajectory (time-scaled where needed)
     final_positions: torch.Tensor  # (E, N, 3) [m] world, padding collapsed
+    mesh_area_ratio: torch.Tensor  # 3-D area of the final mesh / (W x L): what coverage may reach
+    tcp_w: torch.Tensor  # (E, J+1, 2, 3) [m] world TCPs as tracked, held after each env's motion
+    corners_path_w: torch.Tensor  # (E, F, 4, 3) [m] world corners at every frame of the episode
+    last_frame: torch.Tensor  # int64: last motion frame (release follows; J where not time-scaled)
+    end_frame: torch.Tensor  # int64: frame of the terminal state (last_frame + settle frames)
+    peak_tcp_speed: torch.Tensor  # [m/s] fastest TCP, by finite differences of tcp_w at the control rate
+    fling: torch.Tensor  # bool: the free corners flew ahead and high before touching down (fling_flag)
+    time_scale: torch.Tensor  # executed / requested placement duration (1 = run as commanded)
+    requested: Feasibility  # limit ratios of the placement as the policy commanded it
+    executed: Feasibility  # limit ratios of what ran (equal to requested where not time-scaled)
 
 
 class FlingEnv(VecEnv):
@@ -69,9 +85,13 @@ class FlingEnv(VecEnv):
     Construction: draw lengths (seeded) -> start posture by IK -> build cloths hanging from the TCPs ->
     settle ``SETTLE_HANG_S`` -> snapshot (the episode start) -> probe (scripted 3 s motion, 8 samples) ->
     build the 92-dim observation -> restore the snapshot.
-    ``step(actions)``: check actions -> DMP placement trajectory (E, T+1, 2) -> dual-arm IK -> restore the
-    start snapshot -> T frames with the grasped corners on the TCPs -> release and settle ``settle_s`` ->
-    terminal rewards, safety penalty, coverage, diagnostics -> divergence handling (reward
+    ``step(actions)``: check actions -> DMP placement trajectory (E, T+1, 2) -> dual-arm IK -> limits
+    (``cfg.limits``: "time-scale" checks every placement with ``robot.dual_arm.feasibility`` and slows the
+    infeasible ones down where they are too fast, ``task.limits``, so env e's motion lasts J_e >= T frames;
+    "off" runs the paper's commanded motion) -> restore the start snapshot -> J_e frames with the grasped
+    corners on the TCPs -> release env e at its own frame and settle ``settle_s`` -> terminal state of env
+    e at its own end frame -> rewards, safety penalty, coverage, fling flag, diagnostics -> divergence
+    handling (reward
     ``-divergence_penalty``; the next restore resets the env) -> probe_mode ``resample``: every
     ``resample_every`` episodes all envs get new lengths, settle and re-probe.
     ``dones`` is 1 on every step and ``time_outs`` is never reported, so RSL-RL's GAE reduces to
@@ -109,27 +129,65 @@ class FlingEnv(VecEnv):
         self.recording: Recording | None = None
 
     # -- construction helpers -------------------------------------------------------------------------
-    def _track(self, abs_xz: torch.Tensor) -> Tracking:
-        """Dual-arm IK of an absolute trajectory (E, T, 2) from the start posture; TCPs as float32."""
-        tr = track(abs_xz, self.cfg.robot, self.q0, self._scene)
+    def _track(self, abs_xz: torch.Tensor, envs: torch.Tensor | None = None) -> Tracking:
+        """Dual-arm IK of an absolute trajectory (E', T, 2) of ``envs`` (E',) (default all) from the start
+        posture; TCPs as float32."""
+        q0 = self.q0 if envs is None else self.q0[envs]
+        tr = track(abs_xz, self.cfg.robot, q0, self._scene)
         tr.tcp_w = tr.tcp_w.to(torch.float32)
         return tr
+
+    def _check(self, tr: Tracking) -> Feasibility:
+        """``robot.dual_arm.feasibility`` of a tracking with this env's safety rules and control rate."""
+        rc = self.cfg.reward
+        return feasibility(
+            tr, self.cfg.robot, rc.gripper_distance_band, rc.gripper_min_height, dt=self._frame_dt
+        )
+
+    def _plan(self, actions: torch.Tensor) -> lim.Scaled:
+        """Actions (E, 55) -> the placement as it will run: DMP, IK, and the limits of ``cfg.limits``."""
+        abs_xz, vel = placement_trajectory(
+            actions, self._start_xz, self.cfg.dmp, self.cfg.episode_s, self._frame_dt
+        )  # (E, T+1, 2) [m], [m/s]
+        if self.cfg.limits == "off":
+            return lim.untouched(abs_xz, self._track, self._check)
+        tables = panda.limits(self.device, getattr(torch, self.cfg.robot.dtype))
+        qd, qdd = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
+        return lim.time_scale(abs_xz, vel, self._track, self._check, self._frame_dt, qd, qdd)
 
     def _hold(self, grasp_w: torch.Tensor, seconds: float) -> None:
         """Step the cloth ``seconds`` with the grasp fixed at ``grasp_w`` (E, 2, 3)."""
         for _ in range(round(seconds / self._frame_dt)):
             self.cloth.step(grasp_w)
 
-    def _run(self, q: torch.Tensor, tcp_w: torch.Tensor, release_at: int | None) -> None:
-        """Step frames 1.. of tcp_w (E, F, 2, 3); open both grippers at frame ``release_at``; record."""
+    def _run(
+        self, q: torch.Tensor, tcp_w: torch.Tensor, release_at: torch.Tensor, end_at: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Step frames 1.. of tcp_w (E, F, 2, 3); env e opens both grippers at frame release_at[e] (E,)
+        and its terminal state is the one after frame end_at[e] (E,); record.
+
+        Returns the terminal positions (E, N, 3) (padding collapsed), divergence at each env's end (E,)
+        and the four corners at every frame (E, F, 4, 3) [m] world.
+        """
         frames: list[int] = []
         kept: list[torch.Tensor] = []
-        released = torch.zeros(self.num_envs, 2, dtype=torch.bool, device=self.device)
+        opens = set(release_at.tolist())
+        rows = torch.arange(self.num_envs, device=self.device).unsqueeze(1)  # (E, 1)
+        corner_idx = self.cloth.corner_indices()  # (E, 4)
+        corners: list[torch.Tensor] = []
+        final = torch.zeros(self.num_envs, self.cloth.n_max, 3, device=self.device)  # (E, N, 3)
+        diverged = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)  # (E,)
         for f in range(tcp_w.shape[1]):
-            if f == release_at:
-                self.cloth.set_grasped(released)
+            if f in opens:
+                self.cloth.set_grasped((f < release_at).unsqueeze(1).expand(-1, 2))
             if f > 0:
                 self.cloth.step(tcp_w[:, f])
+            corners.append(self.cloth.positions()[rows, corner_idx].clone())  # (E, 4, 3)
+            done = end_at == f  # (E,)
+            if bool(done.any()):
+                pos = self._positions()
+                final = torch.where(done[:, None, None], pos.to(final.dtype), final)
+                diverged = torch.where(done, self.cloth.diverged(), diverged)
             if self.record_every and f % self.record_every == 0:
                 frames.append(f)
                 kept.append(self._positions())
@@ -138,6 +196,7 @@ class FlingEnv(VecEnv):
             self.recording = Recording(
                 t, torch.stack(kept), q[:, frames].transpose(0, 1), tcp_w[:, frames].transpose(0, 1)
             )
+        return final, diverged, torch.stack(corners, 1)
 
     def _positions(self) -> torch.Tensor:
         """(E, N, 3) [m] world particle positions with padding rows collapsed (a copy)."""
@@ -182,17 +241,18 @@ class FlingEnv(VecEnv):
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         actions = _checked(actions, self.num_envs).to(self.device)
-        abs_xz, _ = placement_trajectory(
-            actions, self._start_xz, self.cfg.dmp, self.cfg.episode_s, self._frame_dt
-        )  # (E, T+1, 2)
-        ik = self._track(abs_xz)
+        plan = self._plan(actions)
         everyone = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self.cloth.restore(self._start, everyone)
         n_settle = round(self.cfg.settle_s / self._frame_dt)
-        q = torch.cat([ik.q, ik.q[:, -1:].expand(-1, n_settle, -1)], 1)  # (E, F, 14) incl. settling
-        tcp_w = torch.cat([ik.tcp_w, ik.tcp_w[:, -1:].expand(-1, n_settle, -1, -1)], 1)  # (E, F, 2, 3)
-        self._run(q, tcp_w, release_at=abs_xz.shape[1] if self.cfg.release else None)
-        self.last = self._terminal(ik.tcp_w, abs_xz)
+        n_frames = int(plan.last.max()) + 1 + n_settle  # F: the longest env's motion, then settling
+        q = lim.hold(plan.tracking.q, n_frames)[:, :n_frames]  # (E, F, 14) held after each motion
+        tcp_w = lim.hold(plan.tracking.tcp_w, n_frames)[:, :n_frames]  # (E, F, 2, 3)
+        never = torch.full_like(plan.last, n_frames)
+        release_at = plan.last + 1 if self.cfg.release else never  # (E,)
+        end_at = plan.last + n_settle  # (E,)
+        final, diverged, corners = self._run(q, tcp_w, release_at, end_at)
+        self.last = self._terminal(final, diverged, corners, plan, end_at)
         self.cloth.restore(self._start, everyone)
         self._episodes += 1
         if self.cfg.probe_mode == "resample" and self._episodes % self.cfg.resample_every == 0:
@@ -203,16 +263,24 @@ class FlingEnv(VecEnv):
         return self.get_observations(), self.last.total, dones, {"log": self._log(self.last)}
 
     # -- terminal evaluation --------------------------------------------------------------------------
-    def _terminal(self, tcp_w: torch.Tensor, abs_xz: torch.Tensor) -> EpisodeResult:
-        pos = self._positions()  # (E, N, 3)
+    def _terminal(
+        self,
+        pos: torch.Tensor,
+        diverged: torch.Tensor,
+        corners_path_w: torch.Tensor,
+        plan: lim.Scaled,
+        end_at: torch.Tensor,
+    ) -> EpisodeResult:
+        """Rewards, safety, coverage and diagnostics from the terminal positions pos (E, N, 3)."""
         mean_h = rew.mean_particle_height(pos, self.cloth.active_mask())  # (E,)
         rows = torch.arange(self.num_envs, device=self.device).unsqueeze(1)
         corners = pos[rows, self.cloth.corner_indices()]  # (E, 4, 3)
         rc = self.cfg.reward
         terms = rew.terminal_terms(corners, mean_h, rc.x_origin)
+        tcp_w = plan.tracking.tcp_w  # (E, J+1, 2, 3) [m]
         safety = rew.safety_violation(tcp_w, rc)
         total = rew.total(terms, rc) + rew.penalty(safety, rc)
-        diverged = self.cloth.diverged() | ~torch.isfinite(total)
+        diverged = diverged | ~torch.isfinite(total)
         total = torch.where(diverged, torch.full_like(total, -rc.divergence_penalty), total)
         area = (self.lengths * self.cfg.cloth.width).to(pos.dtype).to(self.device)
         tris, cc = self.triangles, self.cfg.coverage
@@ -227,8 +295,18 @@ class FlingEnv(VecEnv):
             coverage_projected=cov.coverage(pos, tris, area, height_aware=False, **kw),
             flipped=cov.flipped_fraction(pos, tris),
             overlap=cov.overlap_ratio(pos, tris),
-            abs_xz=abs_xz,
+            abs_xz=plan.xz,
             final_positions=pos,
+            mesh_area_ratio=cov.triangle_areas(pos, tris).sum(1) / area,
+            tcp_w=tcp_w,
+            corners_path_w=corners_path_w,
+            last_frame=plan.last,
+            end_frame=end_at,
+            peak_tcp_speed=peak_speed(tcp_w, self._frame_dt),
+            fling=fling_flag(corners_path_w, end_at, cc.ground_band),
+            time_scale=plan.time_scale,
+            requested=plan.requested,
+            executed=plan.executed,
         )
 
     def _log(self, r: EpisodeResult) -> dict[str, torch.Tensor]:
@@ -243,6 +321,13 @@ class FlingEnv(VecEnv):
             "coverage/flipped": r.flipped[ok].mean(),
             "coverage/overlap": r.overlap[ok].mean(),
             "penalty/safety_frac": r.safety.float().mean(),
+            "motion/peak_tcp_speed": r.peak_tcp_speed.mean(),
+            "motion/fling_frac": r.fling.float().mean(),
+            "limits/time_scale": r.time_scale.mean(),
+            "limits/scaled_frac": (r.time_scale > 1).float().mean(),
+            "limits/infeasible_frac": (~lim.within_limits(r.executed)).float().mean(),
+            "limits/requested_qd_ratio": r.requested.qd_ratio.mean(),
+            "limits/requested_qdd_ratio": r.requested.qdd_ratio.mean(),
             "diverged/count": r.diverged.float().sum(),
             "diverged/probe": torch.tensor(float(self.probe_diverged)),
         }
@@ -261,3 +346,33 @@ def _checked(actions: torch.Tensor, num_envs: int) -> torch.Tensor:
             f"actions must be finite reals (the env maps them to physical DMP ranges)"
         )
     return actions
+
+
+def peak_speed(tcp_w: torch.Tensor, dt: float) -> torch.Tensor:
+    """(E,) [m/s] fastest TCP of either arm: backward differences of tcp_w (E, T, 2, 3) [m] over dt [s]."""
+    if tcp_w.shape[1] < 2:
+        return tcp_w.new_zeros(tcp_w.shape[0])
+    return (torch.linalg.vector_norm(torch.diff(tcp_w, dim=1), dim=-1) / dt).flatten(1).amax(1)
+
+
+def fling_flag(
+    corners_path_w: torch.Tensor,
+    end_frame: torch.Tensor,
+    ground_band: float,
+    ahead: float = FLING_AHEAD,
+    height: float = FLING_HEIGHT,
+) -> torch.Tensor:
+    """(E,) bool: at some frame before any free corner has entered the ground band, both free corners
+    are >= ``ahead`` [m] in x beyond both grasped corners and higher than ``height`` [m].
+
+    corners_path_w (E, F, 4, 3) [m] world in the rewards' order (0, 1 grasped, 2, 3 free); frames after
+    end_frame (E,) do not count. A lay-down keeps its free edge behind or below that, so it never sets it.
+    """
+    f = torch.arange(corners_path_w.shape[1], device=corners_path_w.device)  # (F,)
+    valid = f.unsqueeze(0) <= end_frame.unsqueeze(1)  # (E, F)
+    free, grasped = corners_path_w[:, :, 2:], corners_path_w[:, :, :2]  # (E, F, 2, 3)
+    landed = (free[..., 2] <= ground_band).any(-1) & valid  # (E, F)
+    airborne = torch.cumsum(landed.int(), 1) == 0  # (E, F) no free corner in the band up to here
+    ahead_ok = free[..., 0].amin(-1) >= grasped[..., 0].amax(-1) + ahead  # (E, F)
+    high = free[..., 2].amin(-1) > height  # (E, F)
+    return (valid & airborne & ahead_ok & high).any(1)

@@ -1,0 +1,215 @@
+"""Time-scaling placements into the Panda's joint limits (issue 15 item 3).
+
+Why time-scaling and not rejection: measured on main 533d9e2 (``EnvCfg()`` defaults, 120 Hz), the zero
+action breaks the joint-velocity limit 2.9x and the acceleration limit 7.6x, and so do 512 of 512 random
+actions at PPO's initial std 0.5 and 1.0 (median 2.9x / 8.4x, worst 7.2x / 49x): a penalty for every
+infeasible placement would give PPO one reward for every action it can start from.
+
+How: a placement is a path p(sigma) sampled at the control rate, sigma the DMP's own time. Each control
+segment gets a slow-down factor s >= 1 from the joint velocity and acceleration it needs (qd scales as
+1/s, qdd as 1/s^2 for the same joint path), widened by a max filter and smoothed so that the warp's own
+acceleration term (dq/dsigma * d^2 sigma / dt^2) stays small, and the path is re-sampled at the control
+rate in the warped time by cubic Hermite interpolation of the DMP's positions and velocities. Only the
+fast segments are slowed: the geometric path is unchanged, holds stay holds, and a placement already
+within the limits is not touched at all. The warped path is re-tracked and checked with
+``robot.dual_arm.feasibility``; where it still fails, the factors are raised where the re-tracked path
+needs it (``local_refine``) and, in the last pass, uniformly by the excess the check reports.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from clothfling.robot.dual_arm import Feasibility, Tracking
+
+__all__ = [
+    "HOLD_FRAMES",
+    "TARGET_RATIO",
+    "Scaled",
+    "hold",
+    "local_refine",
+    "refine_factors",
+    "segment_factors",
+    "smooth_factors",
+    "time_scale",
+    "untouched",
+    "warp_path",
+    "within_limits",
+]
+
+TARGET_RATIO = 0.95
+"""Aim the velocity and acceleration ratios this far below 1: the re-tracked IK path scales as 1/s only
+to first order, so the check after the warp needs a little room."""
+SMOOTH_S = 0.1
+"""Width of the max and average filters on the factors [s]; measured on 64 random actions (std 0.5 and
+1.0): 0.1 s reaches the limits in <= 3 passes with a median motion of 4.1-4.2 s (3.0 s requested);
+0.2 s also needs <= 2 passes but lengthens the median to 4.4-4.6 s."""
+PASSES = 4
+"""Warp-and-check passes at most; every measured placement passed within 3."""
+HOLD_FRAMES = 2
+"""Frames of hold checked after the motion's end: the arms stop there (the env holds q during settle)."""
+
+
+def within_limits(f: Feasibility) -> torch.Tensor:
+    """(E,) bool: joint position, velocity and acceleration at the control rate within the Panda's limits.
+
+    These are the limits the issue enforces; jerk and the Cartesian ratios are reported, not enforced.
+    """
+    return (f.q_excess <= 1e-9) & (f.qd_ratio <= 1.0) & (f.qdd_ratio <= 1.0)
+
+
+def segment_factors(q: torch.Tensor, dt: float, qd_max: torch.Tensor, qdd_max: torch.Tensor) -> torch.Tensor:
+    """(E, T) slow-down factor >= 1 per control segment of the joint path q (E, T+1, D) [rad].
+
+    Segment k (frames k -> k+1) needs s >= |dq| / dt / qd_max and s >= sqrt(|d2q| / dt^2 / qdd_max) at
+    its two end frames (qd_max, qdd_max (D,)), both over ``TARGET_RATIO``.
+    """
+    rv = ((q[:, 1:] - q[:, :-1]).abs() / dt / qd_max).amax(-1)  # (E, T)
+    ra = (torch.diff(q, n=2, dim=1).abs() / dt**2 / qdd_max).amax(-1)  # (E, T-1) at frames 1..T-1
+    ra = F.pad(ra, (1, 1))  # (E, T+1) frames 0..T (no second difference at the ends)
+    ra = torch.maximum(ra[:, :-1], ra[:, 1:])  # (E, T) worse end of each segment
+    return torch.maximum(rv / TARGET_RATIO, (ra / TARGET_RATIO).sqrt()).clamp_min(1.0)
+
+
+def smooth_factors(s: torch.Tensor, width: int) -> torch.Tensor:
+    """(E, T) factors widened by a max filter of ``width`` segments, then averaged over ``width``.
+
+    Every average window lies inside the max window of its centre, so the result is >= s everywhere; the
+    average bounds how fast the warp rate changes, i.e. its acceleration term.
+    """
+    if width <= 1:
+        return s
+    x = s.unsqueeze(1)  # (E, 1, T)
+    left, right = (width - 1) // 2, width // 2
+    x = F.max_pool1d(F.pad(x, (left, right), mode="replicate"), width, stride=1)
+    x = F.avg_pool1d(F.pad(x, (left, right), mode="replicate"), width, stride=1)
+    return x.squeeze(1).clamp_min(1.0)
+
+
+def local_refine(s: torch.Tensor, s_warped: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """(E, T) factors s times the worst factor s_warped (E, J) still needed on each warped segment j,
+    mapped back to the original segment k[:, j] it samples (k (E, J+1) from ``warp_path``)."""
+    need = torch.ones_like(s).scatter_reduce(1, k[:, :-1], s_warped.to(s.dtype), reduce="amax")  # (E, T)
+    return s * need
+
+
+def refine_factors(s: torch.Tensor, qd_ratio: torch.Tensor, qdd_ratio: torch.Tensor) -> torch.Tensor:
+    """(E, T) factors s raised uniformly by the excess a check still found ((E,) ratios)."""
+    excess = torch.maximum(qd_ratio, qdd_ratio.clamp_min(0.0).sqrt()) / TARGET_RATIO  # (E,)
+    return s * excess.clamp_min(1.0).to(s.dtype).unsqueeze(1)
+
+
+def warp_path(
+    xz: torch.Tensor, vel: torch.Tensor, s: torch.Tensor, dt: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Re-sample the path xz (E, T+1, 2) [m] with velocities vel (E, T+1, 2) [m/s] in warped time.
+
+    Segment k lasts s[:, k] * dt (s (E, T) >= 1). Returns the path at the control rate (E, J+1, 2) [m],
+    J the longest env's frames, each env holding its end point after its own last frame n (E,) int64,
+    and the source segment of every output frame k (E, J+1). Cubic Hermite: C1 and exact at the knots.
+    """
+    e, t1, _ = xz.shape
+    d = s.to(torch.float64) * dt  # (E, T) [s] warped segment durations
+    c = F.pad(torch.cumsum(d, 1), (1, 0)).contiguous()  # (E, T+1) [s] warped time of each knot
+    n = torch.ceil(c[:, -1] / dt - 1e-6).long()  # (E,) last frame of each env
+    t = torch.arange(int(n.max()) + 1, dtype=torch.float64, device=xz.device) * dt  # (J+1,) [s]
+    t = t.expand(e, -1).contiguous()  # (E, J+1)
+    k = (torch.searchsorted(c, t, right=True) - 1).clamp(0, t1 - 2)  # (E, J+1) segment index
+    u = ((t - c.gather(1, k)) / d.gather(1, k)).clamp(0.0, 1.0).unsqueeze(-1)  # (E, J+1, 1)
+    idx = k.unsqueeze(-1).expand(-1, -1, 2)  # (E, J+1, 2)
+    p0, p1 = xz.gather(1, idx).double(), xz.gather(1, idx + 1).double()  # (E, J+1, 2) [m]
+    m0, m1 = vel.gather(1, idx).double() * dt, vel.gather(1, idx + 1).double() * dt  # (E, J+1, 2) [m]
+    u2, u3 = u * u, u * u * u
+    p = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (3 * u2 - 2 * u3) * p1 + (u3 - u2) * m1
+    return p.to(xz.dtype), n, k
+
+
+def hold(x: torch.Tensor, frames: int) -> torch.Tensor:
+    """x (E, T, ...) extended to (E, frames, ...) by repeating its last frame (the arms stand still)."""
+    extra = frames - x.shape[1]
+    return x if extra <= 0 else torch.cat([x, x[:, -1:].expand(-1, extra, *x.shape[2:])], 1)
+
+
+def _held(tr: Tracking, frames: int) -> Tracking:
+    """A tracking result held at its last frame up to ``frames`` frames."""
+    return Tracking(*(hold(x, frames) for x in (tr.q, tr.tcp_w, tr.pos_residual, tr.rot_residual)))
+
+
+@dataclass
+class Scaled:
+    """A placement as executed after ``time_scale`` (all (E,) unless noted)."""
+
+    xz: torch.Tensor  # (E, J+1, 2) [m] world absolute path at the control rate, held after ``last``
+    tracking: Tracking  # (E, J+1, ...) its dual-arm IK (q, TCPs, residuals)
+    last: torch.Tensor  # int64 last motion frame of each env (T where untouched)
+    time_scale: torch.Tensor  # executed / requested motion duration (1 where untouched)
+    requested: Feasibility  # check of the requested placement
+    executed: Feasibility  # check of what runs
+
+
+TrackFn = Callable[[torch.Tensor, torch.Tensor], Tracking]
+"""(path (E', J+1, 2) [m], env index (E',)) -> the dual-arm IK of those envs."""
+CheckFn = Callable[[Tracking], Feasibility]
+"""``robot.dual_arm.feasibility`` with the env's safety rules and control rate."""
+
+
+def untouched(xz: torch.Tensor, track: TrackFn, check: CheckFn) -> Scaled:
+    """The placement xz (E, T+1, 2) [m] as requested, tracked and checked (env.limits = "off")."""
+    e, t1, _ = xz.shape
+    tr = _held(track(xz, torch.arange(e, device=xz.device)), t1 + HOLD_FRAMES)
+    f = check(tr)
+    last = torch.full((e,), t1 - 1, dtype=torch.long, device=xz.device)
+    ones = torch.ones(e, dtype=torch.float64, device=xz.device)
+    return Scaled(hold(xz, t1 + HOLD_FRAMES), tr, last, ones, requested=f, executed=f)
+
+
+def time_scale(
+    xz: torch.Tensor,
+    vel: torch.Tensor,
+    track: TrackFn,
+    check: CheckFn,
+    dt: float,
+    qd_max: torch.Tensor,
+    qdd_max: torch.Tensor,
+) -> Scaled:
+    """Slow the infeasible placements xz (E, T+1, 2) [m] (velocities vel, [m/s]) down into the limits.
+
+    ``track(path (E', J+1, 2), env_index (E',))`` runs the dual-arm IK of those envs, ``check`` is
+    ``feasibility`` with the env's settings; qd_max, qdd_max (14,) are the tables the factors start from
+    (the check decides). Placements within the limits keep their exact tracking.
+    """
+    base = untouched(xz, track, check)
+    todo = ~within_limits(base.requested)  # (E,)
+    if not bool(todo.any()):
+        return base
+    t1 = xz.shape[1]
+    idx = todo.nonzero().squeeze(1)  # (E',)
+    x, v = xz[idx], vel[idx]
+    width = max(1, math.ceil(SMOOTH_S / dt))
+    s = smooth_factors(segment_factors(base.tracking.q[idx, :t1], dt, qd_max, qdd_max), width)  # (E', T)
+    for p in range(PASSES):
+        wx, n, k = warp_path(x, v, s, dt)
+        frames = wx.shape[1] + HOLD_FRAMES
+        tr = _held(track(wx, idx), frames)
+        f = check(tr)
+        ok = within_limits(f)
+        if bool(ok.all()) or p == PASSES - 1:
+            break
+        s_new = smooth_factors(local_refine(s, segment_factors(tr.q, dt, qd_max, qdd_max), k), width)
+        if p == PASSES - 2:
+            s_new = refine_factors(s_new, f.qd_ratio, f.qdd_ratio)
+        s = torch.where(ok.unsqueeze(1), s, s_new)
+    out_xz, out_tr = hold(base.xz, frames), _held(base.tracking, frames)
+    if out_xz is base.xz:
+        out_xz = out_xz.clone()
+    out_xz[idx] = hold(wx, frames)
+    for name in ("q", "tcp_w", "pos_residual", "rot_residual"):
+        getattr(out_tr, name)[idx] = getattr(tr, name)
+    last = base.last.clone()
+    last[idx] = n
+    return Scaled(out_xz, out_tr, last, last.double() / (t1 - 1), base.requested, check(out_tr))
