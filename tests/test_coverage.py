@@ -7,7 +7,14 @@ import torch
 
 from clothfling.config import CoverageCfg
 from clothfling.sim.base import collapse_padding, grid_triangles
-from clothfling.task.coverage import coverage, covered_area, flipped_fraction, overlap_ratio
+from clothfling.task.coverage import (
+    coverage,
+    covered_area,
+    flipped_fraction,
+    overlap_ratio,
+    raster_error_bound,
+    triangle_areas,
+)
 
 ROWS, COLS = 21, 21
 L, W = 0.6, 0.7  # [m] cloth length (x once laid) and width (y)
@@ -174,6 +181,81 @@ def test_raster_error_bound_random_triangles():
     # each outline cell is mis-classified by at most one cell area; cells per unit outline <= sqrt(2)/cell
     bound = math.sqrt(2) * perimeter * cell + 4 * cell**2
     assert ((raster - exact).abs() <= bound).all()
+
+
+def stretched(sx: float, sy: float) -> torch.Tensor:
+    """The flat sheet stretched by sx along x and sy along y (3-D area sx * sy * W * L)."""
+    g = flat_grid()
+    g[..., 0] *= sx
+    g[..., 1] *= sy
+    return g
+
+
+def jittered(seed: int) -> torch.Tensor:
+    """A random near-flat state: xy jitter of 1/4 spacing, z uniform in [0, 20] mm, so some triangles
+    leave the 15 mm band, some fold over, and the mesh stretches a little."""
+    gen = torch.Generator().manual_seed(seed)
+    g = flat_grid()
+    g[..., :2] += 0.25 * (L / (ROWS - 1)) * torch.randn(ROWS, COLS, 2, generator=gen, dtype=torch.float64)
+    g[..., 2] = 0.02 * torch.rand(ROWS, COLS, generator=gen, dtype=torch.float64)
+    return g
+
+
+def crumpled(seed: int) -> torch.Tensor:
+    """A random pile: every particle independently scattered, most triangles overlapping."""
+    gen = torch.Generator().manual_seed(seed)
+    pile = 0.06 * torch.randn(ROWS, COLS, 3, generator=gen, dtype=torch.float64)  # (R, C, 3) [m]
+    pile[..., 2] = pile[..., 2].abs().clamp(max=0.012)
+    return pile + torch.tensor([0.3, 0.0, 0.0]).double()
+
+
+def test_coverage_bounded_by_mesh_area_plus_raster_error():
+    """Coverage exceeds 1 only by the cloth's stretch: the union of the projected triangles is no larger
+    than the mesh's 3-D area, and the raster adds at most ``raster_error_bound`` (argued there)."""
+    states = {
+        "flat": flat_grid(),
+        "flat rotated": moved(flat_grid(), 17.0, (0.31, -0.123)),
+        "stretched 1.25 x 1.1": moved(stretched(1.25, 1.1), -40.0, (0.05, 0.2)),
+        "stretched 0.9 x 1.2": stretched(0.9, 1.2),
+        "folded": folded_in_half(),
+        "folded rotated": moved(folded_in_half(), 40.0, (0.2, 0.1)),
+        **{f"jittered {s}": jittered(s) for s in range(3)},
+        **{f"crumpled {s}": crumpled(s) for s in range(2)},
+    }
+    v = batch(*states.values())  # (E, N, 3)
+    mesh = triangle_areas(v, TRIS).sum(1)  # (E,) [m^2] 3-D area now
+    for height_aware in (True, False):
+        c = cov(v, height_aware=height_aware)  # (E,)
+        err = raster_error_bound(v, TRIS, height_aware=height_aware)  # (E,) [m^2]
+        bound = (mesh + err) / AREA
+        for name, ci, bi in zip(states, c.tolist(), bound.tolist(), strict=True):
+            assert ci <= bi, f"{name} (height_aware={height_aware}): coverage {ci:.4f} > bound {bi:.4f}"
+    # the stretched sheets really exceed 1, by their stretch: the bound is tight where nothing overlaps
+    err = raster_error_bound(v, TRIS) / AREA
+    proj = triangle_areas(v, TRIS, projected=True).sum(1) / AREA
+    c = cov(v)
+    for i in range(4):
+        assert abs(c[i] - proj[i]) <= err[i], list(states)[i]
+    assert c[2] > 1.3 and c[3] > 1.05
+    assert (err[:4] < 0.03).all()  # ~ cell x perimeter / area: a bound that means something
+
+
+def test_raster_error_bound_counts_folds_and_band_cuts():
+    """The outline of a fold includes its crease; a band cut adds the cut line."""
+    flat, folded = batch(flat_grid()), batch(folded_in_half())
+    cell = CoverageCfg.cell
+    perimeter = 2 * (L + W)
+    e_flat = raster_error_bound(flat, TRIS).item()
+    n_edges = 2 * (ROWS - 1 + COLS - 1)
+    assert e_flat == pytest.approx(cell * perimeter + 3 * cell**2 * n_edges, rel=1e-9)
+    # folded in half: both layers' outer edges (row 0, last row: 2 W), four half sides (2 L), the crease (W)
+    e_fold = raster_error_bound(folded, TRIS).item()
+    n_fold = 3 * (COLS - 1) + 4 * (ROWS - 1) // 2
+    assert e_fold == pytest.approx(cell * (2 * L + 3 * W) + 3 * cell**2 * n_fold, rel=1e-9)
+    lifted = flat_grid()
+    lifted[ROWS // 2 :, :, 2] = 0.05  # the far half off the ground: height-aware outline cut at the band
+    assert raster_error_bound(batch(lifted), TRIS).item() < e_flat
+    assert raster_error_bound(batch(lifted), TRIS, height_aware=False).item() == pytest.approx(e_flat)
 
 
 def test_empty_and_degenerate():

@@ -9,8 +9,11 @@ lands; a cell counts when its centre lies inside (or on the edge of) any counted
   within ``ground_band`` of the ground (z <= band) count, i.e. cloth that lies on the table.
 - Projected (``height_aware=False``): height ignored, the FlingBot/SoftGym kind, for peers.
 
-Rasterisation error is at most half a cell along the outline: <= perimeter * cell / 2 / area, i.e.
-<= 0.7 % for a 0.7 x 0.45 m cloth at the 2.5 mm default.
+Rasterisation error: only cells the union's outline passes through can be mis-counted, one cell area
+each; ``raster_error_bound`` turns that into a bound from the outline (the mesh's perimeter, plus fold
+creases and band cuts) and the cell size. Since the union of the projected triangles is no larger than
+the mesh's own 3-D area, coverage <= mesh area / (W x L) + raster error / (W x L): it exceeds 1 only by
+the cloth's stretch and the raster.
 
 Implementation: one Warp thread per (env, triangle) fills its covered cells row by row (an exact
 scanline interval per cell row, not a per-cell test), then one thread per (env, grid row) counts.
@@ -30,10 +33,20 @@ import warp as wp
 
 from clothfling.config import ConfigError, CoverageCfg, check_range
 
-__all__ = ["covered_area", "coverage", "flipped_fraction", "overlap_ratio", "triangle_areas"]
+__all__ = [
+    "covered_area",
+    "coverage",
+    "flipped_fraction",
+    "overlap_ratio",
+    "raster_error_bound",
+    "triangle_areas",
+]
 
 _DEGENERATE = 1e-12
 """Twice the projected area [m^2] below which a triangle is treated as degenerate (a 35 mm cell has ~1e-3)."""
+_SURE_CROSS = 1e-7
+"""[m^2] Twice the projected area above which the float32 raster surely draws a triangle with the winding
+float64 finds: float32 coordinates of a ~1 m scene err by ~1e-7 m, so a 35 mm edge pair's cross by ~1e-8."""
 _EDGE_TOL = 1e-7
 """[m] Slack on every edge so that cell centres on a shared edge are never lost to round-off."""
 _MAX_CELLS_PER_CHUNK = 1 << 28
@@ -341,3 +354,64 @@ def overlap_ratio(
     union = covered_area(vertices, triangles, height_aware=False, cell=cell, max_extent=max_extent)  # (E,)
     union = union.to(summed.dtype)
     return torch.where(union > 0, summed / union.clamp_min(1e-30), torch.ones_like(summed))
+
+
+def _edges(triangles: torch.Tensor, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Unique undirected edges (K, 2) of triangles (F, 3) and the edge of each half-edge (3F,).
+
+    Half-edge h is edge (h // F) of triangle h % F: v0-v1, v1-v2, v2-v0.
+    """
+    t = triangles.long()
+    a = torch.cat([t[:, 0], t[:, 1], t[:, 2]])  # (3F,)
+    b = torch.cat([t[:, 1], t[:, 2], t[:, 0]])  # (3F,)
+    keys, edge_of = torch.unique(torch.minimum(a, b) * n + torch.maximum(a, b), return_inverse=True)
+    return torch.stack([keys // n, keys % n], 1), edge_of
+
+
+def raster_error_bound(
+    vertices: torch.Tensor,
+    triangles: torch.Tensor,
+    *,
+    height_aware: bool = True,
+    cell: float = CoverageCfg.cell,
+    ground_band: float = CoverageCfg.ground_band,
+) -> torch.Tensor:
+    """(E,) [m^2] bound on |``covered_area`` - the exact top-down union area U of the counted triangles|.
+
+    Why it holds. A cell is counted iff its centre lies in U (plus a 1e-7 m slack). A cell whose interior
+    misses U's outline lies wholly inside or outside U and is counted exactly; any other cell errs by at
+    most one cell area c^2. The outline lies on the projected *outline edges*: edges of counted triangles
+    with no counted triangle across them (the mesh's perimeter and where the ground band cuts it), or
+    whose neighbour projects with the opposite winding (a fold's crease, both triangles on one side).
+    Across any other edge the two triangles lie on opposite sides and cover it. Triangles the raster may
+    skip (near-degenerate) give outline to all their edges. A segment with extents dx, dy passes through
+    the interiors of at most 1 + ceil(dx / c) + ceil(dy / c) <= 3 + (dx + dy) / c cells, so the error is
+    <= sum over outline edges of c (|dx| + |dy|) + 3 c^2. For a flat sheet that is ~c x its perimeter.
+
+    vertices (E, N, 3) [m] world, triangles (F, 3) as for ``covered_area``.
+    """
+    _check_mesh(vertices, triangles)
+    v = vertices.detach().double()  # (E, N, 3) [m]
+    tri = triangles.to(device=v.device).long()  # (F, 3)
+    edges, edge_of = _edges(tri, v.shape[1])  # (K, 2), (3F,)
+    p = v[:, tri]  # (E, F, 3, 3)
+    d1, d2 = p[:, :, 1, :2] - p[:, :, 0, :2], p[:, :, 2, :2] - p[:, :, 0, :2]  # (E, F, 2)
+    cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]  # (E, F) [m^2] twice the signed area
+    cand = torch.isfinite(p).all(-1).all(-1)  # (E, F) may be drawn
+    if height_aware:
+        cand &= (p[..., 2] <= ground_band).all(-1)
+    solid = cand & (cross.abs() > _SURE_CROSS)  # (E, F) surely drawn by the raster, with a sure winding
+    e, k = v.shape[0], edges.shape[0]
+
+    def per_edge(x: torch.Tensor) -> torch.Tensor:  # (E, F) -> (E, K) summed over the edge's half-edges
+        return torch.zeros(e, k, dtype=x.dtype, device=v.device).index_add_(1, edge_of, x.repeat(1, 3))
+
+    n_cand = per_edge(cand.double())  # (E, K)
+    n_solid = per_edge(solid.double())
+    winding = per_edge(torch.where(solid, cross.sign(), 0.0))  # (E, K) +-2 when both sides agree
+    inner = (n_cand == 2) & (n_solid == 2) & (winding.abs() == 2)
+    outline = (n_cand > 0) & ~inner  # (E, K)
+    ext = (v[:, edges[:, 0], :2] - v[:, edges[:, 1], :2]).abs().sum(-1)  # (E, K) [m] |dx| + |dy|
+    ext = torch.nan_to_num(ext, nan=0.0, posinf=0.0)
+    cells = torch.where(ext > 0, ext / cell + 3.0, 0.0)  # (E, K) a zero-length edge draws nothing
+    return (outline.double() * cells).sum(1) * cell**2
