@@ -189,3 +189,29 @@ def test_vbd_reference_reuses_matching_results_and_names_a_mismatch(tmp_path):
         reference_backend((str(a),), plan, ["m0", "m2"])
     with pytest.raises(ConfigError, match="vbd_iterations = 15"):
         reference_backend((str(a),), plan | {"vbd_iterations": 5}, ["m0"])
+
+
+def test_frontier_envelope_is_the_best_usable_coverage_at_or_beyond_each_corner_x():
+    from clothfling.bench.frontier import envelope
+
+    cov = torch.tensor([0.9, 1.0, 0.7, 0.95, 0.5], dtype=torch.float64)
+    cx = torch.tensor([0.35, 0.42, 0.61, 0.7, 0.9], dtype=torch.float64)
+    usable = torch.tensor([1, 1, 1, 0, 1])  # episode 3 broke the safety band
+    bins = torch.tensor([0.3, 0.4, 0.5, 0.65, 0.95], dtype=torch.float64)
+    best, idx = envelope(cov, cx, usable, bins)
+    assert idx.tolist() == [1, 1, 2, 4, -1]
+    assert best[:4].tolist() == [1.0, 1.0, 0.7, 0.5] and best[4] == -torch.inf
+
+
+def test_quick_frontier_writes_a_monotone_envelope_and_a_plot(tmp_path):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--sections", "frontier", "--json", str(path)]) == 0
+    fr = json.loads(path.read_text())["frontier"]
+    assert fr["limits"] == "time-scale" and fr["generations"] == 1 and fr["population"] == 2
+    per = fr["lengths"][0]
+    assert fr["episodes"] == 2 * 2 + 4 * len(per["winners"])  # 2 targets x 2 members, 4 re-runs each
+    for key in ("search", "rescored"):
+        vals = [v for v in per[key] if v is not None]
+        assert all(0.0 <= v <= 1.2 for v in vals)
+        assert vals == sorted(vals, reverse=True)  # an upper envelope only falls as corner-x grows
+    assert (tmp_path / "bench.frontier.png").stat().st_size > 0

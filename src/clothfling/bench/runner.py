@@ -90,6 +90,8 @@ class BenchOpts:
     difficulty_weight_blocks: int = 0
     """Blocks of RBF weights per axis the ``difficulty`` searches also vary (0: straight start-to-goal
     lines, the zero-weight placements)."""
+    frontier_weight_blocks: int = 4
+    """Blocks of RBF weights per axis the ``frontier`` searches vary (``bench.frontier``)."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 
@@ -113,6 +115,7 @@ class BenchOpts:
         check_choice("bench.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
         check_choice("bench.difficulty_objective", self.difficulty_objective, ("coverage", "reward"))
         check_range("bench.difficulty_weight_blocks", self.difficulty_weight_blocks, 0, 25)
+        check_range("bench.frontier_weight_blocks", self.frontier_weight_blocks, 0, 25)
 
     def backends(self) -> list[str]:
         """The cloth backends to compare."""
@@ -234,6 +237,7 @@ def features_section(opts: BenchOpts) -> dict:
 
 def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
     from clothfling.bench.difficulty import difficulty_section
+    from clothfling.bench.frontier import frontier_section
     from clothfling.bench.landing import landing_section
     from clothfling.bench.task import env_section, motion_section
 
@@ -241,6 +245,7 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
         "motion": motion_section,
         "env": env_section,
         "difficulty": difficulty_section,
+        "frontier": frontier_section,
         "landing": landing_section,
     }
 
@@ -303,6 +308,15 @@ def summary(results: dict) -> str:
             f"{near['fixed_reward']:.2f}), length-aware {near['length_aware_coverage']:.3f} "
             f"(r_T {near['length_aware_reward']:.2f})"
         )
+    for per in results.get("frontier", {}).get("lengths", []):
+        pts = [
+            f"{b:.2f}: {v:.2f}"
+            for b, v in zip(results["frontier"]["bins"], per["rescored"], strict=True)
+            if v
+        ]
+        lines.append(
+            f"frontier L = {per['length']:.3f} m, re-scored coverage at corner-x >= " + ", ".join(pts)
+        )
     env = results.get("env")
     if env:
         lines.append(
@@ -325,5 +339,10 @@ def run(opts: BenchOpts, json_path: str | None = None) -> dict:
         results[name] = SECTIONS[name](opts)
         if json_path:
             atomic_write_text(Path(json_path), json.dumps(results, indent=2))
+            if name == "frontier":
+                from clothfling.bench.frontier import plot_frontier
+
+                png = plot_frontier(results[name], Path(json_path).with_suffix(".frontier.png"))
+                print(f"clothfling: wrote {png}")
         print(summary({name: results[name]}), flush=True)
     return results

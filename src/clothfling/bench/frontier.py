@@ -1,0 +1,201 @@
+"""``clothfling bench`` section ``frontier``: the best coverage reachable at each corner-x, within the arms.
+
+What the task allows in our physics (issue 15 item 1), measured rather than assumed. For each suite
+length and each corner-x target x* in ``TARGETS``, a cross-entropy search through FlingEnv (arms, IK,
+the env's Panda limits in the loop, the default ``env.limits``) maximises
+
+    coverage - SHORTFALL * max(0, x* - corner_x) - [safety violated]
+
+over DMP placements: the policy's raw start, goal and tau, with the RBF weights in ``weight_blocks``
+blocks per axis (``difficulty.search_basis``: the path can curve, as a fling's must). Every episode of
+every search is kept. The frontier at x is the best height-aware coverage of any safe, undiverged
+episode whose raw corner-x (Eq. 14, metres from the robot base) is >= x: an upper envelope, so it can
+only fall as x grows.
+
+A fling bifurcates (``bench.fidelity``), so the search envelope is optimistic: each episode that
+makes the envelope is re-run on fresh cloths ``difficulty.NEAR`` from its length, and the
+``rescored`` frontier uses the means of those re-runs. Both are reported, with the winners' actions.
+The searches start from the zero action and know nothing the policy does not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import torch
+
+from clothfling.bench.difficulty import NEAR, cem_update, search_basis
+from clothfling.bench.scenes import SUITE_LENGTHS
+from clothfling.config import EnvCfg, SimCfg
+from clothfling.task.env import FlingEnv
+
+TARGETS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+"""Corner-x targets x* [m] of the searches, one search per target and length."""
+BINS = tuple(round(0.3 + 0.05 * k, 2) for k in range(15))
+"""Corner-x values [m] at which the frontier is reported (0.3 .. 1.0)."""
+SHORTFALL = 5.0
+"""Coverage lost per metre that an episode's corner-x falls short of its search's target."""
+POPULATION = 16
+ELITES = 4
+GENERATIONS = 8
+INIT_STD = 1.5
+"""Initial std of the searched raw entries: wide enough that weights reach the 100 tanh map's range."""
+WEIGHT_BLOCKS = 4
+"""RBF weight blocks per axis in the searched vector (D = 5 + 2 blocks)."""
+
+
+def _episodes(env: FlingEnv, actions: torch.Tensor) -> torch.Tensor:
+    """(E, 3) coverage, raw corner-x [m] and usable (safe, not diverged: 1/0) of one episode per env."""
+    env.step(actions.to(env.device))
+    r = env.last
+    usable = ~(r.safety | r.diverged)
+    return torch.stack((r.coverage_height_aware, r.terms["corner_x"], usable.float()), 1).double().cpu()
+
+
+def _objective(ep: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """(E,) search score of episodes ep (E, 3) against per-env corner-x targets (E,) [m]."""
+    shortfall = (target - ep[:, 1]).clamp_min(0.0)
+    return ep[:, 0] - SHORTFALL * shortfall - (1.0 - ep[:, 2])
+
+
+def envelope(cov: torch.Tensor, cx: torch.Tensor, usable: torch.Tensor, bins: torch.Tensor) -> tuple:
+    """Best coverage (B,) and the index of its episode (B,) (-1: none) among usable episodes with
+    corner-x >= each bin (B,); cov, cx, usable (N,). Coverage is -inf where no episode reaches a bin."""
+    ok = usable.bool().unsqueeze(0) & (cx.unsqueeze(0) >= bins.unsqueeze(1))  # (B, N)
+    masked = torch.where(ok, cov.unsqueeze(0), torch.tensor(-torch.inf, dtype=cov.dtype))
+    best, idx = masked.max(1)
+    return best, torch.where(torch.isfinite(best), idx, -1)
+
+
+def _search(
+    env: FlingEnv,
+    basis: torch.Tensor,
+    n_l: int,
+    gen: torch.Generator,
+    generations: int,
+    pop: int,
+    targets: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """All searches at once: env (t, l, p) at (t * n_l + l) * pop + p. Returns every sample (G, S, P, D)
+    and its episode (G, S, P, 3), S = targets x lengths."""
+    d, s = len(basis), len(targets) * n_l
+    mean = torch.zeros(s, d, dtype=torch.float64)  # (S, D)
+    std = torch.full((s, d), INIT_STD, dtype=torch.float64)
+    target_env = targets.repeat_interleave(n_l * pop)  # (S * P,)
+    samples_all, episodes_all = [], []
+    for _ in range(generations):
+        samples = mean.unsqueeze(1) + std.unsqueeze(1) * torch.randn(s, pop, d, generator=gen)  # (S, P, D)
+        ep = _episodes(env, (samples.reshape(-1, d) @ basis).float())  # (S * P, 3)
+        score = _objective(ep, target_env).reshape(s, pop)  # (S, P)
+        for k in range(s):
+            mean[k], std[k] = cem_update(samples[k], score[k], min(ELITES, pop))
+        samples_all.append(samples)
+        episodes_all.append(ep.reshape(s, pop, 3))
+    return torch.stack(samples_all), torch.stack(episodes_all)
+
+
+def _by_length(x: torch.Tensor, n_l: int) -> list[torch.Tensor]:
+    """Per length, every (generation, target, member) row of x (G, T * L, P, K) -> L tensors (G T P, K)."""
+    g, s, p, k = x.shape
+    per = x.reshape(g, s // n_l, n_l, p, k).transpose(0, 2)  # (L, T, G, P, K)
+    return [per[i].reshape(-1, k) for i in range(n_l)]
+
+
+def _rescore(cfg: EnvCfg, raw: torch.Tensor, basis: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """Mean (W, 3) coverage, corner-x and usable fraction of winners raw (W, D) over their near lengths
+    (W, J), each winner on its own J fresh cloths."""
+    w, j = lengths.shape
+    env = FlingEnv(dataclasses.replace(cfg, num_envs=w * j), lengths=lengths.reshape(-1))
+    ep = _episodes(env, (raw.repeat_interleave(j, 0) @ basis).float())  # (W * J, 3)
+    return ep.reshape(w, j, 3).mean(1)
+
+
+def _near(length: float, lo: float, hi: float) -> torch.Tensor:
+    """(J,) [m] the length moved by each ``NEAR`` step toward the range's middle."""
+    sign = 1.0 if length < 0.5 * (lo + hi) else -1.0
+    return torch.tensor([length + sign * n for n in NEAR], dtype=torch.float64)
+
+
+def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dict:
+    """The search envelope and its re-scored version for one length; samples (N, D), episodes (N, 3)."""
+    cov, cx, usable = episodes.unbind(1)
+    best, idx = envelope(cov, cx, usable, bins)
+    winners = sorted({int(i) for i in idx if i >= 0})
+    out = {"length": length, "search": [None if i < 0 else float(b) for b, i in zip(best, idx, strict=True)]}
+    out["search_corner_x"] = [None if i < 0 else float(cx[i]) for i in idx]
+    out["rescored"] = [None] * len(bins)
+    out["winners"] = []
+    if not winners:
+        return out
+    near = _near(length, cfg.cloth.length_min, cfg.cloth.length_max)
+    fresh = _rescore(cfg, samples[winners], basis, near.expand(len(winners), -1))  # (W, 3)
+    re_best, re_idx = envelope(fresh[:, 0], fresh[:, 1], fresh[:, 2] >= 1.0, bins)
+    out["rescored"] = [None if i < 0 else float(b) for b, i in zip(re_best, re_idx, strict=True)]
+    out["winners"] = [
+        {"raw": samples[w].tolist(), "search": episodes[w].tolist(), "rescored": fresh[k].tolist()}
+        for k, w in enumerate(winners)
+    ]
+    return out
+
+
+def frontier_section(opts) -> dict:
+    """Coverage against corner-x per suite length, by CEM through FlingEnv within the limits (module doc)."""
+    lengths = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
+    targets = torch.tensor(TARGETS[::4] if opts.quick else TARGETS, dtype=torch.float64)
+    generations, pop = (1, 2) if opts.quick else (GENERATIONS, POPULATION)
+    blocks = opts.frontier_weight_blocks
+    cfg = dataclasses.replace(EnvCfg(), sim=SimCfg(device=opts.device))
+    n_l = len(lengths)
+    env_lengths = torch.tensor(lengths, dtype=torch.float64).repeat_interleave(pop).repeat(len(targets))
+    env = FlingEnv(dataclasses.replace(cfg, num_envs=len(env_lengths)), lengths=env_lengths)
+    basis = search_basis(blocks, cfg.dmp.n_weights)  # (D, 55)
+    t0 = time.perf_counter()
+    samples, episodes = _search(env, basis, n_l, torch.Generator().manual_seed(0), generations, pop, targets)
+    bins = torch.tensor(BINS, dtype=torch.float64)
+    per_sample, per_episode = _by_length(samples, n_l), _by_length(episodes, n_l)
+    per_length = [
+        _length_frontier(cfg, basis, length, per_sample[k], per_episode[k], bins)
+        for k, length in enumerate(lengths)
+    ]
+    return {
+        "bins": list(BINS),
+        "targets": targets.tolist(),
+        "weight_blocks": blocks,
+        "population": pop,
+        "generations": generations,
+        "limits": cfg.limits,
+        "episodes": samples[..., 0].numel() + sum(len(NEAR) * len(p["winners"]) for p in per_length),
+        "wall_s": time.perf_counter() - t0,
+        "lengths": per_length,
+    }
+
+
+def plot_frontier(result: dict, path: Path) -> Path:
+    """Coverage against corner-x per length, search envelope and re-scored, as a PNG at ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for k, per in enumerate(result["lengths"]):
+        colour = f"C{k}"
+        for key, style in (("search", "-"), ("rescored", "o--")):
+            pts = [(b, v) for b, v in zip(result["bins"], per[key], strict=True) if v is not None]
+            if pts:
+                xs, ys = zip(*pts, strict=True)
+                label = f"L = {per['length']:.3f} m, {key}"
+                ax.plot(xs, [100 * y for y in ys], style, color=colour, label=label)
+    ax.set_xlabel("raw corner-x reached [m] (at least)")
+    ax.set_ylabel("best height-aware coverage [%]")
+    ax.set_title("What the task allows within the Panda limits")
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
