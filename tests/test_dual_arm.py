@@ -117,6 +117,49 @@ def test_feasibility_flags_unsafe_and_fast_motions():
     assert not narrow.distance_ok.any()
 
 
+def test_limit_use_names_the_worst_arm_joint_and_sample():
+    """One synthetic spike per kind: limit_use finds its sample, arm and joint, with value and margin."""
+    e, t = 2, 50
+    q = torch.tensor(panda.Q_READY, dtype=F64).repeat(2).expand(e, t, 14).clone()  # (E, T, 14)
+    qd, qdd, jerk = (torch.zeros(e, t, 14, dtype=F64) for _ in range(3))
+    vel, acc = torch.zeros(e, t, 2, 3, dtype=F64), torch.zeros(e, t, 2, 3, dtype=F64)
+    qd[1, 17, 7 + 4] = -3.0  # env 1, arm 2 joint 5: 3 rad/s against 2.61
+    qdd[0, 5, 1] = 6.0  # env 0, arm 1 joint 2: 6 of 7.5 rad/s^2
+    q[1, 30, 3] = -3.2  # env 1, arm 1 joint 4 below its -3.0718 bound
+    vel[0, 40, 1] = torch.tensor([1.2, 0.0, 1.6], dtype=F64)  # 2 m/s at arm 2's TCP
+    use = da.limit_use(q, qd, qdd, jerk, vel, acc, panda.limits())
+    w = use["qd"]
+    assert (int(w.sample[1]), int(w.arm[1]), int(w.joint[1])) == (17, 1, 4)
+    assert float(w.value[1]) == -3.0 and float(w.ratio[1]) == pytest.approx(3.0 / 2.61)
+    assert float(w.margin[1]) == pytest.approx(2.61 - 3.0)
+    w = use["qdd"]
+    assert (int(w.sample[0]), int(w.arm[0]), int(w.joint[0])) == (5, 0, 1) and float(w.ratio[0]) == 0.8
+    w = use["q"]
+    assert (int(w.sample[1]), int(w.arm[1]), int(w.joint[1])) == (30, 0, 3)
+    assert float(w.limit[1]) == pytest.approx(-3.0718) and float(w.margin[1]) == pytest.approx(-0.1282)
+    w = use["cart_speed"]
+    assert (int(w.sample[0]), int(w.arm[0]), int(w.joint[0])) == (40, 1, -1)
+    assert float(w.value[0]) == pytest.approx(2.0) and float(w.ratio[0]) == pytest.approx(2.0 / 1.7)
+    fr3 = da.limit_use(q, qd, qdd, jerk, vel, acc, panda.limits(model="fr3"))
+    assert float(fr3["cart_speed"].ratio[0]) == pytest.approx(2.0 / 3.0)  # FR3: 3 m/s
+    assert float(fr3["qd"].ratio[1]) == pytest.approx(3.0 / 5.26)
+
+
+def test_feasibility_reports_the_worst_place_at_the_control_rate():
+    """feasibility's ratios are limit_use's on backward differences; the FR3 table is a keyword away."""
+    tr = da.track(_sweep(2, t=120), CFG, scene=SCENE)
+    rep = da.feasibility(tr, CFG, (0.65, 0.75), 0.02)
+    qd = torch.diff(tr.q, dim=1) * 120.0  # (E, T-1, 14)
+    w = rep.worst["qd"]
+    for i in range(2):
+        k, a, j = int(w.sample[i]), int(w.arm[i]), int(w.joint[i])
+        assert float(qd[i, k, 7 * a + j]) == pytest.approx(float(w.value[i]))
+        assert float(w.ratio[i]) == pytest.approx(float(rep.qd_ratio[i]))
+    assert torch.equal(rep.q_excess, -rep.worst["q"].margin)
+    fr3 = da.feasibility(tr, CFG, (0.65, 0.75), 0.02, model="fr3")
+    assert torch.allclose(fr3.cart_speed_ratio * 3.0, rep.cart_speed_ratio * 1.7)
+
+
 def test_joint_limits_hold_for_unreachable_targets():
     """Targets far out of reach: the IK saturates at the clamped limits and the residual reports it."""
     t = torch.linspace(0, 1, 90, dtype=F64)

@@ -82,6 +82,21 @@ def test_limits_are_franka_values():
     assert math.isclose(panda.CART_SPEED_MAX, 1.7)
 
 
+def test_fr3_table_is_franka_values():
+    """FR3 (Franka's FR3 docs): other position limits (joint 6 from 0.5445 rad), faster wrist joints,
+    lower acceleration and jerk, faster but gentler Cartesian limits than the Panda."""
+    fr3, pd = panda.limits(model="fr3"), panda.limits(model="panda")
+    assert fr3.model == "fr3" and pd.model == "panda"
+    assert fr3.q_min[5].item() == pytest.approx(0.5445) and fr3.q_max[6].item() == pytest.approx(3.0159)
+    assert fr3.qd_max.tolist() == pytest.approx([2.62] * 4 + [5.26, 4.18, 5.26])
+    assert fr3.qdd_max.tolist() == [10.0] * 7 and fr3.jerk_max.tolist() == [5000.0] * 7
+    assert (fr3.cart_speed_max, fr3.cart_acc_max, fr3.cart_jerk_max) == (3.0, 9.0, 4500.0)
+    assert (pd.cart_speed_max, pd.cart_acc_max, pd.cart_jerk_max) == (1.7, 13.0, 6500.0)
+    assert torch.all(fr3.q_min < fr3.q_max)
+    with pytest.raises(ValueError, match="choose one of panda, fr3"):
+        panda.limits(model="ur5")
+
+
 def test_bad_shape_raises():
     with pytest.raises(ValueError, match=r"\(\.\.\., 7\)"):
         panda.tcp_pose(torch.zeros(3, 6))

@@ -30,7 +30,7 @@ Every tensor is batched over envs ``E`` (and time ``T``); joint vectors stack ar
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -284,6 +284,68 @@ def track(
     return Tracking(q_traj, tcp_w, e_pos, e_rot)
 
 
+LIMIT_KINDS = ("q", "qd", "qdd", "jerk", "cart_speed", "cart_acc")
+"""Limits checked, in report order: joint position, velocity, acceleration, jerk; TCP speed, acceleration."""
+
+
+@dataclass
+class Worst:
+    """The sample of one trajectory that uses one limit the most, per env (all (E,))."""
+
+    ratio: torch.Tensor  # |value| / limit; for q: |q - mid| / half-range (1 at the nearer bound)
+    margin: torch.Tensor  # limit - |value| [unit of the kind]; for q the distance inside the bound
+    value: torch.Tensor  # the value there [rad, rad/s, ..., m/s, m/s^2]
+    limit: torch.Tensor  # the limit there (for q: the nearer bound)
+    sample: torch.Tensor  # int64 index into the checked array's time axis
+    arm: torch.Tensor  # int64 0 (arm 1) or 1 (arm 2)
+    joint: torch.Tensor  # int64 0..6, or -1 for the TCP (Cartesian kinds)
+
+
+def _worst(ratio: torch.Tensor, value: torch.Tensor, limit: torch.Tensor, scale: torch.Tensor) -> Worst:
+    """Worst sample of ratio (E, T, 2, K) (K = 7 joints or 1 TCP); value like ratio, limit and scale
+    broadcastable to it; margin = scale (1 - ratio). T = 0 (too short for that difference) gives zeros."""
+    e, t, _, k = ratio.shape
+    if t == 0:
+        ratio, value = ratio.new_zeros(e, 1, 2, k), value.new_zeros(e, 1, 2, k)
+    r, i = ratio.flatten(1).max(1)  # (E,)
+
+    def at(x):  # (E,) the entry of x (broadcast to ratio's shape) at the worst sample
+        return x.expand(ratio.shape).flatten(1).gather(1, i[:, None])[:, 0]
+
+    rest = i % (2 * k)
+    joint = rest % k if k > 1 else torch.full_like(i, -1)
+    return Worst(r, at(scale) * (1 - r), at(value), at(limit), i // (2 * k), rest // k, joint)
+
+
+def limit_use(
+    q: torch.Tensor,
+    qd: torch.Tensor,
+    qdd: torch.Tensor,
+    jerk: torch.Tensor,
+    tcp_vel_w: torch.Tensor,
+    tcp_acc_w: torch.Tensor,
+    lim: panda.Limits,
+) -> dict[str, Worst]:
+    """The worst sample of each of ``LIMIT_KINDS``: the one checker of the env (120 Hz finite
+    differences, ``feasibility``) and the export (1 kHz spline derivatives, ``clothfling.export``).
+
+    q, qd, qdd, jerk: (E, T_k, 14) [rad, rad/s, rad/s^2, rad/s^3], arm 1 then arm 2, each with its own
+    T_k; tcp_vel_w, tcp_acc_w: (E, T_k, 2, 3) [m/s, m/s^2] TCP translation derivatives in the world.
+    """
+    mid, half = (lim.q_max + lim.q_min) / 2, (lim.q_max - lim.q_min) / 2  # (7,)
+    q2 = q.reshape(q.shape[:2] + (2, 7))  # (E, T, 2, 7)
+    out = {"q": _worst((q2 - mid).abs() / half, q2, mid + half * torch.sign(q2 - mid), half)}
+    for name, x, table in (("qd", qd, lim.qd_max), ("qdd", qdd, lim.qdd_max), ("jerk", jerk, lim.jerk_max)):
+        x2 = x.reshape(x.shape[:2] + (2, 7))  # (E, T_k, 2, 7)
+        out[name] = _worst(x2.abs() / table, x2, table, table)
+    cart = (("cart_speed", tcp_vel_w, lim.cart_speed_max), ("cart_acc", tcp_acc_w, lim.cart_acc_max))
+    for name, x, bound in cart:
+        n = x.norm(dim=-1, keepdim=True)  # (E, T_k, 2, 1)
+        b = x.new_tensor([bound])
+        out[name] = _worst(n / b, n, b, b)
+    return out
+
+
 @dataclass
 class Feasibility:
     """Per-env (E,) checks of a tracked trajectory; ratios are max |value| / limit (<= 1 is fine)."""
@@ -292,14 +354,16 @@ class Feasibility:
     qd_ratio: torch.Tensor  # (E,) joint velocity / limit
     qdd_ratio: torch.Tensor  # (E,) joint acceleration / limit
     jerk_ratio: torch.Tensor  # (E,) joint jerk / limit
-    cart_speed_ratio: torch.Tensor  # (E,) TCP speed / 1.7 m/s
-    cart_acc_ratio: torch.Tensor  # (E,) TCP acceleration / 13 m/s^2
+    cart_speed_ratio: torch.Tensor  # (E,) TCP speed / limit (Panda 1.7 m/s)
+    cart_acc_ratio: torch.Tensor  # (E,) TCP acceleration / limit (Panda 13 m/s^2)
     max_pos_residual: torch.Tensor  # (E,) [m]
     max_rot_residual: torch.Tensor  # (E,) [rad]
     distance_ok: torch.Tensor  # (E,) bool: TCP distance inside the band at every step
     height_ok: torch.Tensor  # (E,) bool: both TCPs at or above the minimum height at every step
     limits_ok: torch.Tensor  # (E,) bool: q, qd, qdd, jerk and Cartesian limits all met
     residual_ok: torch.Tensor  # (E,) bool: tracking residuals within RobotCfg tolerances
+    worst: dict[str, Worst] = field(default_factory=dict)
+    """Where each limit is used the most (``limit_use``; sample k of an order-n difference is frame k + n)."""
 
     @property
     def safe(self) -> torch.Tensor:
@@ -312,43 +376,30 @@ class Feasibility:
         return self.limits_ok & self.residual_ok & self.safe
 
 
-def _diff_ratio(x: torch.Tensor, order: int, dt: float, limit: torch.Tensor | float) -> torch.Tensor:
-    """Max over (T, ...) of |order-th finite difference of x (E, T, ...)| / dt^order / limit -> (E,)."""
-    if x.shape[1] <= order:
-        return x.new_zeros(x.shape[0])
-    d = torch.diff(x, n=order, dim=1) / dt**order
-    return (d.abs() / limit).flatten(1).amax(1)
-
-
 def feasibility(
     tr: Tracking,
     cfg: RobotCfg,
     distance_band: tuple[float, float],
     min_height: float,
     dt: float = 1.0 / 120.0,
+    model: str = "panda",
 ) -> Feasibility:
-    """Check a ``track`` result against the Panda's limits and the reward's safety rules.
+    """Check a ``track`` result against ``model``'s limits ("panda" or "fr3") and the safety rules.
 
     Derivatives are backward finite differences at the control rate ``dt`` [s] inside the trajectory
     (the state before step 0 is not included). ``distance_band`` [m] and ``min_height`` [m] come from
     RewardCfg (gripper_distance_band, gripper_min_height).
     """
-    lim = panda.limits(tr.q.device, tr.q.dtype)
-    q = tr.q.reshape(tr.q.shape[:2] + (2, 7))  # (E, T, 2, 7)
-    excess = torch.maximum(q - lim.q_max, lim.q_min - q).flatten(1).amax(1)  # (E,)
-    speed = (tr.tcp_w[:, 1:] - tr.tcp_w[:, :-1]).norm(dim=-1) / dt  # (E, T-1, 2) [m/s]
-    acc = (torch.diff(tr.tcp_w, n=2, dim=1).norm(dim=-1) / dt**2) if tr.q.shape[1] > 2 else speed[:, :0]
-    dist = (tr.tcp_w[:, :, 1] - tr.tcp_w[:, :, 0]).norm(dim=-1)  # (E, T) [m]
-    ratios = dict(
-        qd_ratio=_diff_ratio(q, 1, dt, lim.qd_max),
-        qdd_ratio=_diff_ratio(q, 2, dt, lim.qdd_max),
-        jerk_ratio=_diff_ratio(q, 3, dt, lim.jerk_max),
-        cart_speed_ratio=_amax_or_zero(speed) / panda.CART_SPEED_MAX,
-        cart_acc_ratio=_amax_or_zero(acc) / panda.CART_ACC_MAX,
-    )
+    lim = panda.limits(tr.q.device, tr.q.dtype, model)
+    qd, qdd, jerk = (torch.diff(tr.q, n=n, dim=1) / dt**n for n in (1, 2, 3))  # (E, T - n, 14)
+    vel, acc = (torch.diff(tr.tcp_w, n=n, dim=1) / dt**n for n in (1, 2))  # (E, T - n, 2, 3)
+    worst = limit_use(tr.q, qd, qdd, jerk, vel, acc, lim)
+    ratios = {f"{k}_ratio": worst[k].ratio for k in LIMIT_KINDS[1:]}
+    excess = -worst["q"].margin  # (E,) [rad]
     limits_ok = excess <= 1e-9
     for v in ratios.values():
         limits_ok = limits_ok & (v <= 1.0)
+    dist = (tr.tcp_w[:, :, 1] - tr.tcp_w[:, :, 0]).norm(dim=-1)  # (E, T) [m]
     max_pos, max_rot = tr.pos_residual.amax(1), tr.rot_residual.amax(1)
     return Feasibility(
         q_excess=excess,
@@ -359,9 +410,5 @@ def feasibility(
         height_ok=(tr.tcp_w[..., 2] >= min_height).flatten(1).all(1),
         limits_ok=limits_ok,
         residual_ok=(max_pos <= cfg.max_pos_residual) & (max_rot <= cfg.max_rot_residual),
+        worst=worst,
     )
-
-
-def _amax_or_zero(x: torch.Tensor) -> torch.Tensor:
-    """(E, N, ...) -> (E,) max, or zeros when N = 0 (too few steps for that difference)."""
-    return x.flatten(1).amax(1) if x[0].numel() else x.new_zeros(x.shape[0])

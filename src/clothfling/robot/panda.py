@@ -43,6 +43,25 @@ CART_SPEED_MAX = 1.7
 """TCP translation speed limit [m/s]."""
 CART_ACC_MAX = 13.0
 """TCP translation acceleration limit [m/s^2]."""
+CART_JERK_MAX = 6500.0
+"""TCP translation jerk limit [m/s^3]."""
+
+# Franka Research 3 (Franka's FR3 control-parameter docs; same kinematics, other limits). Its joint
+# velocity limit also shrinks near the position limits (libfranka computeUpperLimitsJointVelocity);
+# the constant table here is its upper bound.
+FR3_Q_MIN = (-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159)
+FR3_Q_MAX = (2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159)
+FR3_QD_MAX = (2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26)
+FR3_QDD_MAX = (10.0,) * 7
+FR3_JERK_MAX = (5000.0,) * 7
+FR3_CART = (3.0, 9.0, 4500.0)
+"""FR3 TCP translation speed [m/s], acceleration [m/s^2] and jerk [m/s^3] limits."""
+
+MODELS = ("panda", "fr3")
+_TABLES = {
+    "panda": (Q_MIN, Q_MAX, QD_MAX, QDD_MAX, JERK_MAX, (CART_SPEED_MAX, CART_ACC_MAX, CART_JERK_MAX)),
+    "fr3": (FR3_Q_MIN, FR3_Q_MAX, FR3_QD_MAX, FR3_QDD_MAX, FR3_JERK_MAX, FR3_CART),
+}
 
 MIRROR_SIGN = (-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
 MIRROR_OFFSET = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -2 * HAND_ANGLE)
@@ -50,22 +69,27 @@ MIRROR_OFFSET = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -2 * HAND_ANGLE)
 
 @dataclass(frozen=True)
 class Limits:
-    """Joint limits as (7,) tensors: position [rad], velocity [rad/s], acceleration, jerk."""
+    """One arm's published limits: joints as (7,) tensors, the TCP's translation as floats."""
 
-    q_min: torch.Tensor
-    q_max: torch.Tensor
-    qd_max: torch.Tensor
-    qdd_max: torch.Tensor
-    jerk_max: torch.Tensor
+    q_min: torch.Tensor  # (7,) [rad]
+    q_max: torch.Tensor  # (7,) [rad]
+    qd_max: torch.Tensor  # (7,) [rad/s]
+    qdd_max: torch.Tensor  # (7,) [rad/s^2]
+    jerk_max: torch.Tensor  # (7,) [rad/s^3]
+    cart_speed_max: float = CART_SPEED_MAX  # [m/s]
+    cart_acc_max: float = CART_ACC_MAX  # [m/s^2]
+    cart_jerk_max: float = CART_JERK_MAX  # [m/s^3]
+    model: str = "panda"
 
 
-def limits(device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64) -> Limits:
-    """The Panda's published joint limits on ``device``."""
-
-    def t(x: tuple[float, ...]) -> torch.Tensor:
-        return torch.tensor(x, device=device, dtype=dtype)
-
-    return Limits(t(Q_MIN), t(Q_MAX), t(QD_MAX), t(QDD_MAX), t(JERK_MAX))
+def limits(
+    device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64, model: str = "panda"
+) -> Limits:
+    """The published limits of ``model`` ("panda" or "fr3") on ``device``."""
+    if model not in _TABLES:
+        raise ValueError(f"robot model = {model!r} is not known; choose one of {', '.join(MODELS)}")
+    *joints, cart = _TABLES[model]
+    return Limits(*(torch.tensor(x, device=device, dtype=dtype) for x in joints), *cart, model=model)
 
 
 def _dh_coefficients(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
@@ -169,7 +193,9 @@ def mirror(q: torch.Tensor) -> torch.Tensor:
 
 __all__ = [
     "CART_ACC_MAX",
+    "CART_JERK_MAX",
     "CART_SPEED_MAX",
+    "MODELS",
     "Limits",
     "Q_READY",
     "frames",
