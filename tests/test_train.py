@@ -10,7 +10,13 @@ from clothfling.cli import main
 from clothfling.config import ConfigError, EvalCfg
 from clothfling.eval.evaluate import evaluate
 from clothfling.presets import train_preset
-from clothfling.rl.checkpoint import CheckpointError, checkpoints, load_checkpoint, resolve_checkpoint
+from clothfling.rl.checkpoint import (
+    CheckpointError,
+    checkpoints,
+    load_checkpoint,
+    load_config,
+    resolve_checkpoint,
+)
 from clothfling.rl.train import train
 
 torch.set_num_threads(1)
@@ -48,7 +54,7 @@ def test_resume_continues_at_the_next_iteration(run, tmp_path):
     killed.mkdir()
     for name in ("config.json", "metrics.csv", "model_0.pt"):
         (killed / name).write_bytes((out / name).read_bytes())  # as if killed after saving iteration 0
-    last = train(train_preset("ci"), killed, resume=True, progress=False)
+    last = train(load_config(killed), killed, resume=True, progress=False)
     its = [int(r.split(",")[0]) for r in (killed / "metrics.csv").read_text().splitlines()[1:]]
     assert its == [0, 1, 2] and last.name == "model_2.pt"
 
@@ -76,7 +82,7 @@ def test_bad_checkpoints_give_clear_errors(run, tmp_path):
         resolve_checkpoint(tmp_path)
     bad = tmp_path / "model_0.pt"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="cannot read"):
+    with pytest.raises(CheckpointError, match="not a torch checkpoint"):
         load_checkpoint(bad, "cpu")
     torch.save({"weights": torch.zeros(2)}, bad)
     with pytest.raises(CheckpointError, match="not a clothfling"):

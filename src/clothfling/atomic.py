@@ -1,26 +1,102 @@
-"""Atomic file writes: a temporary file in the same folder, then ``os.replace``.
+"""Atomic file writes: a temporary file in the same folder, fsync, then ``os.replace``.
 
 A killed process leaves either the old file or the new one, never half of one; used for checkpoints,
-configs, eval results, reports and bench JSON.
+configs, eval results, reports and bench JSON. A failed write (a full disk, a folder that is not
+writable) removes its temporary file and leaves the old file as it was, so no data is ever lost.
+
+``failpoint`` is a test hook: with ``CLOTHFLING_FAULT=<point>@<n>`` in the environment the process
+SIGKILLs itself the n-th time it passes ``<point>``, which lets tests kill a run at an exact moment
+(mid-rollout, mid-update, mid-checkpoint-write) instead of hoping a timer lands there.
 """
 
 from __future__ import annotations
 
+import io
 import os
+import shutil
+import signal
 import tempfile
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import torch
 
+FAULT_ENV = "CLOTHFLING_FAULT"
+_passes: Counter[str] = Counter()
+
+
+def failpoint(point: str) -> None:
+    """Signal this process at the n-th pass of ``point`` when ``$CLOTHFLING_FAULT`` is ``point@n[:SIG]``.
+
+    SIG defaults to SIGKILL; SIGTERM or SIGINT test the graceful stop at the same exact moment.
+    """
+    spec = os.environ.get(FAULT_ENV)
+    if not spec:
+        return
+    where, _, sig = spec.partition(":")
+    name, _, nth = where.partition("@")
+    if name != point:
+        return
+    _passes[point] += 1
+    if _passes[point] == int(nth or 1):
+        os.kill(os.getpid(), getattr(signal, sig or "SIGKILL"))
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make the rename itself durable (POSIX: a directory entry lives in the directory's data)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return  # not supported here (e.g. some network filesystems): the rename is still atomic
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _make_parents(path: Path) -> Path | None:
+    """Create ``path``'s missing parent folders; return the topmost one made (to remove on failure)."""
+    first = next((p for p in [*reversed(path.parents)] if not p.exists()), None)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return first
+
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write ``data`` to ``path`` through a temporary file in the same folder.
+
+    On any failure the temporary file and any folder made for it are removed and the OSError names
+    ``path``: the disk is left as it was.
+    """
+    made = _make_parents(path)
+    try:
+        _write_replace(path, data)
+    except OSError as err:
+        _undo(made)
+        raise OSError(err.errno, err.strerror, str(path)) from err
+    except BaseException:
+        _undo(made)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _undo(made: Path | None) -> None:
+    if made is not None:
+        shutil.rmtree(made, ignore_errors=True)
+
+
+def _write_replace(path: Path, data: bytes) -> None:
+    """The temporary file, written and fsynced, renamed over ``path``; removed if anything fails."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
+            half = len(data) // 2
+            f.write(data[:half])
+            f.flush()
+            failpoint("write")  # a kill here leaves half a temporary file and the old target intact
+            f.write(data[half:])
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are meant to be shared
@@ -36,13 +112,6 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 def atomic_torch_save(path: Path, obj: Any) -> None:
     """``torch.save`` through a temporary file, so a checkpoint is never half written."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    atomic_write_bytes(path, buf.getvalue())

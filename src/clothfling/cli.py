@@ -10,7 +10,8 @@ from typing import Annotated, Literal
 
 import tyro
 
-from clothfling.config import ConfigError
+from clothfling import _cli_errors as errs
+from clothfling.config import ConfigError, EvalCfg, check_range
 from clothfling.rl.checkpoint import CheckpointError
 
 PresetName = Literal["ci", "quick", "paper"]
@@ -106,14 +107,15 @@ def evaluate(
     Writes Tables I and II as JSON (--json, default <run>/eval.json) and Markdown beside it.
     --untrained evaluates the run's freshly initialised policy instead (the learning baseline).
     """
-    from clothfling.config import EvalCfg
     from clothfling.eval.evaluate import evaluate as run_eval
     from clothfling.eval.evaluate import write_results
 
-    _setup_torch("cpu")
-    result = run_eval(target, EvalCfg(n_cloths=cloths, seed=seed, batch_envs=batch_envs), untrained=untrained)
+    ev = EvalCfg(n_cloths=cloths, seed=seed, batch_envs=batch_envs)
     run_dir = target if target.is_dir() else target.parent
     path = json or run_dir / ("eval_untrained.json" if untrained else "eval.json")
+    errs.check_output(path, "--json", (".json",))
+    _setup_torch("cpu")
+    result = run_eval(target, ev, untrained=untrained)
     write_results(result, path)
     cov = result["coverage"]["height_aware"]
     print(
@@ -195,11 +197,14 @@ def reproduce(
 
     Re-running the same command resumes: finished runs and evaluations are reused, partial runs resumed.
     """
-    from clothfling.config import EvalCfg
     from clothfling.eval.reproduce import reproduce as run_reproduce
 
+    if not methods:
+        raise ConfigError("--methods is empty; choose one or more of full, static-start, single-length")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; pass a folder for the report")
+    ev = EvalCfg(n_cloths=cloths, batch_envs=max(1, min(cloths, 100)))
     cfg = _resolved(preset, methods[0], device=device, iterations=iterations, seed=seed)
-    ev = EvalCfg(n_cloths=cloths, batch_envs=min(cloths, 100))
     path = run_reproduce(cfg, methods, out, ev, video=not no_video, progress=not no_progress)
     print(f"clothfling: report written to {path}")
 
@@ -222,12 +227,15 @@ def play(
     from clothfling.eval.video import render_rollout
     from clothfling.rl.checkpoint import load_config, resolve_checkpoint
 
+    check_range("--fps", fps, 1, 240)
+    errs.check_output(out, "--out", (".mp4", ".gif"))
     _setup_torch("cpu")
     if target is not None:
         run_dir, ckpt = resolve_checkpoint(target)
         cfg = load_config(run_dir)
     else:
         cfg, ckpt = _resolved(preset, method), None
+    _check_lengths(lengths, cfg.env.cloth)
     every = max(1, round(1.0 / (fps * cfg.env.sim.frame_dt)))
     env = run_policy(cfg, torch.tensor(lengths, dtype=torch.float64), ckpt, every)
     path = render_rollout(
@@ -251,6 +259,8 @@ def plot_motion(
     from clothfling.motion.dmp import placement_trajectory
     from clothfling.robot.dual_arm import make_scene, start_posture, track
 
+    check_range("--scale", scale, 0.0, 100.0, lo_open=True)
+    errs.check_output(out, "--out", (".png", ".pdf", ".svg"))
     _setup_torch("cpu")
     cfg = EnvCfg(num_envs=1)
     a = torch.zeros(1, 55)
@@ -275,14 +285,46 @@ SUBCOMMANDS = {
 }
 
 
+def _check_lengths(lengths: tuple[float, ...], cloth) -> None:
+    """--lengths: 1 to 16 cloths, each inside the run's cloth range (the env builds nothing else)."""
+    check_range("--lengths (count)", len(lengths), 1, 16)
+    for i, length in enumerate(lengths):
+        check_range(f"--lengths[{i}]", length, cloth.length_min, cloth.length_max)
+
+
+def _fail(message: str) -> int:
+    print(f"clothfling: error: {message}", file=sys.stderr)
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: dispatch to a subcommand; configuration errors exit 2 with the field named."""
+    """Entry point: dispatch to a subcommand. Bad input exits 2 with one line naming the flag, field or
+    file; SIGTERM / Ctrl-C during training save a final checkpoint and exit 128 + the signal number."""
+    from clothfling.rl.train import TrainingInterrupted
+
+    argv, verbose = errs.split_verbose(list(sys.argv[1:] if argv is None else argv))
+    errs.quiet_libraries(verbose)
     try:
-        tyro.extras.subcommand_cli_from_dict(SUBCOMMANDS, args=argv, prog="clothfling")
+        with errs.one_line_parse_errors():
+            tyro.extras.subcommand_cli_from_dict(
+                SUBCOMMANDS, args=argv, prog="clothfling", description=DESCRIPTION
+            )
+    except TrainingInterrupted as err:
+        print(f"clothfling: {err}", file=sys.stderr)
+        return 128 + err.signum
     except (ConfigError, CheckpointError) as err:
-        print(f"clothfling: error: {err}", file=sys.stderr)
-        return 2
+        return _fail(str(err))
+    except OSError as err:
+        if verbose:
+            raise
+        return _fail(errs.os_error_line(err))
     return 0
+
+
+DESCRIPTION = (
+    "Dynamic bimanual cloth flinging: train, evaluate, reproduce, render, benchmark. "
+    "--verbose (anywhere) shows Warp's and RSL-RL's start-up output and full tracebacks of I/O errors."
+)
 
 
 __all__ = ["main"]

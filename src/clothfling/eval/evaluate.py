@@ -16,9 +16,9 @@ import torch
 from clothfling.atomic import atomic_write_text
 from clothfling.config import EvalCfg, TrainCfg
 from clothfling.rl.checkpoint import (
-    CheckpointError,
     load_checkpoint,
     load_config,
+    load_weights,
     resolve_checkpoint,
 )
 from clothfling.task.rewards import TERMS
@@ -40,11 +40,8 @@ def load_policy(env, cfg: TrainCfg, checkpoint: Path | None):
     torch.manual_seed(cfg.seed)
     runner = make_runner(env, cfg.ppo)
     if checkpoint is not None:
-        data = load_checkpoint(checkpoint, str(env.device))
-        try:
-            runner.alg.load(data, {"actor": True}, strict=True)
-        except (RuntimeError, KeyError) as err:
-            raise CheckpointError(f"{checkpoint} does not match the run's actor network: {err}") from err
+        data = load_checkpoint(checkpoint, str(env.device), expect=cfg)
+        load_weights(runner.alg, data, checkpoint, actor_only=True)
     return runner.get_inference_policy(str(env.device))
 
 
@@ -123,6 +120,8 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
     """Evaluate a run folder (latest checkpoint) or a checkpoint file on ``ev.n_cloths`` unseen cloths."""
     run_dir, checkpoint = resolve_checkpoint(target) if not untrained else (target, None)
     cfg = load_config(run_dir)
+    if checkpoint is not None:
+        load_checkpoint(checkpoint, "cpu", expect=cfg)  # a bad file fails here, before any simulation
     rows = rollout_cloths(cfg, heldout_lengths(cfg, ev), checkpoint, ev.batch_envs)
     return summarise(
         rows, method=cfg.env.method, checkpoint=None if checkpoint is None else str(checkpoint), seed=ev.seed

@@ -1,0 +1,127 @@
+"""How ``clothfling`` answers bad input: one line on stderr naming the flag, field or file, exit code 2.
+
+Three sources are turned into that one line: tyro's parse errors (which it would draw as a multi-line
+box), our own ``ConfigError`` / ``CheckpointError``, and ``OSError`` from writing results (a full disk,
+a folder that is not writable). Output paths are checked before any work starts, so a bad ``--out``
+costs nothing and leaves the disk as it was. Library noise (Warp's banner and module-load lines,
+RSL-RL's network printout) is hidden unless ``--verbose``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import re
+from pathlib import Path
+
+from clothfling.config import ConfigError
+
+VERBOSE_FLAG = "--verbose"
+
+
+class UsageError(ConfigError):
+    """A command line tyro rejected; the message is already one line."""
+
+
+def quiet_libraries(verbose: bool) -> None:
+    """Warp's init banner and module-load lines, and RSL-RL's printout, only with ``--verbose``.
+
+    Must run before Warp is first initialised (``wp.init`` in the cloth backend or coverage).
+    """
+    import warp as wp
+
+    wp.config.quiet = not verbose  # Warp < 1.19
+    if hasattr(wp, "LOG_ERROR"):  # Warp >= 1.19: the banner is INFO, "no CUDA driver" a WARNING
+        wp.config.log_level = wp.LOG_INFO if verbose else wp.LOG_ERROR
+    if verbose:
+        os.environ["CLOTHFLING_VERBOSE"] = "1"
+    else:
+        os.environ.pop("CLOTHFLING_VERBOSE", None)
+
+
+def split_verbose(argv: list[str]) -> tuple[list[str], bool]:
+    """``--verbose`` may appear anywhere; it is ours, not a subcommand's."""
+    return [a for a in argv if a != VERBOSE_FLAG], VERBOSE_FLAG in argv
+
+
+def _flag(arg) -> str:
+    try:
+        return str(arg.display_name())
+    except Exception:  # tyro internals: keep a usable message whatever its version
+        return "argument"
+
+
+def _event_line(event) -> str | None:
+    """One line for a tyro parse-error event, or None to let tyro print its own box."""
+    from tyro import _errors as te
+
+    if isinstance(event, te.InvalidChoice):
+        allowed = ", ".join(str(c) for c in event.choices)
+        return f"{_flag(event.argument)} = {event.value!r} is not allowed; choose one of {allowed}"
+    if isinstance(event, te.InstantiationFailure):
+        name = _flag(event.argument) if event.argument is not None else "argument"
+        got = re.search(r"from \[(.*?)\]", event.message)
+        want = re.search(r"no type matching (\S+)", event.message)
+        if got and want:
+            return f"{name} = {got.group(1)} has the wrong type; allowed {want.group(1)}"
+        first = event.message.strip().splitlines()[0] if event.message.strip() else "invalid value"
+        return f"{name}: {first}"
+    if isinstance(event, te.UnrecognizedArgs):
+        return f"unrecognized arguments {' '.join(event.tokens)}; see {event.prog} --help"
+    if isinstance(event, te.MissingSubcommand):
+        names = ", ".join(event.subcommand_spec.parser_from_name)
+        return f"a subcommand is needed; choose one of {names}"
+    if isinstance(event, te.MissingArgs):
+        names = ", ".join(_flag(a.arg) for a in event.missing_arguments)
+        return f"missing required argument {names}; see {event.prog} --help"
+    if isinstance(event, te.BadValue):
+        return f"{_flag(event.argument)}: bad or missing value; see {event.prog} --help"
+    return None
+
+
+@contextlib.contextmanager
+def one_line_parse_errors():
+    """Turn tyro's parse errors into ``UsageError`` (tyro's private hook; its box if the hook is gone)."""
+    try:
+        from tyro import _errors as te
+
+        hook = te.on_parse_error
+    except (ImportError, AttributeError):
+        yield
+        return
+
+    def handle(event) -> None:
+        line = _event_line(event)
+        if line is not None:
+            raise UsageError(line)
+
+    with hook(handle):
+        yield
+
+
+def os_error_line(err: OSError) -> str:
+    """``<file>: <reason> [ERRNO]`` for a failed read or write."""
+    name = errno.errorcode.get(err.errno or 0, "")
+    where = err.filename if err.filename is not None else "a file"
+    return f"cannot write or read {where}: {err.strerror or err} [{name}]".replace(" []", "")
+
+
+def check_output(path: Path, flag: str, suffixes: tuple[str, ...] = ()) -> None:
+    """Refuse an output file that is a folder, sits under a file, or has a suffix its writer cannot make.
+
+    Checked before any work: a bad path is answered at once and nothing is written.
+    """
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise ConfigError(f"{flag} {path} must end in {' or '.join(suffixes)}")
+    if path.is_dir():
+        raise ConfigError(f"{flag} {path} is a folder; pass a file path")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(
+                    f"{flag} {path} is under {parent}, which is a file; pass a path in a folder"
+                )
+            if not os.access(parent, os.W_OK):
+                raise ConfigError(f"{flag} {path}: folder {parent} is not writable")
+            break
