@@ -96,11 +96,12 @@ class EnvCfg:
     limits: LimitsMode = "time-scale"
     """Panda joint limits in the loop (``task.limits``). time-scale: every placement is checked with
     ``robot.dual_arm.feasibility`` (joint position, velocity, acceleration at the control rate) and an
-    infeasible one is slowed down where it is too fast until it passes; the path is kept, the episode
-    grows by the added time (median 3.0 -> 4.1 s on random actions). off: the paper's behaviour, the DMP
-    runs as commanded whatever the arms could do. Chosen by measurement: the zero action and 512 of 512
-    random actions break the limits (2.9x velocity, 7.6x acceleration for the zero action), so a
-    rejection penalty would give every early action the same reward."""
+    infeasible one is slowed down where it is too fast until it passes; the path is kept, each env's
+    episode grows by its added time (3.0 s commanded: median 4.4-4.6 s, longest 5.8-7.7 s on 512 random
+    actions; a batch runs as long as its longest env, ~1.6x the frames for 8 envs). off: the paper's
+    behaviour, the DMP runs as commanded whatever the arms could do. Chosen by measurement: the zero
+    action and 512 of 512 random actions (std 0.5 and 1) break the limits (zero action: velocity 2.9x,
+    acceleration 7.6x), so a rejection penalty would give every early action the same reward."""
     seed: int = 0
     """Seed for cloth lengths and everything random in the env."""
     cloth: ClothCfg = field(default_factory=ClothCfg)

@@ -46,11 +46,12 @@ TARGET_RATIO = 0.95
 """Aim the velocity and acceleration ratios this far below 1: the re-tracked IK path scales as 1/s only
 to first order, so the check after the warp needs a little room."""
 SMOOTH_S = 0.1
-"""Width of the max and average filters on the factors [s]; measured on 64 random actions (std 0.5 and
-1.0): 0.1 s reaches the limits in <= 3 passes with a median motion of 4.1-4.2 s (3.0 s requested);
-0.2 s also needs <= 2 passes but lengthens the median to 4.4-4.6 s."""
+"""Width of the average filter on the factors [s] (the max filter reaches this far either side). Measured
+on 256 + 256 random actions (std 0.5 and 1.0): 0.1 s brings all 512 within the limits in <= 4 passes,
+median motion 4.4 / 4.6 s (3.0 s requested), 90th percentile 5.1 / 5.6 s, longest 5.8 / 7.7 s; 0.05 s
+leaves 8 of 512 beyond them after 4 passes."""
 PASSES = 4
-"""Warp-and-check passes at most; every measured placement passed within 3."""
+"""Warp-and-check passes at most (the last after a uniform raise by the excess the check reports)."""
 HOLD_FRAMES = 2
 """Frames of hold checked after the motion's end: the arms stop there (the env holds q during settle)."""
 
@@ -77,16 +78,18 @@ def segment_factors(q: torch.Tensor, dt: float, qd_max: torch.Tensor, qdd_max: t
 
 
 def smooth_factors(s: torch.Tensor, width: int) -> torch.Tensor:
-    """(E, T) factors widened by a max filter of ``width`` segments, then averaged over ``width``.
+    """(E, T) factors widened by a centred max filter of 2 ``width`` - 1 segments, then averaged over
+    ``width``.
 
-    Every average window lies inside the max window of its centre, so the result is >= s everywhere; the
-    average bounds how fast the warp rate changes, i.e. its acceleration term.
+    Each max window reaches ``width`` - 1 segments either side, so every value the average at k takes in
+    has seen s[k]: the result is >= s everywhere. The average bounds how fast the warp rate changes
+    (by (max s - 1) / width per segment), i.e. its acceleration term.
     """
     if width <= 1:
         return s
     x = s.unsqueeze(1)  # (E, 1, T)
+    x = F.max_pool1d(F.pad(x, (width - 1, width - 1), mode="replicate"), 2 * width - 1, stride=1)
     left, right = (width - 1) // 2, width // 2
-    x = F.max_pool1d(F.pad(x, (left, right), mode="replicate"), width, stride=1)
     x = F.avg_pool1d(F.pad(x, (left, right), mode="replicate"), width, stride=1)
     return x.squeeze(1).clamp_min(1.0)
 

@@ -1,0 +1,103 @@
+"""Per-episode dynamics (issue 15 item 4): the fling flag and the peak TCP speed."""
+
+import dataclasses
+import math
+
+import pytest
+import torch
+
+from clothfling.config import DmpCfg
+from clothfling.presets import env_preset
+from clothfling.robot.dual_arm import track
+from clothfling.task.env import FLING_AHEAD, FLING_HEIGHT, FlingEnv, fling_flag, peak_speed
+
+torch.set_num_threads(1)
+BAND = 0.015  # [m] CoverageCfg.ground_band
+
+
+def _raw(value: float, lo: float, hi: float, zero: float | None = None) -> float:
+    """The raw action entry that ``motion.dmp._box`` maps to ``value`` in [lo, hi] (inverse sigmoid)."""
+    u0 = 0.5 if zero is None else (zero - lo) / (hi - lo)
+    u = (value - lo) / (hi - lo)
+    return math.log(u / (1 - u)) - math.log(u0 / (1 - u0))
+
+
+def dmp_action(y0: tuple[float, float], g: tuple[float, float], tau: float) -> torch.Tensor:
+    """(55,) raw action of a straight DMP (zero weights) from y0 to g [m] (world x, z) over tau [s]."""
+    d = DmpCfg()
+    a = torch.zeros(55)
+    a[0], a[1] = _raw(y0[0], *d.x_range, d.y0_zero[0]), _raw(y0[1], *d.z_range, d.y0_zero[1])
+    a[2], a[3] = _raw(g[0], *d.x_range, d.g_zero[0]), _raw(g[1], *d.z_range, d.g_zero[1])
+    a[54] = _raw(tau, *d.tau_range)
+    return a
+
+
+# FlingBot's pull-back: hands high and forward, then a fast pull back and down, so the cloth streams out
+# ahead of them in the air before it lands (measured on the ci preset: free corners 0.44 m ahead).
+PULL_BACK_FLING = dmp_action((0.34, 0.94), (-0.19, 0.6), 0.7)
+
+
+def corner_path(free_x: float, free_z: float, frames: int = 5) -> torch.Tensor:
+    """(1, frames, 4, 3) [m] grasped corners fixed at x = 0, z = 0.8; free corners at (free_x, free_z)."""
+    c = torch.zeros(1, frames, 4, 3)
+    c[..., :2, 2] = 0.8
+    c[..., 2:, 0], c[..., 2:, 2] = free_x, free_z
+    return c
+
+
+def test_fling_flag_definition():
+    end = torch.tensor([4])
+    assert fling_flag(corner_path(FLING_AHEAD + 0.01, FLING_HEIGHT + 0.01), end, BAND).item()
+    assert not fling_flag(corner_path(FLING_AHEAD - 0.01, 0.5), end, BAND).item()  # not far enough ahead
+    assert not fling_flag(corner_path(0.5, FLING_HEIGHT), end, BAND).item()  # not higher than 0.2 m
+    one_behind = corner_path(0.5, 0.5)
+    one_behind[:, :, 3, 0] = 0.1  # only one free corner ahead
+    assert not fling_flag(one_behind, end, BAND).item()
+    # ahead and high, but only after a free corner touched the ground band: a lay-down flicked up later
+    late = corner_path(0.5, 0.5)
+    late[:, :2, 2:, 0], late[:, :2, 2:, 2] = 0.0, 0.01
+    late[:, 1, 3, 2] = 0.3  # one corner on the ground is enough
+    assert not fling_flag(late, end, BAND).item()
+    assert fling_flag(late[:, 2:], end, BAND).item()
+    # frames after the env's own end do not count
+    after = corner_path(0.0, 0.5)
+    after[:, 4, 2:, 0] = 0.5
+    assert fling_flag(after, torch.tensor([4]), BAND).item()
+    assert not fling_flag(after, torch.tensor([3]), BAND).item()
+
+
+def test_peak_speed_of_a_known_path():
+    t = torch.arange(11, dtype=torch.float64) * 0.1  # (T,) [s]
+    tcp = torch.zeros(1, 11, 2, 3, dtype=torch.float64)
+    tcp[0, :, 0, 0] = 1.5 * t  # arm 1 at 1.5 m/s along x
+    tcp[0, :, 1, 2] = 0.5 * t**2  # arm 2 accelerating along z: fastest 0.95 m/s (last backward difference)
+    assert peak_speed(tcp, 0.1).item() == pytest.approx(1.5)
+    tcp[0, :, 1, 2] = 2.0 * t**2  # now arm 2: (2.0 - 1.62) / 0.1 = 3.8 m/s
+    assert peak_speed(tcp, 0.1).item() == pytest.approx(3.8)
+
+
+@pytest.fixture(scope="module")
+def flung():
+    """The pull-back fling and the zero action (a lay-down), run as commanded (limits off)."""
+    cfg = dataclasses.replace(env_preset("ci"), num_envs=2, limits="off")
+    env = FlingEnv(cfg, lengths=torch.tensor([0.45, 0.6], dtype=torch.float64))
+    env.step(torch.stack([PULL_BACK_FLING, torch.zeros(55)]))
+    return env
+
+
+def test_scripted_fling_sets_the_flag_and_lay_down_does_not(flung):
+    r = flung.last
+    assert r.fling.tolist() == [True, False]
+    assert r.corners_path_w.shape == (2, r.end_frame.max().item() + 1, 4, 3)
+    settle = round(flung.cfg.settle_s / flung.cfg.sim.frame_dt)
+    assert r.end_frame.tolist() == (r.last_frame + settle).tolist()
+
+
+def test_peak_tcp_speed_is_the_tracked_paths_finite_difference(flung):
+    r = flung.last
+    dt = flung.cfg.sim.frame_dt
+    tr = track(r.abs_xz, flung.cfg.robot, flung.q0)  # the executed path, tracked again
+    speed = torch.linalg.vector_norm(tr.tcp_w[:, 1:] - tr.tcp_w[:, :-1], dim=-1) / dt  # (E, T, 2) [m/s]
+    assert torch.allclose(r.peak_tcp_speed, speed.flatten(1).amax(1), rtol=1e-4)
+    assert torch.allclose(r.peak_tcp_speed, r.executed.cart_speed_ratio * 1.7, rtol=1e-4)
+    assert (r.peak_tcp_speed > 1.0).all()  # both commanded motions are fast; the limits are off

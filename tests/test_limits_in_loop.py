@@ -1,0 +1,98 @@
+"""The Panda's joint limits in the loop (issue 15 item 3): time-scaling into them, and what it keeps."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from clothfling.config import ConfigError, EnvCfg
+from clothfling.motion.dmp import placement_trajectory
+from clothfling.presets import env_preset
+from clothfling.task import limits as lim
+from clothfling.task.env import FlingEnv
+from test_fling_metrics import dmp_action
+
+torch.set_num_threads(1)
+
+# A slow placement a Panda can run as commanded: from the start pose a few cm forward and down over 2.45 s.
+FEASIBLE = dmp_action((0.0, 0.85), (0.05, 0.8), 2.45)
+LENGTHS = torch.tensor([0.5, 0.65], dtype=torch.float64)
+
+
+def _env(limits: str) -> FlingEnv:
+    return FlingEnv(dataclasses.replace(env_preset("ci"), num_envs=2, limits=limits), lengths=LENGTHS)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """The zero action (infeasible: a fast lay-down) and FEASIBLE, with the limits off and time-scaled."""
+    actions = torch.stack([torch.zeros(55), FEASIBLE])
+    out = {}
+    for mode in ("off", "time-scale"):
+        env = _env(mode)
+        env.step(actions)
+        out[mode] = env
+    return actions, out
+
+
+def test_config_choice():
+    assert EnvCfg().limits == "time-scale"  # the default respects the limits; "off" is the paper's
+    with pytest.raises(ConfigError, match=r"env\.limits"):
+        EnvCfg(limits="clip")
+
+
+def test_infeasible_is_time_scaled_into_the_limits(runs):
+    _, out = runs
+    off, scaled = out["off"].last, out["time-scale"].last
+    assert not bool(lim.within_limits(off.requested)[0])  # the zero action breaks them as commanded
+    assert off.requested.qd_ratio[0] > 2 and off.requested.qdd_ratio[0] > 5
+    assert bool(lim.within_limits(scaled.executed).all())
+    assert scaled.time_scale[0] > 1.0
+    assert torch.equal(scaled.requested.qd_ratio, off.requested.qd_ratio)  # same request, same check
+    assert (scaled.peak_tcp_speed[0] < off.peak_tcp_speed[0]).item()
+
+
+def test_time_scaling_keeps_the_path(runs):
+    """The executed absolute path visits the commanded one's points in order and ends where it ends."""
+    actions, out = runs
+    env = out["time-scale"]
+    cfg = env.cfg
+    commanded, _ = placement_trajectory(actions, env._start_xz, cfg.dmp, cfg.episode_s, cfg.sim.frame_dt)
+    executed = env.last.abs_xz[0, : env.last.last_frame[0] + 1]  # (J+1, 2) [m]
+    gap = torch.cdist(executed.double(), commanded[0].double()).amin(1)  # (J+1,) [m] to the nearest knot
+    step = (commanded[0, 1:] - commanded[0, :-1]).norm(dim=-1).max()  # the widest knot spacing [m]
+    assert gap.max() <= step / 2 + 1e-6
+    assert torch.allclose(executed[-1], commanded[0, -1], atol=1e-6)
+
+
+def test_feasible_is_untouched(runs):
+    _, out = runs
+    off, scaled = out["off"].last, out["time-scale"].last
+    assert bool(lim.within_limits(off.requested)[1])
+    assert scaled.time_scale[1].item() == 1.0 and scaled.last_frame[1] == off.last_frame[1]
+    assert torch.equal(scaled.abs_xz[1, : off.abs_xz.shape[1]], off.abs_xz[1])
+    assert torch.equal(scaled.final_positions[1], off.final_positions[1])
+    assert scaled.total[1] == off.total[1]
+
+
+def test_warp_path_identity_and_uniform_slow_down():
+    dt = 0.01
+    t = torch.arange(11, dtype=torch.float64) * dt
+    xz = torch.stack([t, 0.5 * t**2], -1).unsqueeze(0)  # (1, 11, 2) [m]
+    vel = torch.stack([torch.ones_like(t), t], -1).unsqueeze(0)  # (1, 11, 2) [m/s]
+    same, n, _ = lim.warp_path(xz, vel, torch.ones(1, 10, dtype=torch.float64), dt)
+    assert n.item() == 10 and torch.allclose(same, xz, atol=1e-12)
+    slow, n, _ = lim.warp_path(xz, vel, torch.full((1, 10), 2.0, dtype=torch.float64), dt)
+    assert n.item() == 20
+    assert torch.allclose(slow[0, ::2], xz[0], atol=1e-12)  # every knot, at twice its time
+    # Hermite with exact tangents reproduces the quadratic between the knots too
+    tm = (torch.arange(21, dtype=torch.float64) * dt / 2).unsqueeze(-1)
+    assert torch.allclose(slow[0], torch.cat([tm, 0.5 * tm**2], -1), atol=1e-12)
+
+
+def test_smoothing_never_lowers_a_factor():
+    s = torch.ones(2, 50, dtype=torch.float64)
+    s[0, 10], s[1, 30:33] = 3.0, 2.0
+    smooth = lim.smooth_factors(s, 12)
+    assert (smooth >= s - 1e-12).all()
+    assert (smooth[:, 1:] - smooth[:, :-1]).abs().max() < 0.5  # bounded change per segment
