@@ -274,6 +274,59 @@ def plot_motion(
     print(f"clothfling: wrote {draw(t, xz[0], q[0], out)}")
 
 
+def export(
+    target: Annotated[Path, tyro.conf.Positional],
+    out: Path = Path("results/export"),
+    cloths: int = 20,
+    seed: int = 1_000_003,
+    placement_only: bool = False,
+    allow_violations: bool = False,
+    robot: Literal["panda", "fr3"] = "panda",
+    batch_envs: int = 10,
+) -> None:
+    """Export 1 kHz joint trajectories (NPZ + CSV) of a run's policy on unseen cloths, with report.json.
+
+    Each trajectory is checked against the Panda and FR3 limits; one that breaks --robot's is not written
+    and the command exits 1 naming arm, joint, time, limit and excess, unless --allow-violations (then
+    the files and cloth_<i>.violations.txt are written).
+    """
+    from clothfling.config import EvalCfg
+    from clothfling.export.run import export_trajectories
+
+    ev = EvalCfg(n_cloths=cloths, seed=seed, batch_envs=max(1, min(batch_envs, cloths)))
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; pass a folder for the trajectories")
+    _setup_torch("cpu")
+    res = export_trajectories(
+        target, out, ev, placement_only=placement_only, allow_violations=allow_violations, robot=robot
+    )
+    print("\n".join(res.lines))
+    for line in res.broken:
+        print(f"clothfling: {line}", file=sys.stderr)
+    written = sum(c["file"] is not None for c in res.report["cloths"])
+    print(f"clothfling: wrote {written} of {cloths} trajectories and {out / 'report.json'}")
+    if res.broken and not allow_violations:
+        print("clothfling: over-limit trajectories were not written (--allow-violations)", file=sys.stderr)
+        raise SystemExit(1)
+
+
+def export_policy(
+    target: Annotated[Path, tyro.conf.Positional], onnx: Path | None = None, jit: Path | None = None
+) -> None:
+    """Export a run's policy (latest or given checkpoint) to ONNX and/or TorchScript via RSL-RL.
+
+    The files map the raw 92-dim observation to the raw 55-D action (normaliser baked in); the decode
+    spec (<file stem>.decode.json) beside each holds what ``motion.dmp.decode_action`` needs.
+    """
+    from clothfling.export.policy import export_policy as run_export
+
+    for path, flag, suffix in ((onnx, "--onnx", ".onnx"), (jit, "--jit", ".pt")):
+        if path is not None and (path.suffix != suffix or path.is_dir()):
+            raise ConfigError(f"{flag} {path} must be a file path ending in {suffix}")
+    _setup_torch("cpu")
+    print(f"clothfling: wrote {', '.join(str(p) for p in run_export(target, onnx, jit))}")
+
+
 SUBCOMMANDS = {
     "config": config,
     "train": train,
@@ -282,6 +335,8 @@ SUBCOMMANDS = {
     "play": play,
     "plot-motion": plot_motion,
     "bench": bench,
+    "export": export,
+    "export-policy": export_policy,
 }
 
 
