@@ -216,10 +216,12 @@ def play(
     out: Path = Path("results/play.mp4"),
     lengths: tuple[float, ...] = (0.45, 0.70),
     fps: int = 30,
+    rrd: Path | None = None,
 ) -> None:
     """Render a rollout (trained run folder/checkpoint, or the untrained policy) to mp4 or gif, on the CPU.
 
-    The video shows both arms, the cloth mesh and the ground from the side and from above.
+    The video shows both arms, the cloth mesh and the ground from the side and from above. --rrd PATH also
+    writes a Rerun recording (cloth mesh per frame, TCP paths, ground, reward terms; needs rerun-sdk).
     """
     import torch
 
@@ -229,6 +231,8 @@ def play(
 
     check_range("--fps", fps, 1, 240)
     errs.check_output(out, "--out", (".mp4", ".gif"))
+    if rrd is not None:
+        errs.check_output(rrd, "--rrd", (".rrd",))
     _setup_torch("cpu")
     if target is not None:
         run_dir, ckpt = resolve_checkpoint(target)
@@ -241,6 +245,10 @@ def play(
     path = render_rollout(
         env.recording, cfg.env.robot, out, envs=tuple(range(len(lengths))), fps=fps, triangles=env.triangles
     )
+    if rrd is not None:
+        from clothfling.eval.rerun import write_rrd
+
+        path = f"{path} and {write_rrd(env, rrd)}"
     cov = env.last.coverage_height_aware.tolist()
     print(f"clothfling: wrote {path}; height-aware coverage per cloth {[round(c, 3) for c in cov]}")
 
