@@ -101,3 +101,24 @@ def test_peak_tcp_speed_is_the_tracked_paths_finite_difference(flung):
     assert torch.allclose(r.peak_tcp_speed, speed.flatten(1).amax(1), rtol=1e-4)
     assert torch.allclose(r.peak_tcp_speed, r.executed.cart_speed_ratio * 1.7, rtol=1e-4)
     assert (r.peak_tcp_speed > 1.0).all()  # both commanded motions are fast; the limits are off
+
+
+def test_eval_json_reports_dynamics_limits_and_stretch():
+    from clothfling.eval.evaluate import LIMIT_RATIOS, rollout_cloths, summarise
+    from clothfling.eval.report import eval_markdown
+    from clothfling.presets import train_preset
+
+    cfg = train_preset("ci")
+    rows = rollout_cloths(cfg, torch.tensor([0.5, 0.62], dtype=torch.float64), None, batch_envs=2)
+    res = summarise(rows, method="full", checkpoint=None, seed=1_000_000, limits=cfg.env.limits)
+    row = res["per_cloth"][0]
+    assert isinstance(row["fling"], bool) and row["peak_tcp_speed"] > 0
+    assert {f"limit_{k}" for k in LIMIT_RATIOS} <= set(row)
+    assert all(r["within_limits"] and r["limit_qd_ratio"] <= 1 and r["limit_qdd_ratio"] <= 1 for r in rows)
+    d = res["diagnostics"]
+    assert d["limits"]["within_frac"] == 1.0 and res["limits"] == "time-scale"
+    assert d["coverage_max"]["height_aware"] == max(r["coverage_height_aware"] for r in rows)
+    assert d["mesh_area_ratio"]["max"] == pytest.approx(1.0, abs=0.05)  # the ci cloths hardly stretch
+    assert {"mean", "std", "min", "frac_above_1"} == set(d["peak_tcp_speed"])
+    md = eval_markdown(res)
+    assert "peak TCP speed" in md and "fling flag on" in md and "time-scaled" in md

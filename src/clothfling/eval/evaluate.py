@@ -24,6 +24,19 @@ from clothfling.rl.checkpoint import (
 from clothfling.task.rewards import TERMS
 
 COVERAGE_THRESHOLD = 0.8
+FAST_TCP = 1.0
+"""[m/s] Peak TCP speed the issue calls dynamic (``diagnostics.peak_tcp_speed.frac_above_1``)."""
+LIMIT_RATIOS: tuple[str, ...] = (
+    "q_excess",
+    "qd_ratio",
+    "qdd_ratio",
+    "jerk_ratio",
+    "cart_speed_ratio",
+    "cart_acc_ratio",
+    "max_pos_residual",
+    "max_rot_residual",
+)
+"""``robot.dual_arm.Feasibility`` fields reported per cloth, as ``limit_<name>`` of what ran."""
 
 
 def heldout_lengths(cfg: TrainCfg, ev: EvalCfg) -> torch.Tensor:
@@ -77,8 +90,24 @@ def rollout_cloths(
             }
             row |= {f"{k}_raw": float(r.terms[k][i]) for k in TERMS}
             row |= {f"{k}_weighted": float(r.weighted[k][i]) for k in TERMS}
-            rows.append(row)
+            rows.append(row | _motion_row(r, i))
     return rows
+
+
+def _motion_row(r, i: int) -> dict:
+    """Cloth i's dynamics, limit ratios (executed, and the request's velocity/acceleration) and stretch."""
+    from clothfling.task.limits import within_limits
+
+    row = {
+        "mesh_area_ratio": float(r.mesh_area_ratio[i]),
+        "peak_tcp_speed": float(r.peak_tcp_speed[i]),
+        "fling": bool(r.fling[i]),
+        "time_scale": float(r.time_scale[i]),
+        "within_limits": bool(within_limits(r.executed)[i]),
+    }
+    row |= {f"limit_{k}": float(getattr(r.executed, k)[i]) for k in LIMIT_RATIOS}
+    row |= {f"requested_{k}": float(getattr(r.requested, k)[i]) for k in ("qd_ratio", "qdd_ratio")}
+    return row
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -91,8 +120,42 @@ def _coverage_stats(values: list[float]) -> dict[str, float]:
     return {**_stats(values), "frac_above_80": float((t > COVERAGE_THRESHOLD).double().mean())}
 
 
-def summarise(rows: list[dict], *, method: str, checkpoint: str | None, seed: int) -> dict:
-    """The eval JSON (schema in README): Table I, Table II, diagnostics and per-cloth rows."""
+def _max_stats(values: list[float]) -> dict[str, float]:
+    return {**_stats(values), "max": max(values)}
+
+
+def _motion_diagnostics(col: dict[str, list]) -> dict:
+    """Summaries of the per-cloth dynamics, limits and stretch (issue 15 items 3-5)."""
+    n = len(col["peak_tcp_speed"])
+    speed = col["peak_tcp_speed"]
+    return {
+        "peak_tcp_speed": {
+            **_stats(speed),
+            "min": min(speed),
+            "frac_above_1": sum(v >= FAST_TCP for v in speed) / n,
+        },
+        "fling_frac": sum(col["fling"]) / n,
+        "coverage_max": {
+            "height_aware": max(col["coverage_height_aware"]),
+            "projected": max(col["coverage_projected"]),
+        },
+        "mesh_area_ratio": _max_stats(col["mesh_area_ratio"]),
+        "limits": {
+            "within_frac": sum(col["within_limits"]) / n,
+            "time_scaled_frac": sum(v > 1.0 for v in col["time_scale"]) / n,
+            "time_scale": _max_stats(col["time_scale"]),
+            **{k: _max_stats(col[f"limit_{k}"]) for k in LIMIT_RATIOS},
+            **{f"requested_{k}": _max_stats(col[f"requested_{k}"]) for k in ("qd_ratio", "qdd_ratio")},
+        },
+    }
+
+
+def summarise(rows: list[dict], *, method: str, checkpoint: str | None, seed: int, limits: str) -> dict:
+    """The eval JSON (schema in README): Table I, Table II, diagnostics and per-cloth rows.
+
+    ``limits`` is the env's limits mode (``EnvCfg.limits``). Rows without the motion keys (rows kept
+    from before they existed, or a test's minimal row) give the diagnostics without motion summaries.
+    """
     col = {k: [r[k] for r in rows] for k in rows[0]}
     rewards = {k: {"raw": _stats(col[f"{k}_raw"]), "weighted": _stats(col[f"{k}_weighted"])} for k in TERMS}
     rewards["total"] = {"raw": _stats(col["total"]), "weighted": _stats(col["total"])}
@@ -101,6 +164,7 @@ def summarise(rows: list[dict], *, method: str, checkpoint: str | None, seed: in
         "method": method,
         "checkpoint": checkpoint,
         "seed": seed,
+        "limits": limits,
         "coverage": {
             "height_aware": _coverage_stats(col["coverage_height_aware"]),
             "projected": _coverage_stats(col["coverage_projected"]),
@@ -111,6 +175,7 @@ def summarise(rows: list[dict], *, method: str, checkpoint: str | None, seed: in
             "overlap": _stats(col["overlap"]),
             "safety_violation_frac": sum(col["safety_violation"]) / len(rows),
             "diverged": sum(col["diverged"]),
+            **(_motion_diagnostics(col) if "peak_tcp_speed" in col else {}),
         },
         "per_cloth": rows,
     }
@@ -124,7 +189,11 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
         load_checkpoint(checkpoint, "cpu", expect=cfg)  # a bad file fails here, before any simulation
     rows = rollout_cloths(cfg, heldout_lengths(cfg, ev), checkpoint, ev.batch_envs)
     return summarise(
-        rows, method=cfg.env.method, checkpoint=None if checkpoint is None else str(checkpoint), seed=ev.seed
+        rows,
+        method=cfg.env.method,
+        checkpoint=None if checkpoint is None else str(checkpoint),
+        seed=ev.seed,
+        limits=cfg.env.limits,
     )
 
 

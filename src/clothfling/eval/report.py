@@ -104,6 +104,29 @@ def length_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def motion_summary(result: dict) -> str:
+    """One paragraph on dynamics, the arms' limits and stretch (issue 15 items 3-5); '' for older JSON."""
+    d = result["diagnostics"]
+    if "peak_tcp_speed" not in d:
+        return ""
+    v, lim, area = d["peak_tcp_speed"], d["limits"], d["mesh_area_ratio"]
+    return (
+        f"Dynamics: peak TCP speed {_pm(v, 1, 2)} m/s (>= 1 m/s on {v['frac_above_1'] * 100:.1f} % of "
+        f"cloths); fling flag on {d['fling_frac'] * 100:.1f} %. "
+        f"Limits ({result.get('limits')}): {lim['within_frac'] * 100:.1f} % of cloths ran within the "
+        f"Panda's joint position, velocity and acceleration limits; {lim['time_scaled_frac'] * 100:.1f} % "
+        f"were time-scaled (x{lim['time_scale']['mean']:.2f} mean, x{lim['time_scale']['max']:.2f} max); "
+        f"worst ratios as run: velocity {lim['qd_ratio']['max']:.2f}, "
+        f"acceleration {lim['qdd_ratio']['max']:.2f}, "
+        f"jerk {lim['jerk_ratio']['max']:.2f}, TCP speed {lim['cart_speed_ratio']['max']:.2f}; as "
+        f"commanded: velocity {lim['requested_qd_ratio']['max']:.2f}, acceleration "
+        f"{lim['requested_qdd_ratio']['max']:.2f}. "
+        f"Coverage max {d['coverage_max']['height_aware'] * 100:.2f} % (projected "
+        f"{d['coverage_max']['projected'] * 100:.2f} %) against a mesh-area ratio of at most "
+        f"{area['max']:.4f}."
+    )
+
+
 def eval_markdown(result: dict) -> str:
     """One method's evaluation as Markdown."""
     method = result["method"]
@@ -120,6 +143,7 @@ def eval_markdown(result: dict) -> str:
                 length_table(result),
                 f"Safety violations: {result['diagnostics']['safety_violation_frac'] * 100:.1f} % of cloths; "
                 f"diverged: {result['diagnostics']['diverged']}.",
+                *filter(None, [motion_summary(result)]),
             ]
         )
         + "\n"
