@@ -103,6 +103,21 @@ def test_peak_tcp_speed_is_the_tracked_paths_finite_difference(flung):
     assert (r.peak_tcp_speed > 1.0).all()  # both commanded motions are fast; the limits are off
 
 
+def test_episode_coverage_within_mesh_area_plus_raster_error(flung):
+    """Item 5 on simulated states: a fling and a lay-down end below their mesh-area bound."""
+    from clothfling.task.coverage import raster_error_bound, triangle_areas
+
+    r, cc = flung.last, flung.cfg.coverage
+    pos = r.final_positions  # (E, N, 3) [m]
+    area = flung.lengths * flung.cfg.cloth.width  # (E,) [m^2] W x L
+    assert torch.allclose(r.mesh_area_ratio.double(), triangle_areas(pos, flung.triangles).sum(1) / area)
+    for height_aware, c in ((True, r.coverage_height_aware), (False, r.coverage_projected)):
+        err = raster_error_bound(
+            pos, flung.triangles, height_aware=height_aware, cell=cc.cell, ground_band=cc.ground_band
+        )
+        assert (c.double() <= r.mesh_area_ratio.double() + err / area).all()
+
+
 def test_eval_json_reports_dynamics_limits_and_stretch():
     from clothfling.eval.evaluate import LIMIT_RATIOS, rollout_cloths, summarise
     from clothfling.eval.report import eval_markdown

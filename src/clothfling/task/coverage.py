@@ -287,8 +287,8 @@ def coverage(
 
     vertices (E, N, 3) [m] world, ground at z = 0; triangles (F, 3) int; nominal_area (E,) [m^2] > 0.
     ``height_aware`` counts only cloth on the ground (all vertices z <= ``ground_band``); False gives the
-    projected (FlingBot/SoftGym) coverage. Not clipped: values above 1 only come from raster error on
-    an intact cloth (a diverged, over-stretched one can exceed 1; the env flags those separately).
+    projected (FlingBot/SoftGym) coverage. Never clipped: it exceeds 1 only by the cloth's stretch (its
+    mesh area over W x L) and the raster error (``raster_error_bound``).
     """
     _check_mesh(vertices, triangles)
     nominal_area = torch.as_tensor(nominal_area, device=vertices.device)

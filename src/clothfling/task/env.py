@@ -94,6 +94,10 @@ class FlingEnv(VecEnv):
     handling (reward
     ``-divergence_penalty``; the next restore resets the env) -> probe_mode ``resample``: every
     ``resample_every`` episodes all envs get new lengths, settle and re-probe.
+    Limits: time-scaling, not a rejection penalty, because the zero action and 512 of 512 random actions
+    break the Panda's joint velocity (2.9x for the zero action) and acceleration (7.6x) limits as
+    commanded: rejecting them would give PPO one reward for every action it starts from, while slowing
+    them keeps their path and their reward signal (``task.limits``, ``EnvCfg.limits``).
     ``dones`` is 1 on every step and ``time_outs`` is never reported, so RSL-RL's GAE reduces to
     A = r_T - V(s0) (Eq. 9). The runner never calls ``reset``; the env restores itself in ``step``.
     """
@@ -171,7 +175,7 @@ class FlingEnv(VecEnv):
         """
         frames: list[int] = []
         kept: list[torch.Tensor] = []
-        opens = set(release_at.tolist())
+        opens, ends = set(release_at.tolist()), set(end_at.tolist())  # host-side: no sync per frame
         rows = torch.arange(self.num_envs, device=self.device).unsqueeze(1)  # (E, 1)
         corner_idx = self.cloth.corner_indices()  # (E, 4)
         corners: list[torch.Tensor] = []
@@ -183,8 +187,8 @@ class FlingEnv(VecEnv):
             if f > 0:
                 self.cloth.step(tcp_w[:, f])
             corners.append(self.cloth.positions()[rows, corner_idx].clone())  # (E, 4, 3)
-            done = end_at == f  # (E,)
-            if bool(done.any()):
+            if f in ends:
+                done = end_at == f  # (E,)
                 pos = self._positions()
                 final = torch.where(done[:, None, None], pos.to(final.dtype), final)
                 diverged = torch.where(done, self.cloth.diverged(), diverged)
