@@ -112,6 +112,11 @@ class SimCfg:
     cpu_threads: int = 2
     """CPU threads that step disjoint env ranges in parallel (Warp CPU kernels are single-threaded;
     ctypes drops the GIL). Bitwise equal to 1 thread; 1.46x wall speed-up at 64 envs on 2 cores."""
+    cpu_impl: Literal["numba", "warp"] = "numba"
+    """Code that steps the xpbd backend on ``cpu``: numba, with 16 envs per vector instruction and the
+    same float32 operations as Warp's kernels (``sim.xpbd_cpu``; bitwise equal, tests/test_cpu_parity.py),
+    or Warp's scalar CPU kernels, the reference. Why numba by default: ~6x Warp's speed per core on
+    AVX-512 (``clothfling bench --sections env`` runs both). CUDA always runs Warp."""
     xpbd_shortcuts: bool = True
     """Skip the sweeps that cannot matter (``sim.cloth.xpbd_shortcuts``): bending only in a substep's
     first sweep when it is very soft, no multiplier on near-rigid structural edges. False runs every
@@ -138,4 +143,5 @@ class SimCfg:
         check_range("sim.max_stretch", self.max_stretch, 1.0, 100.0, lo_open=True)
         check_range("sim.aero_every", self.aero_every, 1, self.substeps)
         check_range("sim.cpu_threads", self.cpu_threads, 1, 256)
+        check_choice("sim.cpu_impl", self.cpu_impl, ("numba", "warp"))
         check_range("sim.stretch_passes", self.stretch_passes, 1, 16)

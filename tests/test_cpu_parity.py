@@ -1,0 +1,225 @@
+"""Parity of the numba CPU path (``sim.xpbd_cpu``) with the Warp kernels, feature by feature.
+
+The CPU path repeats the Warp kernels' float32 operations in the same order, so each check runs the
+same scene on both and asks for bitwise equal states; where a feature has a known answer (free fall,
+a Coulomb slide, the stretch bound) the CPU path is also checked against it. The physics suites of
+test_cloth.py and test_fidelity.py run once more at the end with the CPU path in place of Warp's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+import torch
+import warp as wp
+
+import test_cloth
+import test_fidelity
+from clothfling.config import ClothCfg, ConfigError, SimCfg
+from clothfling.sim import make_cloth
+from clothfling.sim.cloth import XpbdCloth, flat_positions
+from clothfling.sim.xpbd_cpu import XpbdCpuCloth
+
+G = 9.81
+SIM = SimCfg()
+WARP = replace(SIM, cpu_impl="warp")
+
+
+def grasp(e: int, z: float = 1.0) -> torch.Tensor:
+    """(E, 2, 3) [m] grasp points W apart along y at height z."""
+    g = torch.zeros(e, 2, 3)
+    g[:, 0, 1], g[:, 1, 1], g[:, :, 2] = -0.35, 0.35, z
+    return g
+
+
+def swing(k: int, e: int) -> torch.Tensor:
+    """(E, 2, 3) [m] test_cloth's smooth swing of the grasp points, a phase per env."""
+    g = grasp(e)
+    s = 0.5 - 0.5 * torch.cos(2 * math.pi * (k / 120.0) + torch.arange(e, dtype=torch.float32))
+    g[:, :, 0] += 0.15 * s[:, None]
+    g[:, :, 2] += 0.15 * s[:, None]
+    return g
+
+
+def both(cloth: ClothCfg, lengths: torch.Tensor, g0: torch.Tensor, sim: SimCfg = SIM):
+    """The same cloths on the CPU path and on Warp's kernels."""
+    return XpbdCpuCloth(cloth, sim, lengths, g0), XpbdCloth(cloth, replace(sim, cpu_impl="warp"), lengths, g0)
+
+
+def assert_same(a, b) -> None:
+    """Bitwise equal positions, velocities, flags and grasp state."""
+    assert torch.equal(a.positions(), b.positions())
+    assert torch.equal(a.velocities(), b.velocities())
+    assert torch.equal(a.diverged(), b.diverged()) and torch.equal(a.grasped(), b.grasped())
+
+
+def laid_flat(c, lengths: torch.Tensor, z: float, vel=(0.0, 0.0, 0.0)):
+    """Snapshot of c's cloths released and laid flat at height z [m] with velocity vel [m/s]."""
+    s = c.snapshot()
+    s.positions = flat_positions(c.rows, c.cols, c.n_max, c.cloth.width, lengths, z)
+    s.velocities = torch.where(c.active_mask()[..., None], torch.tensor(vel), 0.0)
+    s.grasped[:] = False
+    return s
+
+
+def test_make_cloth_picks_the_cpu_path_by_default():
+    lengths = torch.tensor([0.5])
+    assert type(make_cloth(ClothCfg(), SIM, lengths, grasp(1))) is XpbdCpuCloth
+    assert type(make_cloth(ClothCfg(), WARP, lengths, grasp(1))) is XpbdCloth
+    with pytest.raises(ConfigError, match="sim.cpu_impl"):
+        SimCfg(cpu_impl="c++")
+
+
+def test_swing_scene_half_a_second_matches_warp():
+    # 17 envs: a full block of 16 lanes and one mostly padding; lengths differ, so rows are masked
+    lengths = torch.linspace(0.45, 0.7, 17)
+    cpu, ref = both(ClothCfg(), lengths, swing(0, 17))
+    for k in range(60):  # 0.5 s at 120 Hz, air and self-contact on
+        cpu.step(swing(k, 17))
+        ref.step(swing(k, 17))
+    assert float((cpu.positions() - ref.positions()).abs().max()) <= 1e-4  # the issue's criterion
+    assert_same(cpu, ref)  # and in fact bitwise
+
+
+def test_free_fall_matches_half_g_t2_and_warp():
+    cfg = ClothCfg(air_density=0.0, self_contact=False, damping=0.0, spacing=0.1)
+    lengths = torch.tensor([0.5, 0.7])
+    cpu, ref = both(cfg, lengths, grasp(2, z=5.0))
+    z0 = cpu.positions()[..., 2].clone()
+    for c in (cpu, ref):
+        c.set_grasped(torch.zeros(2, 2, dtype=torch.bool))
+        for _ in range(30):
+            c.step(grasp(2, z=5.0))
+    drop = (z0 - cpu.positions()[..., 2])[cpu.active_mask()]
+    t = 30 * SIM.frame_dt
+    assert float((drop / (0.5 * G * t * t) - 1).abs().max()) < 0.01
+    assert_same(cpu, ref)
+
+
+def test_stretch_at_the_defaults_stays_small_and_matches_warp():
+    lengths = torch.tensor([0.7, 0.45])
+    cpu, ref = both(ClothCfg(), lengths, swing(0, 2))
+    peak = 0.0
+    for k in range(90):
+        cpu.step(swing(k, 2))
+        ref.step(swing(k, 2))
+        if k >= 30:  # past the build's release-from-rest transient
+            peak = max(peak, float(test_cloth.edge_stretch(cpu).max()))
+    assert peak <= 1.05
+    assert_same(cpu, ref)
+
+
+def pair_lists(c, n: int) -> list[torch.Tensor]:
+    """Env 0's first n (particle, triangle, side) contact pairs, in search order."""
+    return [wp.to_torch(a)[:n] for a in (c._pair_p, c._pair_tri, c._pair_side)]
+
+
+def test_self_contact_fold_matches_warp_pair_for_pair():
+    ref = test_fidelity.z_folded(ClothCfg(), 0.15)  # three layers falling onto each other (Warp)
+    cpu = XpbdCpuCloth(ClothCfg(), SIM, torch.tensor([0.6]), grasp(1))
+    cpu.restore(ref.snapshot(), torch.tensor([True]))
+    seen = 0
+    for _ in range(40):
+        cpu.step(grasp(1))
+        ref.step(grasp(1))
+        n = int(ref.contact_pairs()[0][0])
+        seen = max(seen, n)
+        assert torch.equal(cpu.contact_pairs()[0], ref.contact_pairs()[0])
+        assert all(torch.equal(a, b) for a, b in zip(pair_lists(cpu, n), pair_lists(ref, n), strict=True))
+        assert_same(cpu, ref)
+    assert seen > 100  # the layers touched: the comparison covered contact and layer friction
+
+
+def test_friction_slide_matches_warp_and_coulomb():
+    cfg = replace(ClothCfg(), self_contact=False)
+    lengths = torch.tensor([0.5, 0.5])
+    cpu, ref = both(cfg, lengths, grasp(2))
+    for c in (cpu, ref):
+        c.restore(laid_flat(c, lengths, cfg.thickness, (1.0, 0.0, 0.0)), torch.tensor([True, True]))
+    x0 = cpu.positions()[..., 0][cpu.active_mask()].mean()
+    for _ in range(60):
+        cpu.step(grasp(2))
+        ref.step(grasp(2))
+    slide = float(cpu.positions()[..., 0][cpu.active_mask()].mean() - x0)
+    assert abs(slide / (1.0 / (2 * cfg.friction * G)) - 1) < 0.05  # v0^2 / (2 mu g), see test_cloth
+    assert_same(cpu, ref)
+
+
+def test_nan_guard_flags_zeroes_and_freezes_only_the_poisoned_env():
+    lengths = torch.tensor([0.5, 0.6, 0.7])
+    cpu, ref = both(ClothCfg(), lengths, swing(0, 3))
+    snap = cpu.snapshot()
+    for c in (cpu, ref):
+        c.positions()[1, 30, 0] = float("nan")
+        c.velocities()[2, 40, 2] = float("inf")
+    for k in range(5):
+        cpu.step(swing(k, 3))
+        ref.step(swing(k, 3))
+        assert_same(cpu, ref)
+    assert cpu.diverged().tolist() == [False, True, True]
+    assert torch.isfinite(cpu.positions()).all() and float(cpu.velocities()[1:].abs().max()) == 0.0
+    frozen = cpu.positions()[1:].clone()
+    cpu.step(swing(5, 3))
+    assert torch.equal(cpu.positions()[1:], frozen)  # flagged envs stay put until restored
+    cpu.restore(snap, torch.tensor([False, True, True]))
+    assert not cpu.diverged().any()
+    cpu.step(swing(6, 3))
+    assert not cpu.diverged().any()
+
+
+def test_snapshot_restore_is_bitwise_and_runs_repeat():
+    lengths = torch.tensor([0.5, 0.65])
+    a = XpbdCpuCloth(ClothCfg(), SIM, lengths, swing(0, 2))
+    for k in range(10):
+        a.step(swing(k, 2))
+    snap = a.snapshot()
+    for k in range(20):
+        a.step(swing(k, 2))
+    first = a.positions().clone()
+    a.restore(snap, torch.tensor([True, True]))
+    assert torch.equal(a.positions(), snap.positions) and torch.equal(a.velocities(), snap.velocities)
+    for k in range(20):
+        a.step(swing(k, 2))
+    assert torch.equal(a.positions(), first)
+
+
+def test_two_threads_equal_one():
+    lengths = torch.linspace(0.45, 0.7, 33)  # 3 blocks over 2 threads
+    one = XpbdCpuCloth(ClothCfg(), replace(SIM, cpu_threads=1), lengths, swing(0, 33))
+    two = XpbdCpuCloth(ClothCfg(), replace(SIM, cpu_threads=2), lengths, swing(0, 33))
+    assert two._ranges == [(0, 2), (2, 1)]  # (first block, blocks) per thread
+    for k in range(5):
+        one.step(swing(k, 33))
+        two.step(swing(k, 33))
+    assert_same(one, two)
+
+
+PHYSICS = [
+    test_cloth.test_layout_masses_and_corners,
+    test_cloth.test_free_fall_matches_half_g_t2,
+    test_cloth.test_hanging_cloth_comes_to_rest_with_small_stretch,
+    test_cloth.test_flat_drop_lands_flat,
+    test_cloth.test_friction_slide_distance,
+    test_cloth.test_heterogeneous_batch_equals_each_cloth_alone,
+    test_cloth.test_release_and_reshape_subset,
+    test_cloth.test_divergence_guard_flags_only_the_poisoned_env,
+    test_cloth.test_shortcuts_keep_the_hanging_cloths_shape,
+    test_fidelity.test_flat_drop_with_air_is_slower_than_free_fall_and_lands_flat,
+    test_fidelity.test_z_fold_keeps_layers_apart_with_self_contact,
+]
+
+
+@pytest.mark.parametrize("physics_test", PHYSICS, ids=lambda f: f.__name__)
+def test_physics_suite_on_the_cpu_path(physics_test, monkeypatch):
+    """The Warp backend's own physics tests, run with the CPU path built in its place."""
+    monkeypatch.setattr(test_cloth, "XpbdCloth", XpbdCpuCloth)
+    monkeypatch.setattr(test_fidelity, "XpbdCloth", XpbdCpuCloth)
+    physics_test()
+
+
+@pytest.mark.parametrize("name", ["cotton", "silk"])
+def test_terminal_velocity_on_the_cpu_path(name, monkeypatch):
+    monkeypatch.setattr(test_fidelity, "XpbdCloth", XpbdCpuCloth)
+    test_fidelity.test_terminal_velocity_of_a_flat_sheet(name)
