@@ -96,3 +96,13 @@ def test_smoothing_never_lowers_a_factor():
     smooth = lim.smooth_factors(s, 12)
     assert (smooth >= s - 1e-12).all()
     assert (smooth[:, 1:] - smooth[:, :-1]).abs().max() < 0.5  # bounded change per segment
+
+
+def test_refinements_raise_where_needed():
+    s = torch.ones(1, 3, dtype=torch.float64)
+    k = torch.tensor([[0, 0, 1, 1, 2, 2, 2]])  # (1, J+1) source segment of each warped frame
+    need = torch.tensor([[1.0, 1.5, 1.0, 2.0, 1.2, 1.0]], dtype=torch.float64)  # (1, J) per warped segment
+    assert torch.allclose(lim.local_refine(s, need, k), torch.tensor([[1.5, 2.0, 1.2]], dtype=torch.float64))
+    up = lim.refine_factors(s, torch.tensor([1.2]), torch.tensor([2.25]))  # velocity 1.2x, acceleration 1.5^2
+    assert torch.allclose(up, torch.full((1, 3), 1.5 / lim.TARGET_RATIO, dtype=torch.float64))
+    assert torch.equal(lim.refine_factors(s, torch.tensor([0.5]), torch.tensor([0.5])), s)
