@@ -374,6 +374,8 @@ class _RunLog:
     def __init__(self, out: Path, start: int):
         from torch.utils.tensorboard import SummaryWriter
 
+        for leftover in out.glob(".*.tmp"):  # temporary files of writes that a kill cut short
+            leftover.unlink(missing_ok=True)
         _rewrite_metrics(out / METRICS_NAME, start)
         self.out = out
         self.metrics = _MetricsCsv(out / METRICS_NAME)

@@ -1,6 +1,6 @@
 """A test hook that poisons cloth simulations mid-episode, to prove that divergence is survivable.
 
-``PoisonedCloth`` wraps any ``ClothBackend`` and, after a frame, writes NaN positions or huge velocities
+``PoisonedCloth`` wraps any ``ClothBackend`` and, before a frame, writes NaN positions or huge velocities
 into randomly chosen envs through the backend's ``positions()`` / ``velocities()`` views (zero-copy
 torch views, so the next frame integrates the corrupted state). Nothing else is touched: the backend's
 own divergence guard must notice, ``FlingEnv`` must give the divergence penalty and reset the env, and
@@ -54,8 +54,7 @@ class PoisonedCloth:
         return getattr(self.inner, name)
 
     def step(self, grasp_w: torch.Tensor) -> None:
-        self.inner.step(grasp_w)
-        self.frame += 1
+        """Poison, then step: the frame integrates the corrupted state and the backend's guard sees it."""
         hit = torch.rand(self.inner.num_envs, generator=self._gen) < self.rate
         if self.only_envs is not None:
             allowed = torch.zeros_like(hit)
@@ -66,6 +65,8 @@ class PoisonedCloth:
             kind = KINDS[int(torch.randint(len(KINDS), (1,), generator=self._gen))]
             poison(self.inner, envs, kind)
             self.log += [(self.frame, int(e), kind) for e in envs]
+        self.inner.step(grasp_w)
+        self.frame += 1
 
 
 def poison_hook(rate: float, seed: int = 0, only_envs: tuple[int, ...] | None = None):

@@ -1,0 +1,89 @@
+"""Poisoned simulations are counted, not fatal: NaN positions and huge velocities written into random envs'
+cloth state mid-training (through the backend's zero-copy views, ``task.poison``) give those envs the
+divergence penalty and a reset; metrics.csv counts them per iteration; repeat offenders are named."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from clothfling.presets import env_preset, train_preset
+from clothfling.rl.checkpoint import load_checkpoint
+from clothfling.rl.train import DIVERGENCE_NAME, REPEAT_DIVERGENCE, train
+from clothfling.task.poison import poison, poison_hook
+
+ITERATIONS = 3
+
+
+def _recording(rate: float, seed: int, seen: list):
+    """An env_hook that poisons the cloth and records which envs each episode flagged as diverged."""
+
+    def hook(env):
+        seen.append(poison_hook(rate, seed)(env))
+        step = env.step
+
+        def recorded(actions):
+            result = step(actions)
+            seen.append(env.last.diverged.clone())
+            return result
+
+        env.step = recorded
+
+    return hook
+
+
+def test_poisoned_envs_are_penalised_reset_counted_and_reported(tmp_path, capsys):
+    torch.set_num_threads(1)
+    cfg = dataclasses.replace(train_preset("ci"), iterations=ITERATIONS)  # 4 envs, 1 episode each per it
+    seen: list = []
+    out = tmp_path / "run"
+    train(cfg, out, progress=False, env_hook=_recording(0.003, 2, seen))
+    cloth, flagged = seen[0], torch.stack(seen[1:])  # (iterations, E) bool
+    per_episode = cloth.frame // ITERATIONS
+    hit = torch.zeros_like(flagged)
+    nan = torch.zeros_like(flagged)
+    for frame, env, kind in cloth.log:
+        hit[frame // per_episode, env] = True
+        nan[frame // per_episode, env] |= kind == "nan"
+    assert nan.any() and (hit & ~nan).any() and not hit.all()
+    assert (flagged <= hit).all(), "an env that was not poisoned diverged: the resets leak"
+    assert (nan <= flagged).all(), "a NaN-poisoned episode was not flagged"
+    rewards_seen = flagged.sum().item()
+
+    with (out / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["diverged/episodes"]) for r in rows] == flagged.sum(1).float().tolist()
+    per_env = flagged.sum(0)
+    report = json.loads((out / DIVERGENCE_NAME).read_text())
+    assert report["counts"] == {str(e): int(n) for e, n in enumerate(per_env.tolist()) if n}
+    repeated = [e for e, n in enumerate(per_env.tolist()) if n >= REPEAT_DIVERGENCE]
+    assert [r["env"] for r in report["repeated"]] == repeated
+    err = capsys.readouterr().err
+    for e in repeated:
+        assert f"env {e} (cloth length" in err and f"diverged {REPEAT_DIVERGENCE} times" in err
+    data = load_checkpoint(out / f"model_{ITERATIONS - 1}.pt", "cpu")
+    assert all(torch.isfinite(v).all() for v in data["actor_state_dict"].values())
+    assert torch.equal(data["clothfling"]["divergence"], per_env) and rewards_seen > 0
+
+
+@pytest.mark.xfail(
+    strict=True, reason="open: sim guard misses huge velocities on cloth resting on the ground"
+)
+def test_huge_velocity_on_resting_cloth_is_flagged():
+    """Found by the campaign: v = 1e4 m/s written into a cloth lying on the ground is neither integrated nor
+    flagged (positions stay, velocities keep 1e4, diverged() stays False) in env 1 of 2, on both CPU paths
+    (sim.cpu_impl numba and warp); the same poke in a 1-env batch is flagged."""
+    from clothfling.task.env import FlingEnv
+
+    env = FlingEnv(dataclasses.replace(env_preset("ci"), num_envs=2))  # with num_envs=1 it is flagged
+    cloth, grasp = env.cloth, env.cloth.snapshot().grasp_w
+    cloth.set_grasped(torch.zeros(2, 2, dtype=torch.bool))
+    for _ in range(100):
+        cloth.step(grasp)
+    poison(cloth, torch.tensor([1]), "speed")
+    cloth.step(grasp)
+    assert bool(cloth.diverged()[1])
