@@ -247,7 +247,14 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
         "difficulty": difficulty_section,
         "frontier": frontier_section,
         "landing": landing_section,
+        **_gpu_sections(),
     }
+
+
+def _gpu_sections() -> dict[str, Callable[[BenchOpts], dict]]:
+    from clothfling.bench.gpu import block_parity_section, gpu_section
+
+    return {"gpu": gpu_section, "block_parity": block_parity_section}
 
 
 SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {

@@ -75,6 +75,11 @@ class SimCfg:
 
     backend: Literal["xpbd", "vbd"] = "xpbd"
     """Cloth backend: our batched grid XPBD (fast) or Newton's SolverVBD (reference)."""
+    xpbd_kernel: Literal["env-thread", "block"] = "env-thread"
+    """Warp kernel shape of the xpbd backend: one thread per env (the reference), or one block per env
+    with lanes over particles and constraint colours (``sim.cloth_block``, shaped for thousands of envs
+    on a GPU; statistically equal to the reference, tests/test_block_kernel.py). Stays "env-thread" on
+    CUDA too until scripts/device-check.sh has run the block kernel on a GPU."""
     vbd_material: Literal["springs", "neo-hookean"] = "springs"
     """VBD constitutive model: the XPBD backend's springs (woven cloth, the default) or Newton's
     isotropic Neo-Hookean membrane with dihedral bending (shear-stiff like paper; ``sim.vbd``)."""
@@ -130,6 +135,7 @@ class SimCfg:
 
     def __post_init__(self) -> None:
         check_choice("sim.backend", self.backend, ("xpbd", "vbd"))
+        check_choice("sim.xpbd_kernel", self.xpbd_kernel, ("env-thread", "block"))
         check_choice("sim.vbd_material", self.vbd_material, ("springs", "neo-hookean"))
         check_range("sim.vbd_iterations", self.vbd_iterations, 1, 1000)
         check_range("sim.vbd_substeps", self.vbd_substeps, 1, 1000)

@@ -18,6 +18,10 @@ def make_cloth(cloth: ClothCfg, sim: SimCfg, lengths: torch.Tensor, grasp_w: tor
         from clothfling.sim.vbd import VbdCloth
 
         return VbdCloth(cloth, sim, lengths, grasp_w)
+    if sim.xpbd_kernel == "block":  # the block-per-env Warp kernel, chosen explicitly on any device
+        from clothfling.sim.cloth_block import BlockXpbdCloth
+
+        return BlockXpbdCloth(cloth, sim, lengths, grasp_w)
     if sim.device == "cpu" and sim.cpu_impl == "numba":  # the vectorised CPU path (sim.xpbd_cpu)
         from clothfling.sim.xpbd_cpu import XpbdCpuCloth
 

@@ -1,0 +1,307 @@
+"""The block-per-env kernels (``_block_kernels`` holds their pieces): the frame kernel with the guard
+fused at its end, the self-contact pair search, cell centres and the in-graph gripper release.
+
+Kernels are built per block_dim because their shared tiles need compile-time shapes; each is its
+own Warp module (``module="unique"``) and is cached here. On the CPU a module's "shared" memory is one
+static buffer (warp/native/tile.h), so two CPU threads must not run the same module at once: ``copy``
+builds a separate module (own buffer) per CPU thread. Launch them with
+``wp.launch_tiled(k, dim=[envs], block_dim=block_dim, ...)``; ``env0`` offsets the env index so that
+disjoint env ranges can run from parallel CPU threads.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from clothfling.sim import _block_kernels as B
+from clothfling.sim._block_kernels import block_sync
+from clothfling.sim._constraints import LAM_ACC, LAM_FRESH, LAM_NONE
+from clothfling.sim.contact import _barycentric, _tri_vertices
+
+wp.set_module_options({"enable_backward": False})
+
+_CACHE: dict[tuple, object] = {}
+
+
+def frame_kernel(block_dim: int, copy: int = 0):
+    """The frame kernel run by blocks of ``block_dim`` lanes."""
+    key = ("frame", block_dim, copy)
+    if key in _CACHE:
+        return _CACHE[key]
+    BD, COPY = block_dim, copy
+
+    @wp.kernel(module="unique")
+    def block_frame_kernel(
+        x: wp.array2d(dtype=wp.vec3),  # (E, n_max) [m] world
+        v: wp.array2d(dtype=wp.vec3),  # (E, n_max) [m/s]
+        x_prev: wp.array2d(dtype=wp.vec3),  # (E, n_max) [m] substep prediction (scratch)
+        w: wp.array2d(dtype=float),  # (E, n_max) [1/kg], held corners 0
+        lam_all: wp.array2d(dtype=float),  # (E, n_max*LAM_SLOTS) multipliers (substep scratch)
+        f: wp.array(dtype=wp.vec3),  # (E*n_max,) [N] air force, held across aero_every substeps
+        f_tri: wp.array(dtype=wp.vec3),  # (E*2*n_max,) [N] per-triangle vertex share (scratch)
+        rows_arr: wp.array(dtype=int),  # (E,)
+        rest: wp.array(dtype=wp.vec2),  # (E,) [m] (col, row) spacing
+        targets: wp.array(dtype=wp.vec3),  # (E*n_frames*2,) [m] grasp targets, frame-major per env
+        n_frames: int,
+        frame: int,
+        grasp_from: wp.array(dtype=wp.vec3),  # (E*2,) [m]
+        grasp_to: wp.array(dtype=wp.vec3),  # (E*2,) [m] set to this frame's target
+        held: wp.array(dtype=int),  # (E*2,)
+        flags: wp.array(dtype=int),  # (E,)
+        pair_p: wp.array(dtype=int),  # (E*cap,) local particle
+        pair_tri: wp.array(dtype=wp.vec3i),  # (E*cap,) local triangle
+        pair_side: wp.array(dtype=float),  # (E*cap,)
+        pair_count: wp.array(dtype=int),  # (E,)
+        pair_cap: int,
+        env0: int,
+        cols: int,
+        n_max: int,
+        substeps: int,
+        iterations: int,
+        stretch_passes: int,
+        bend_once: int,
+        stretch_rigid: int,
+        aero_every: int,
+        dt: float,
+        gravity: float,
+        decay: float,
+        a_stretch: float,
+        a_shear: float,
+        a_bend: float,
+        k_drag: float,
+        k_lift: float,
+        thickness: float,
+        mu: float,
+        mu_self: float,
+        max_speed: float,
+        max_stretch: float,
+    ):
+        """Advance env ``env0 + block`` one control frame, then run the divergence guard on it."""
+        eb, lane = wp.tid()
+        e = env0 + eb + COPY * 0  # COPY only makes each copy its own module
+        if flags[e] != 0:  # uniform over the block: every lane returns
+            return
+        bd = wp.block_dim()
+        base = e * n_max
+        rows = rows_arr[e]
+        n = rows * cols
+        dx = rest[e][0]
+        dy = rest[e][1]
+        xs = x[e]  # (n_max,) views of env e, indexed locally
+        vs = v[e]
+        xp = x_prev[e]
+        ws = w[e]
+        lam = lam_all[e]
+        bad_s = wp.tile_zeros(shape=BD, dtype=int, storage="shared")  # (block_dim,) written uniformly
+        g = wp.vec3(0.0, 0.0, gravity)
+        from0 = grasp_from[2 * e]
+        from1 = grasp_from[2 * e + 1]
+        to0 = targets[(e * n_frames + frame) * 2]
+        to1 = targets[(e * n_frames + frame) * 2 + 1]
+        held0 = held[2 * e]
+        held1 = held[2 * e + 1]
+        diag = wp.sqrt(dx * dx + dy * dy)
+        for s in range(substeps):
+            if (k_drag > 0.0 or k_lift > 0.0) and s % aero_every == 0:
+                B._aero(xs, vs, f, f_tri, base, lane, bd, rows, cols, k_drag, k_lift)
+            t = float(s + 1) / float(substeps)
+            for k in range(lane, n, bd):  # predict; held corners move on their line (kinematic)
+                if k == 0 and held0 != 0:
+                    xs[k] = from0 + t * (to0 - from0)
+                    vs[k] = (to0 - from0) / (dt * float(substeps))
+                elif k == cols - 1 and held1 != 0:
+                    xs[k] = from1 + t * (to1 - from1)
+                    vs[k] = (to1 - from1) / (dt * float(substeps))
+                elif ws[k] > 0.0:
+                    vk = vs[k] * decay + dt * (g + f[base + k] * ws[k])
+                    vs[k] = vk
+                    xs[k] = xs[k] + dt * vk
+                xp[k] = xs[k]
+            block_sync()
+            for it in range(iterations):
+                mode = LAM_ACC
+                if it == 0:
+                    mode = LAM_FRESH
+                if it == 0 or bend_once == 0:
+                    b_mode = mode
+                    if bend_once != 0:
+                        b_mode = LAM_NONE
+                    B._bend_sweep(xs, ws, lam, lane, bd, rows, cols, dx, dy, a_bend, b_mode)
+                B._shear_sweep(xs, ws, lam, lane, bd, rows, cols, diag, a_shear, mode)
+                for rep in range(stretch_passes):
+                    s_mode = LAM_NONE
+                    if stretch_rigid == 0:
+                        s_mode = LAM_ACC
+                        if it == 0 and rep == 0:
+                            s_mode = LAM_FRESH
+                    B._stretch_wavefront(xs, ws, lam, lane, bd, rows, cols, dx, dy, a_stretch, s_mode)
+                if lane == 0:
+                    B._project_pairs(xs, ws, xp, vs, e * pair_cap, pair_count[e], pair_p, pair_tri, pair_side,
+                                     thickness, dt, mu_self)  # fmt: skip
+                block_sync()
+            for k in range(lane, n, bd):
+                if ws[k] > 0.0:
+                    B._ground(xs, xp[k] - dt * vs[k], k, thickness, mu)
+                    vs[k] = vs[k] + (xs[k] - xp[k]) / dt
+            block_sync()
+        bad = wp.int32(0)
+        for k in range(lane, n, bd):
+            bad = wp.max(bad, B._particle_bad(xs, vs, k, rows, cols, dx, dy, max_speed, max_stretch))
+        bad_s[lane] = bad
+        block_sync()
+        any_bad = wp.int32(0)
+        for j in range(bd):
+            any_bad = wp.max(any_bad, bad_s[j])
+        if any_bad != 0:  # zero what is not finite, stop the cloth: nothing downstream reads NaN
+            for k in range(lane, n, bd):
+                if not wp.isfinite(xs[k]):
+                    xs[k] = wp.vec3(0.0)
+                vs[k] = wp.vec3(0.0)
+        if lane == 0:
+            if any_bad != 0:
+                flags[e] = 1
+            grasp_from[2 * e] = to0
+            grasp_from[2 * e + 1] = to1
+            grasp_to[2 * e] = to0
+            grasp_to[2 * e + 1] = to1
+
+    _CACHE[key] = block_frame_kernel
+    return block_frame_kernel
+
+
+@wp.func
+def _scan_particle(grid: wp.uint64, x: wp.array(dtype=wp.vec3), base: int, k: int, rows: int, cols: int,
+                   radius: float, reach: float, e: int, write: int, slot: int, room: int,
+                   pair_p: wp.array(dtype=int), pair_tri: wp.array(dtype=wp.vec3i),
+                   pair_side: wp.array(dtype=float)) -> int:  # fmt: skip
+    """Count particle ``k``'s (triangle, side) pairs as ``contact.candidates_kernel`` finds them; with
+    ``write``, store the first ``room`` of them from ``slot`` on (local indices)."""
+    p = x[base + k]
+    r = k // cols
+    c = k - r * cols
+    query = wp.hash_grid_query(grid, p, radius, e)
+    j = wp.int32(0)
+    m = wp.int32(0)
+    while wp.hash_grid_query_next(query, j):
+        lj = j - base
+        rj = lj // cols
+        cj = lj - rj * cols
+        near = wp.abs(rj - r) <= 2 and wp.abs(cj - c) <= 2
+        if rj < rows - 1 and cj < cols - 1 and not near:
+            for t in range(2):
+                tri = _tri_vertices(base, cols, lj, t)
+                a = x[tri[0]]
+                nrm = wp.cross(x[tri[1]] - a, x[tri[2]] - a)
+                n_len = wp.length(nrm)
+                if n_len > 1.0e-12:
+                    h = wp.dot(p - a, nrm / n_len)
+                    bary = _barycentric(p, a, x[tri[1]], x[tri[2]])
+                    inside = bary[0] > -0.1 and bary[1] > -0.1 and bary[2] > -0.1
+                    if wp.abs(h) < reach and inside:
+                        if write != 0 and m < room:
+                            pair_p[slot + m] = k
+                            pair_tri[slot + m] = _tri_vertices(0, cols, lj, t)
+                            pair_side[slot + m] = wp.where(h >= 0.0, 1.0, -1.0)
+                        m += 1
+    return m
+
+
+def pairs_kernel(block_dim: int, copy: int = 0):
+    """The self-contact pair search: lanes over particles, counts, an in-order prefix sum, writes."""
+    key = ("pairs", block_dim, copy)
+    if key in _CACHE:
+        return _CACHE[key]
+    BD, COPY = block_dim, copy
+
+    @wp.kernel(module="unique")
+    def block_pairs_kernel(
+        grid: wp.uint64,
+        x: wp.array(dtype=wp.vec3),  # (E*n_max,) [m]
+        rows_arr: wp.array(dtype=int),  # (E,)
+        rest: wp.array(dtype=wp.vec2),  # (E,) [m]
+        flags: wp.array(dtype=int),  # (E,)
+        cols: int,
+        n_max: int,
+        cap: int,
+        reach: float,
+        pair_p: wp.array(dtype=int),  # (E*cap,) local particle
+        pair_tri: wp.array(dtype=wp.vec3i),  # (E*cap,) local triangle
+        pair_side: wp.array(dtype=float),  # (E*cap,)
+        count: wp.array(dtype=int),  # (E,)
+        overflow: wp.array(dtype=int),  # (E,)
+        env0: int,
+    ):
+        """Env ``env0 + block``'s pair list in the reference's order: particle, then hash-query order."""
+        eb, lane = wp.tid()
+        e = env0 + eb + COPY * 0
+        if lane == 0:
+            count[e] = 0
+        if flags[e] != 0:
+            return
+        bd = wp.block_dim()
+        cnt_s = wp.tile_zeros(shape=BD, dtype=int, storage="shared")  # (block_dim,) pairs per lane
+        base = e * n_max
+        rows = rows_arr[e]
+        n = rows * cols
+        radius = reach + 0.525 * (rest[e][0] + rest[e][1])  # see contact.candidates_kernel
+        total = wp.int32(0)  # pairs found so far; the same in every lane
+        for c0 in range(0, n, bd):
+            k = c0 + lane
+            mine = wp.int32(0)
+            if k < n:
+                mine = _scan_particle(grid, x, base, k, rows, cols, radius, reach, e, 0, 0, 0,
+                                      pair_p, pair_tri, pair_side)  # fmt: skip
+            cnt_s[lane] = mine
+            block_sync()
+            before = wp.int32(0)
+            chunk = wp.int32(0)
+            for j in range(bd):
+                if j < lane:
+                    before += cnt_s[j]
+                chunk += cnt_s[j]
+            start = total + before
+            if mine > 0 and start < cap:
+                room = cap - start
+                _scan_particle(grid, x, base, k, rows, cols, radius, reach, e, 1, e * cap + start, room,
+                               pair_p, pair_tri, pair_side)  # fmt: skip
+            total += chunk
+            block_sync()  # cnt_s is rewritten by the next chunk
+        if lane == 0:
+            count[e] = wp.min(total, cap)
+            overflow[e] = wp.max(total - cap, 0)
+
+    _CACHE[key] = block_pairs_kernel
+    return block_pairs_kernel
+
+
+@wp.kernel
+def centres_kernel(
+    x: wp.array(dtype=wp.vec3),  # (E*n_max,) [m]
+    rows_arr: wp.array(dtype=int),  # (E,)
+    cols: int,
+    n_max: int,
+    centres: wp.array(dtype=wp.vec3),  # (E*n_max,) [m] quad centre at its i00 slot
+):
+    """Centre of the cell whose i00 is slot ``tid`` (one thread per slot; non-cells untouched)."""
+    i = wp.tid()
+    k = i % n_max
+    r = k // cols
+    c = k - r * cols
+    if r < rows_arr[i // n_max] - 1 and c < cols - 1:
+        centres[i] = 0.25 * (x[i] + x[i + 1] + x[i + cols] + x[i + cols + 1])
+
+
+@wp.kernel
+def release_kernel(
+    held: wp.array(dtype=int),  # (E*2,)
+    w: wp.array(dtype=float),  # (E*n_max,) [1/kg]
+    inv_mass: wp.array(dtype=float),  # (E*n_max,) [1/kg] free inverse masses
+    cols: int,
+    n_max: int,
+):
+    """Open both grippers of env ``tid`` (``set_grasped(False)`` inside a captured graph)."""
+    e = wp.tid()
+    for k in range(2):
+        held[2 * e + k] = 0
+        i = e * n_max + k * (cols - 1)
+        w[i] = inv_mass[i]

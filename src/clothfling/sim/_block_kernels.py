@@ -1,0 +1,247 @@
+"""Block-per-env Warp kernels of the grid-cloth XPBD: one block per env, lanes over particles or over
+the constraints of one colour (the pieces; ``_block_frame`` assembles the kernels).
+
+Why: ``_kernels.frame_kernel`` runs one thread per env, so a GPU sees only E threads. Here a block of
+``block_dim`` lanes shares the env; lanes loop ``for k in range(lane, n, block_dim)`` (MuJoCo Warp's
+pattern) and meet at ``block_sync`` (``__syncthreads`` on CUDA) between colours. On the CPU Warp runs
+tile kernels with block_dim 1, so the same code (and the same order) runs in CI.
+
+Where the state lives: in global memory, as per-env views ``x[e]`` (an env's ~30 KB stays in the
+SM's L1/L2 while its block runs), not in shared-memory tiles as NvCloth does. Warp 1.19 synchronises
+the block after every write to a tile element (``tile_element_assign`` in warp/native/tile.h), which
+is undefined on CUDA inside the divergent lane loops used here, and measurably wrong with Warp's
+multi-lane CPU blocks (tests/test_block_kernel.py). Shared tiles hold only per-lane values that every
+lane writes exactly once (the guard's reduction, the pair search's prefix sum). The functions take
+``Any`` arrays, so a shared-memory state can be tried without rewriting them.
+
+Same physics as ``_kernels`` from the same parameters, with three differences of order only:
+- structural edges run as a wavefront, row by row: the row's even then odd along-row edges, then its
+  down edges (3 colours a row), instead of row-major, so tension still travels from the grasped edge
+  to the free edge within one sweep;
+- aerodynamic forces are computed per triangle, then gathered per vertex in a fixed order (no
+  scatter), so sums round differently;
+- the divergence guard runs at the end of the frame kernel instead of in its own launch.
+Self-contact pairs are projected in list order by lane 0 (Gauss-Seidel, as the reference); the pair
+search gives the reference's pair lists (particle order, then hash-query order) with local indices.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+from clothfling.sim._constraints import LAM_ACC, LAM_NONE, LAM_SLOTS
+from clothfling.sim._kernels import aero_vertex_force
+from clothfling.sim.contact import _barycentric, _ground_weight
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func_native("WP_TILE_SYNC();")
+def block_sync(): ...  # block barrier: __syncthreads on CUDA, a fiber switch (or nothing) on the CPU
+
+
+@wp.func
+def _project(xs: Any, ws: Any, lam: Any, slot: int, i: int, j: int, rest: float, alpha_t: float, mode: int):
+    """``_constraints._project`` on one env's views (local indices)."""
+    wi = ws[i]
+    wj = ws[j]
+    wsum = wi + wj
+    xi = xs[i]
+    xj = xs[j]
+    d = xi - xj
+    length = wp.length(d)
+    lam0 = wp.float32(0.0)
+    if mode == LAM_ACC:
+        lam0 = lam[slot]
+    d_lam = wp.float32(0.0)
+    if wsum > 0.0 and length > 1.0e-9:
+        den = wsum + alpha_t
+        num = (rest - length) - alpha_t * lam0
+        d_lam = num / den
+        corr = (num / (den * length)) * d
+        xs[i] = xi + wi * corr
+        xs[j] = xj - wj * corr
+    if mode != LAM_NONE:
+        lam[slot] = lam0 + d_lam
+
+
+@wp.func
+def _bend_sweep(xs: Any, ws: Any, lam: Any, lane: int, bd: int, rows: int, cols: int, dx: float, dy: float,
+                alpha_t: float, mode: int):  # fmt: skip
+    """Skip-one bending in the reference's 4 colours: (c, c + 2) by column pairs, then (r, r + 2)."""
+    nh = rows * (cols - 2)
+    for colour in range(2):
+        for q in range(lane, nh, bd):
+            c = q % (cols - 2)
+            if (c // 2) % 2 == colour:
+                i = (q // (cols - 2)) * cols + c
+                _project(xs, ws, lam, i * LAM_SLOTS + 4, i, i + 2, 2.0 * dx, alpha_t, mode)
+        block_sync()
+    nv = (rows - 2) * cols
+    for colour in range(2):
+        for q in range(lane, nv, bd):
+            r = q // cols
+            if (r // 2) % 2 == colour:
+                _project(xs, ws, lam, q * LAM_SLOTS + 5, q, q + 2 * cols, 2.0 * dy, alpha_t, mode)
+        block_sync()
+
+
+@wp.func
+def _shear_sweep(xs: Any, ws: Any, lam: Any, lane: int, bd: int, rows: int, cols: int, diag: float,
+                 alpha_t: float, mode: int):  # fmt: skip
+    """Both diagonals of the cells of one (row, column) parity per colour, 4 colours."""
+    nc = (rows - 1) * (cols - 1)
+    for k in range(4):
+        for q in range(lane, nc, bd):
+            r = q // (cols - 1)
+            c = q - r * (cols - 1)
+            if r % 2 == k // 2 and c % 2 == k % 2:
+                i = r * cols + c
+                _project(xs, ws, lam, i * LAM_SLOTS + 2, i, i + cols + 1, diag, alpha_t, mode)
+                _project(xs, ws, lam, i * LAM_SLOTS + 3, i + 1, i + cols, diag, alpha_t, mode)
+        block_sync()
+
+
+@wp.func
+def _stretch_wavefront(xs: Any, ws: Any, lam: Any, lane: int, bd: int, rows: int, cols: int, dx: float,
+                       dy: float, alpha_t: float, mode: int):  # fmt: skip
+    """Structural edges row by row: even along-row edges, odd ones, then the row's down edges."""
+    half = cols // 2
+    for r in range(rows):
+        for parity in range(2):
+            for q in range(lane, half, bd):
+                i = r * cols + 2 * q + parity
+                if 2 * q + parity + 1 < cols:
+                    _project(xs, ws, lam, i * LAM_SLOTS, i, i + 1, dx, alpha_t, mode)
+            block_sync()
+        if r + 1 < rows:
+            for c in range(lane, cols, bd):
+                i = r * cols + c
+                _project(xs, ws, lam, i * LAM_SLOTS + 1, i, i + cols, dy, alpha_t, mode)
+            block_sync()
+
+
+@wp.func
+def _layer_friction(xs: Any, ws: Any, xp: Any, vs: Any, dt: float, ip: int, tri: wp.vec3i, bary: wp.vec3,
+                    n: wp.vec3, limit: float):  # fmt: skip
+    """``contact._layer_friction`` on one env's views."""
+    d = xs[ip] - (xp[ip] - dt * vs[ip])
+    for j in range(3):
+        k = tri[j]
+        d = d - bary[j] * (xs[k] - (xp[k] - dt * vs[k]))
+    d_t = d - wp.dot(d, n) * n
+    slide = wp.length(d_t)
+    denom = (
+        ws[ip]
+        + bary[0] * bary[0] * ws[tri[0]]
+        + bary[1] * bary[1] * ws[tri[1]]
+        + bary[2] * bary[2] * ws[tri[2]]
+    )
+    if slide > 1.0e-12 and denom > 0.0:
+        corr = (-wp.min(1.0, limit / slide) / denom) * d_t
+        xs[ip] = xs[ip] + ws[ip] * corr
+        for j in range(3):
+            k = tri[j]
+            xs[k] = xs[k] - (ws[k] * bary[j]) * corr
+
+
+@wp.func
+def _project_pairs(xs: Any, ws: Any, xp: Any, vs: Any, slot0: int, count: int, pair_p: wp.array(dtype=int),
+                   pair_tri: wp.array(dtype=wp.vec3i), pair_side: wp.array(dtype=float), thickness: float,
+                   dt: float, mu: float):  # fmt: skip
+    """``contact.project_pairs`` on one env's views, pairs in list order (run by one lane)."""
+    for m in range(count):
+        ip = pair_p[slot0 + m]
+        tri = pair_tri[slot0 + m]
+        p = xs[ip]
+        a = xs[tri[0]]
+        b = xs[tri[1]]
+        c = xs[tri[2]]
+        nrm = wp.cross(b - a, c - a)
+        n_len = wp.length(nrm)
+        if n_len > 1.0e-12:
+            n = (pair_side[slot0 + m] / n_len) * nrm
+            gap = wp.dot(p - a, n) - thickness
+            bary = _barycentric(p, a, b, c)
+            inside = bary[0] > -0.05 and bary[1] > -0.05 and bary[2] > -0.05
+            if gap < 0.0 and inside:
+                floor = thickness + 1.0e-4
+                wp_ = _ground_weight(ws[ip], p[2], n[2], floor)
+                wa = _ground_weight(ws[tri[0]], a[2], -n[2], floor)
+                wb = _ground_weight(ws[tri[1]], b[2], -n[2], floor)
+                wc = _ground_weight(ws[tri[2]], c[2], -n[2], floor)
+                denom = wp_ + bary[0] * bary[0] * wa + bary[1] * bary[1] * wb + bary[2] * bary[2] * wc
+                if denom > 0.0:
+                    s = -gap / denom
+                    xs[ip] = p + (s * wp_) * n
+                    xs[tri[0]] = a - (s * wa * bary[0]) * n
+                    xs[tri[1]] = b - (s * wb * bary[1]) * n
+                    xs[tri[2]] = c - (s * wc * bary[2]) * n
+                if mu > 0.0:
+                    _layer_friction(xs, ws, xp, vs, dt, ip, tri, bary, n, -gap * mu)
+
+
+@wp.func
+def _aero(xs: Any, vs: Any, f: wp.array(dtype=wp.vec3), f_tri: wp.array(dtype=wp.vec3), base: int, lane: int,
+          bd: int, rows: int, cols: int, k_drag: float, k_lift: float):  # fmt: skip
+    """Air force per vertex into ``f`` (E*n_max,) [N]: each triangle's share to ``f_tri`` (E*2*n_max,),
+    then every vertex sums its (up to) six triangles in a fixed order."""
+    nc = (rows - 1) * (cols - 1)
+    for q in range(lane, nc, bd):
+        i = (q // (cols - 1)) * cols + q % (cols - 1)
+        t0 = aero_vertex_force(xs[i], xs[i + cols], xs[i + cols + 1], vs[i], vs[i + cols], vs[i + cols + 1],
+                               k_drag, k_lift)  # fmt: skip
+        t1 = aero_vertex_force(xs[i], xs[i + cols + 1], xs[i + 1], vs[i], vs[i + cols + 1], vs[i + 1],
+                               k_drag, k_lift)  # fmt: skip
+        f_tri[2 * (base + i)] = t0
+        f_tri[2 * (base + i) + 1] = t1
+    block_sync()
+    for k in range(lane, rows * cols, bd):
+        r = k // cols
+        c = k - r * cols
+        acc = wp.vec3(0.0)
+        t = 2 * (base + k)
+        if r < rows - 1 and c < cols - 1:  # this cell's i00: both triangles
+            acc = acc + f_tri[t] + f_tri[t + 1]
+        if r > 0 and c < cols - 1:  # cell above: its i10, triangle 0
+            acc = acc + f_tri[t - 2 * cols]
+        if r > 0 and c > 0:  # cell above-left: its i11, both triangles
+            acc = acc + f_tri[t - 2 * cols - 2] + f_tri[t - 2 * cols - 1]
+        if r < rows - 1 and c > 0:  # cell to the left: its i01, triangle 1
+            acc = acc + f_tri[t - 1]
+        f[base + k] = acc
+
+
+@wp.func
+def _ground(xs: Any, x0: wp.vec3, i: int, thickness: float, mu: float):
+    """``_kernels._ground`` on one env's view."""
+    p = xs[i]
+    depth = thickness - p[2]
+    if depth > 0.0:
+        dxt = wp.vec3(p[0] - x0[0], p[1] - x0[1], 0.0)
+        scale = wp.min(1.0, mu * depth / wp.max(wp.length(dxt), 1.0e-12))
+        xs[i] = wp.vec3(p[0] - scale * dxt[0], p[1] - scale * dxt[1], thickness)
+
+
+@wp.func
+def _particle_bad(xs: Any, vs: Any, i: int, rows: int, cols: int, dx: float, dy: float, max_speed: float,
+                  max_stretch: float) -> int:  # fmt: skip
+    """``_kernels._particle_bad`` on one env's views (local index ``i``)."""
+    r = i // cols
+    c = i - r * cols
+    p = xs[i]
+    bad = wp.int32(0)
+    if not (wp.isfinite(p) and wp.isfinite(vs[i])):  # noqa: SIM114
+        bad = 1
+    elif wp.length(vs[i]) > max_speed:
+        bad = 1
+    else:
+        if c + 1 < cols:  # noqa: SIM102
+            if wp.length(xs[i + 1] - p) > max_stretch * dx:
+                bad = 1
+        if r + 1 < rows:  # noqa: SIM102
+            if wp.length(xs[i + cols] - p) > max_stretch * dy:
+                bad = 1
+    return bad

@@ -1,0 +1,159 @@
+"""``sim.xpbd_kernel = "block"``: the grid-cloth XPBD of ``XpbdCloth`` run as one block per env.
+
+Why: the env-thread kernel gives a GPU only E threads; here each env is a block of ``block_dim``
+lanes (``_block_frame``, ``_block_kernels``), so thousands of envs fill a GPU. Same construction,
+layout, configs, snapshot/restore and public API as ``XpbdCloth`` (it is a subclass); only the
+frame step and the pair search differ. The constraint order differs (colours instead of row-major
+structural edges), so results agree with the env-thread path statistically, not bitwise
+(tests/test_block_kernel.py).
+
+``run_frames`` steps a whole placement episode from a (E, F, 2, 3) target array. On CUDA it captures
+the episode's frame loop once (pair search, frame kernel, the release) in a CUDA graph
+(``wp.ScopedCapture``) and replays it with the targets copied in place; on the CPU Warp captures the
+same launches into a CPU graph when asked (``graph=True``, the tests do). The CUDA capture and the
+CUDA launches at block_dim > 1 have not been run on a GPU yet: no GPU was at hand when this was
+written; scripts/device-check.sh runs them.
+"""
+
+from __future__ import annotations
+
+import torch
+import warp as wp
+
+from clothfling.config import ClothCfg, ConfigError, SimCfg
+from clothfling.sim import _block_frame as BF
+from clothfling.sim.cloth import XpbdCloth
+
+CUDA_BLOCK_DIM = 64
+"""Lanes per env block on CUDA: about one lane per constraint of the busiest colours at 21 x 21
+(~200), 3 passes; structural rows keep 21 lanes busy. The device check sweeps 32 / 64 / 128."""
+
+
+class BlockXpbdCloth(XpbdCloth):
+    """``XpbdCloth`` stepped by the block-per-env kernels (``sim.xpbd_kernel = "block"``)."""
+
+    def __init__(
+        self,
+        cloth: ClothCfg,
+        sim: SimCfg,
+        lengths: torch.Tensor,
+        grasp_w: torch.Tensor,
+        block_dim: int | None = None,
+    ):
+        """As ``XpbdCloth``; ``block_dim`` lanes per env (CUDA; default CUDA_BLOCK_DIM, 1 on the CPU)."""
+        super().__init__(cloth, sim, lengths, grasp_w)
+        cpu = self._wp_device.is_cpu
+        self.block_dim = block_dim or (1 if cpu else CUDA_BLOCK_DIM)
+        if not 1 <= self.block_dim <= 1024:
+            raise ConfigError(f"block_dim = {self.block_dim} out of range; allowed [1, 1024]")
+        d = self._wp_device
+        self._f_tri = wp.zeros(2 * self.num_envs * self.n_max, dtype=wp.vec3, device=d)  # scratch
+        self._w_free = wp.from_torch(self._inv_mass.reshape(-1))  # (E*n_max,) view, updated in place
+        copies = range(len(self._ranges) if self._pool is not None else 1)  # one module per CPU thread
+        self._frame = [BF.frame_kernel(self.block_dim, k) for k in copies]
+        self._pairs = [BF.pairs_kernel(self.block_dim, k) for k in copies]
+        self._graph = None  # (key, graph, targets buffer) of the last captured episode
+
+    # ---- one frame ------------------------------------------------------------------------------
+
+    def _find_pairs(self, threads: bool = True) -> None:
+        """Cell centres, the grouped hash grid and every env's pair list (block kernel)."""
+        c = self.cloth
+        reach = c.thickness + c.self_contact_margin
+        cell = reach + 0.525 * (c.width / (self.cols - 1) + c.length_max / (self.rows_max - 1))
+        d = self._wp_device
+        args = [self._x, self._rows, self.cols, self.n_max, self._centres]
+        wp.launch(BF.centres_kernel, self.num_envs * self.n_max, args, device=d)
+        self._grid.build(self._centres, cell, groups=self._groups)
+        head = [self._grid.id, self._x, self._rows, self._rest, self._flags, self.cols, self.n_max]
+        head += [self._pair_cap, reach, self._pair_p, self._pair_tri, self._pair_side]
+        head += [self._pair_count, self._pair_overflow]
+        self._launch_blocks(self._pairs, head, [], threads)
+
+    def _frame_args(self, targets: wp.array, n_frames: int, frame: int) -> tuple[list, list]:
+        """Head (before env0) and tail (after) arguments of the frame kernel."""
+        e = self.num_envs
+        views = [a.reshape((e, -1)) for a in (self._x, self._v, self._x_prev, self._w, self._lam)]
+        head = [*views, self._f, self._f_tri, self._rows, self._rest, targets]
+        head += [n_frames, frame, self._g_from, self._g_to, self._held, self._flags]
+        head += [self._pair_p, self._pair_tri, self._pair_side, self._pair_count, self._pair_cap]
+        return head, [*self._params, self.sim.max_speed, self.sim.max_stretch]
+
+    def _frame_launches(self, targets: wp.array, n_frames: int, frame: int, threads: bool) -> None:
+        if self._grid is not None:
+            self._find_pairs(threads)
+        head, tail = self._frame_args(targets, n_frames, frame)
+        self._launch_blocks(self._frame, head, tail, threads)
+
+    def step(self, grasp_w: torch.Tensor) -> None:
+        """Advance one control frame; held corners move linearly to ``grasp_w`` (E, 2, 3) [m]."""
+        self._t["g_to3"].copy_(grasp_w)
+        self._frame_launches(self._g_to, 1, 0, threads=True)
+
+    def _launch_blocks(self, kernels: list, head: list, tail: list, threads: bool) -> None:
+        """``wp.launch_tiled`` over all envs, or over the CPU threads' env ranges in parallel, each
+        thread with its own copy of the kernel (``_block_frame``)."""
+        d, bd = self._wp_device, self.block_dim
+        if self._pool is None or not threads:
+            wp.launch_tiled(kernels[0], dim=[self.num_envs], inputs=[*head, 0, *tail], block_dim=bd, device=d)
+            return
+        jobs = [
+            self._pool.submit(
+                wp.launch_tiled, kern, dim=[n], inputs=[*head, e0, *tail], block_dim=bd, device=d
+            )
+            for kern, (e0, n) in zip(kernels, self._ranges, strict=True)
+        ]
+        for j in jobs:
+            j.result()
+
+    # ---- a whole episode --------------------------------------------------------------------------
+
+    def run_frames(
+        self, targets_w: torch.Tensor, release_at: int | None = None, graph: bool | None = None
+    ) -> None:
+        """Step frames 1 .. F-1 of ``targets_w`` (E, F, 2, 3) [m], opening both grippers before frame
+        ``release_at`` (FlingEnv._run's order); the result equals calling ``step`` per frame.
+
+        ``graph`` (default: on CUDA) captures the loop once per (F, release_at) and replays it, the
+        targets copied into the captured buffer in place; a CPU graph runs the envs on one thread.
+        """
+        e, n_frames = self.num_envs, int(targets_w.shape[1])
+        if targets_w.shape != (e, n_frames, 2, 3):
+            raise ConfigError(f"targets_w must have shape ({e}, F, 2, 3), got {tuple(targets_w.shape)}")
+        if release_at is not None and not 0 <= release_at < n_frames:
+            raise ConfigError(f"release_at = {release_at} out of range; allowed [0, {n_frames - 1}] or None")
+        use_graph = (not self._wp_device.is_cpu) if graph is None else graph
+        if not use_graph:
+            for f in range(n_frames):
+                if f == release_at:
+                    self.set_grasped(torch.zeros(e, 2, dtype=torch.bool, device=self.device))
+                if f > 0:
+                    self.step(targets_w[:, f])
+            return
+        key = (n_frames, release_at, self._params)
+        if self._graph is None or self._graph[0] != key:
+            self._graph = (key, *self._capture(n_frames, release_at))
+        _, g, buf = self._graph
+        wp.to_torch(buf).view(e, n_frames, 2, 3).copy_(targets_w)
+        wp.capture_launch(g)
+        self._t["g_to3"].copy_(targets_w[:, -1])
+
+    def _capture(self, n_frames: int, release_at: int | None):
+        """Capture frames 1 .. F-1 (and the release) as one graph; returns (graph, targets buffer)."""
+        d = self._wp_device
+        buf = wp.zeros(self.num_envs * n_frames * 2, dtype=wp.vec3, device=d)  # (E*F*2,) [m]
+        if self._grid is not None:
+            self._grid.reserve(self.num_envs * self.n_max, with_groups=True)
+        snap = self.snapshot()  # a warm-up frame loads every module before the capture
+        self._frame_launches(buf, n_frames, 0, threads=False)
+        everyone = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        self.restore(snap, everyone)
+        with wp.ScopedCapture(device=d, force_module_load=False) as cap:
+            for f in range(n_frames):
+                if f == release_at:
+                    args = [self._held, self._w, self._w_free, self.cols, self.n_max]
+                    wp.launch(BF.release_kernel, self.num_envs, args, device=d)
+                if f > 0:
+                    self._frame_launches(buf, n_frames, f, threads=False)
+        self.restore(snap, everyone)  # a CPU capture may also run what it records
+        return cap.graph, buf

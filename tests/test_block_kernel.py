@@ -1,0 +1,241 @@
+"""The block-per-env XPBD kernel (``sim.xpbd_kernel = "block"``) against the env-thread reference.
+
+Colouring changes the constraint order, so the physics is checked statistically (issue 14): peak
+stretch at the defaults <= 5 % and the motion suite's ensemble coverage within 2 standard errors of
+the env-thread kernel's, here on a reduced ensemble (the full suite: ``clothfling bench --sections
+block_parity``). Per feature: free fall, NaN guard, bitwise snapshot/restore, the episode graph, the
+pair search. CUDA checks are marked ``gpu`` and skip without a CUDA device.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import replace
+
+import pytest
+import torch
+import warp as wp
+
+from clothfling.bench.gpu import _lengths, _targets, _with_kernel, suite_gaps
+from clothfling.bench.runner import BenchOpts, swing_scene
+from clothfling.config import ClothCfg, ConfigError, SimCfg
+from clothfling.sim import make_cloth
+from clothfling.sim.cloth import XpbdCloth
+from clothfling.sim.cloth_block import BlockXpbdCloth
+
+G = 9.81
+BLOCK = SimCfg(xpbd_kernel="block")
+NO_AIR = ClothCfg(air_density=0.0, self_contact=False)
+
+
+def _cuda() -> bool:
+    wp.init()
+    return wp.is_cuda_available()
+
+
+needs_cuda = pytest.mark.skipif(not _cuda(), reason="needs a CUDA device")
+
+
+def grasp(e: int, z: float = 1.0) -> torch.Tensor:
+    """(E, 2, 3) [m] grasp points W apart along y at height z."""
+    g = torch.zeros(e, 2, 3)
+    g[:, 0, 1], g[:, 1, 1], g[:, :, 2] = -0.35, 0.35, z
+    return g
+
+
+def folded(c: XpbdCloth) -> torch.Tensor:
+    """(E, n_max, 3) [m] each cloth on the ground with its second half folded back 6 mm above the first."""
+    x = c.positions().clone()
+    for e, r in enumerate(c.rows.tolist()):
+        half = r // 2
+        row = torch.arange(r, dtype=torch.float32)
+        fold_x = torch.where(row < half, row, 2 * half - row) * float(c._t["rest"][e][1])
+        p = x[e, : r * c.cols].view(r, c.cols, 3)
+        p[..., 0] = fold_x[:, None]
+        p[..., 2] = torch.where(row < half, 0.0, 0.006)[:, None]
+    return x
+
+
+def test_the_config_field_selects_the_block_kernel_and_rejects_others():
+    c = make_cloth(ClothCfg(), BLOCK, torch.tensor([0.5]), grasp(1))
+    assert isinstance(c, BlockXpbdCloth) and c.block_dim == 1  # the CPU runs tile code with one lane
+    with pytest.raises(ConfigError, match="sim.xpbd_kernel"):
+        SimCfg(xpbd_kernel="warp")
+    with pytest.raises(ConfigError, match="targets_w"):
+        c.run_frames(torch.zeros(2, 3, 2, 3))
+
+
+def test_free_fall_matches_half_g_t2():
+    cfg = replace(NO_AIR, damping=0.0, spacing=0.1)  # symplectic Euler: 1/n = 0.2 % at 16 substeps
+    c = make_cloth(cfg, BLOCK, torch.tensor([0.5, 0.7]), grasp(2, z=5.0))
+    z0 = c.positions()[..., 2].clone()
+    c.set_grasped(torch.zeros(2, 2, dtype=torch.bool))
+    for _ in range(30):
+        c.step(grasp(2, z=5.0))
+    t = 30 * BLOCK.frame_dt
+    drop = (z0 - c.positions()[..., 2])[c.active_mask()]
+    assert float((drop / (0.5 * G * t * t) - 1).abs().max()) < 0.01
+
+
+def test_peak_stretch_of_the_swing_scene_stays_within_5_percent():
+    opts = BenchOpts(envs=2, skip_vbd=True, settle_s=0.0)
+    r = swing_scene("xpbd", 2, _with_kernel(opts, "block"))
+    assert r["max_stretch_pinned"] <= 1.05 and r["diverged_envs"] == 0
+
+
+def test_reduced_suite_ensemble_agrees_with_the_env_thread_kernel():
+    # 2 fast flings x 3 timings on one length: a broken constraint set or contact moves coverage by
+    # tens of points, far outside 2 s.e.; the floor of 1 point is the raster's resolution, for
+    # ensembles whose members all land the same (s.e. 0)
+    names = ["fling_fast_release", "fling_fast_hold"]
+    g = suite_gaps("cpu", names, (0.96, 1.0, 1.04), (0.575,), settle=0.3)
+    assert g["diverged_envs"] == {"block": 0, "env-thread": 0}
+    for name, gap in g["motion_mean_gap_points"].items():
+        se = g["motion_mean_gap_se_points"][name]
+        assert abs(gap) <= max(2.0 * se, 1.0), (name, gap, se)
+
+
+def test_divergence_guard_flags_only_the_poisoned_env():
+    lengths = torch.tensor([0.5, 0.6, 0.7])
+    clean = make_cloth(ClothCfg(), BLOCK, lengths, grasp(3))
+    bad = make_cloth(ClothCfg(), BLOCK, lengths, grasp(3))
+    snap = bad.snapshot()
+    bad.positions()[1, 30, 0] = float("nan")
+    for _ in range(5):
+        clean.step(grasp(3, 1.01))
+        bad.step(grasp(3, 1.01))
+    assert bad.diverged().tolist() == [False, True, False] and not clean.diverged().any()
+    for e in (0, 2):
+        assert torch.equal(bad.positions()[e], clean.positions()[e])
+    assert torch.isfinite(bad.positions()).all() and float(bad.velocities()[1].abs().max()) == 0.0
+    bad.restore(snap, torch.tensor([False, True, False]))
+    assert not bad.diverged().any()
+
+
+def test_restore_is_bitwise_and_two_threads_equal_one():
+    lengths = torch.tensor([0.45, 0.6, 0.7])
+    a = make_cloth(ClothCfg(), BLOCK, lengths, grasp(3))
+    b = make_cloth(ClothCfg(), replace(BLOCK, cpu_threads=1), lengths, grasp(3))
+    targets = _targets(3, 25, 0.7, BLOCK.frame_dt, "cpu")
+    for f in range(1, 6):
+        a.step(targets[:, f])
+    snap = a.snapshot()
+    for f in range(6, 25):
+        a.step(targets[:, f])
+    first = a.positions().clone()
+    a.restore(snap, torch.ones(3, dtype=torch.bool))
+    assert torch.equal(a.positions(), snap.positions)
+    for f in range(6, 25):
+        a.step(targets[:, f])
+    assert torch.equal(a.positions(), first) and torch.equal(a.velocities(), a.snapshot().velocities)
+    for f in range(1, 25):
+        b.step(targets[:, f])
+    assert torch.equal(b.positions(), first)
+
+
+def test_episode_graph_equals_per_frame_steps():
+    # Warp captures the same launches into a CPU graph; on CUDA this is the CUDA graph path
+    lengths = _lengths(3, ClothCfg())
+    c = make_cloth(ClothCfg(), BLOCK, lengths, grasp(3))
+    targets = _targets(3, 20, 0.7, BLOCK.frame_dt, "cpu")
+    start = c.snapshot()
+    c.run_frames(targets, release_at=12, graph=False)
+    steps = (c.positions().clone(), c.velocities().clone(), c.grasped().clone())
+    for _ in range(2):  # capture, then a replay with the targets copied in place
+        c.restore(start, torch.ones(3, dtype=torch.bool))
+        c.run_frames(targets, release_at=12, graph=True)
+        assert torch.equal(c.positions(), steps[0]) and torch.equal(c.velocities(), steps[1])
+        assert torch.equal(c.grasped(), steps[2]) and not c.grasped().any()
+
+
+@pytest.mark.parametrize("pairs_per_particle", [8, 1])
+def test_pair_search_gives_the_reference_pair_lists(pairs_per_particle):
+    cfg = replace(ClothCfg(), self_contact_pairs=pairs_per_particle)  # 1: lists overflow on the fold
+    lengths = torch.tensor([0.45, 0.6, 0.7])
+    ref = XpbdCloth(cfg, SimCfg(), lengths, grasp(3))
+    blk = BlockXpbdCloth(cfg, BLOCK, lengths, grasp(3))
+    x = folded(ref)
+    for c in (ref, blk):
+        c.positions().copy_(x)
+        c._find_pairs()
+    (n_ref, lost_ref), (n_blk, lost_blk) = ref.contact_pairs(), blk.contact_pairs()
+    assert torch.equal(n_ref, n_blk) and torch.equal(lost_ref, lost_blk) and int(n_ref.min()) > 0
+    assert (lost_ref > 0).all() == (pairs_per_particle == 1)
+    for name in ("_pair_p", "_pair_tri", "_pair_side"):
+        a, b = (wp.to_torch(getattr(c, name)).view(3, ref._pair_cap, -1) for c in (ref, blk))
+        for e in range(3):
+            m = int(n_ref[e])
+            offset = e * ref.n_max if name != "_pair_side" else 0  # the block lists hold local indices
+            assert torch.equal(a[e, :m] - offset, b[e, :m])
+
+
+def test_multi_lane_cpu_blocks_equal_one_lane():
+    # Warp's experimental CPU blocks run 4 lanes as fibers: the lane loops, the in-order prefix sum
+    # and the guard's reduction give the one-lane result bitwise (colours hold independent sets)
+    lengths = torch.tensor([0.5, 0.7])
+    one = BlockXpbdCloth(ClothCfg(), replace(BLOCK, cpu_threads=1), lengths, grasp(2))
+    old = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = True
+    try:
+        four = BlockXpbdCloth(ClothCfg(), replace(BLOCK, cpu_threads=1), lengths, grasp(2), block_dim=4)
+        targets = _targets(2, 8, 0.7, BLOCK.frame_dt, "cpu")
+        for f in range(1, 8):
+            one.step(targets[:, f])
+            four.step(targets[:, f])
+    finally:
+        wp.config.enable_cpu_blocks = old
+    assert torch.equal(one.positions(), four.positions())
+
+
+def test_cuda_code_compiles_for_sm90():
+    # NVRTC ships with warp-lang, so the CUDA build of the kernels is checked without a GPU
+    from warp._src.context import runtime
+
+    from clothfling.sim import _block_frame as BF
+
+    if not runtime.is_cuda_enabled:
+        pytest.skip("this warp-lang build has no CUDA compiler (NVRTC)")
+    with tempfile.TemporaryDirectory() as d:
+        for k in (BF.frame_kernel(64), BF.pairs_kernel(64)):
+            wp.compile_aot_module(k.module, arch=90, module_dir=d)
+        assert sum(f.endswith(".cubin") for f in os.listdir(d)) == 2
+
+
+@pytest.mark.gpu
+@needs_cuda
+def test_cuda_block_kernel_matches_cpu_and_its_graph():
+    lengths = _lengths(8, ClothCfg())
+    targets = _targets(8, 31, 0.7, BLOCK.frame_dt, "cpu")
+    out = {}
+    for dev, bd in (("cpu", None), ("cuda", 32), ("cuda", 64), ("cuda", 128)):
+        c = BlockXpbdCloth(ClothCfg(), replace(BLOCK, device=dev), lengths, grasp(8).to(dev), block_dim=bd)
+        start = c.snapshot()
+        tg = targets.to(dev)
+        c.run_frames(tg, release_at=20, graph=False)
+        steps = c.positions().clone()
+        if dev == "cuda":
+            for _ in range(2):  # the CUDA graph: captured, then replayed
+                c.restore(start, torch.ones(8, dtype=torch.bool, device=dev))
+                c.run_frames(tg, release_at=20, graph=True)
+                assert torch.equal(c.positions(), steps)
+        assert not c.diverged().any()
+        out[(dev, bd)] = steps.cpu()
+    for key, x in out.items():  # FMA contraction and sqrt differ by device; 0.25 s of swinging
+        torch.testing.assert_close(x, out[("cpu", None)], rtol=0, atol=2e-3, msg=str(key))
+
+
+@pytest.mark.gpu
+@needs_cuda
+def test_cuda_pair_search_and_guard():
+    lengths = torch.tensor([0.45, 0.6, 0.7])
+    ref = XpbdCloth(ClothCfg(), SimCfg(device="cuda"), lengths, grasp(3).cuda())
+    blk = BlockXpbdCloth(ClothCfg(), SimCfg(device="cuda", xpbd_kernel="block"), lengths, grasp(3).cuda())
+    x = folded(ref)
+    for c in (ref, blk):
+        c.positions().copy_(x)
+        c._find_pairs()
+    assert torch.equal(ref.contact_pairs()[0], blk.contact_pairs()[0])
+    blk.positions()[1, 30, 0] = float("nan")
+    blk.step(grasp(3).cuda())
+    assert blk.diverged().tolist() == [False, True, False] and torch.isfinite(blk.positions()).all()
