@@ -91,9 +91,8 @@ class FlingEnv(VecEnv):
     "off" runs the paper's commanded motion) -> restore the start snapshot -> J_e frames with the grasped
     corners on the TCPs -> release env e at its own frame and settle ``settle_s`` -> terminal state of env
     e at its own end frame -> rewards, safety penalty, coverage, fling flag, diagnostics -> divergence
-    handling (reward
-    ``-divergence_penalty``; the next restore resets the env) -> probe_mode ``resample``: every
-    ``resample_every`` episodes all envs get new lengths, settle and re-probe.
+    handling (reward ``-divergence_penalty``; the next restore resets the env) -> probe_mode
+    ``resample``: every ``resample_every`` episodes all envs get new lengths, settle and re-probe.
     Limits: time-scaling, not a rejection penalty, because the zero action and 512 of 512 random actions
     break the Panda's joint velocity (2.9x for the zero action) and acceleration (7.6x) limits as
     commanded: rejecting them would give PPO one reward for every action it starts from, while slowing
