@@ -38,8 +38,10 @@ def cell_coord(v):
 
 @njit(inline="always", **JIT)
 def cell_hash(cx, cy, cz):
-    """Physical cell of virtual cell (cx, cy, cz): non-negative modulo per axis, z-major."""
-    return (cz % GRID_DIM) * (GRID_DIM * GRID_DIM) + (cy % GRID_DIM) * GRID_DIM + (cx % GRID_DIM)
+    """Physical cell of virtual cell (cx, cy, cz): non-negative modulo per axis (a mask, as GRID_DIM
+    is a power of two), z-major."""
+    m = GRID_DIM - 1
+    return (cz & m) * (GRID_DIM * GRID_DIM) + (cy & m) * GRID_DIM + (cx & m)
 
 
 @njit(inline="always", **JIT)
@@ -83,33 +85,36 @@ def centre_coord(x, a, i, lan, cols, inv):
 
 
 @njit(**JIT)
-def build_table(x, lan, rows, cols, inv, keys, order, stamp, start, end, cur):
-    """Hash every cell centre of lane ``lan`` into the stamped table; ``order`` sorts cells by hash.
+def build_table(x, lan, rows, cols, inv, keys, order, stamp, start, count, cur):
+    """Bucket lane ``lan``'s cell centres by hash, each bucket in ascending cell index (Warp's order).
 
-    x (3, N, LANES) [m]; keys, order (N,) scratch; stamp (32^3,) int64; start, end (32^3,) int32.
-    Returns the number of cells.
+    x (3, N, LANES) [m]; keys, order (N,) scratch; stamp, start, count (32^3,). A counting sort
+    (no clearing, no allocation): the first pass counts and stamps ``cur``, the second places the
+    cells and stamps ``cur + 1``, the mark ``find_pairs`` looks for.
     """
     m = 0
     for r in range(rows - 1):
         for c in range(cols - 1):
             i = r * cols + c
-            keys[m] = cell_hash(
+            h = cell_hash(
                 centre_coord(x, 0, i, lan, cols, inv),
                 centre_coord(x, 1, i, lan, cols, inv),
                 centre_coord(x, 2, i, lan, cols, inv),
             )
-            order[m] = i
+            keys[m] = h
+            if stamp[h] != cur:
+                stamp[h], count[h] = cur, 0
+            count[h] += 1
             m += 1
-    perm = np.argsort(keys[:m], kind="mergesort")  # stable: ascending cell index within a hash
-    sorted_cells = order[:m][perm]
-    order[:m] = sorted_cells
+    offset = 0
     for q in range(m):
-        k = keys[perm[q]]
-        if stamp[k] != cur:
-            stamp[k] = cur
-            start[k] = q
-        end[k] = q + 1
-    return m
+        h = keys[q]
+        if stamp[h] == cur:
+            stamp[h], start[h] = cur + 1, offset
+            offset += count[h]
+            count[h] = 0
+        order[start[h] + count[h]] = (q // (cols - 1)) * cols + q % (cols - 1)
+        count[h] += 1
 
 
 @njit(**JIT)
@@ -117,10 +122,11 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
     """Lane ``lan``'s (particle, triangle, side) pairs within ``reach`` [m], in Warp's order.
 
     pp (cap,), ptri (cap, 3) particle ids as Warp's (``base`` + local), pside (cap,) +-1;
-    tab: (keys, order, stamp, start, end). Returns (pairs kept, pairs dropped for capacity).
+    tab: (keys, order, stamp, start, count); cur: an even stamp unique to this search.
+    Returns (pairs kept, pairs dropped for capacity).
     """
-    keys, order, stamp, start, end = tab
-    build_table(x, lan, rows, cols, inv, keys, order, stamp, start, end, cur)
+    keys, order, stamp, start, count = tab
+    build_table(x, lan, rows, cols, inv, keys, order, stamp, start, count, cur)
     radius = reach + np.float32(0.525) * (dx + dy)
     cap = pp.shape[0]
     m, lost = 0, 0
@@ -140,9 +146,9 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
             for qy in range(ys, ye + 1):
                 for qx in range(xs, xe + 1):
                     h = cell_hash(qx, qy, qz)
-                    if stamp[h] != cur:
+                    if stamp[h] != cur + 1:
                         continue
-                    for q in range(start[h], end[h]):
+                    for q in range(start[h], start[h] + count[h]):
                         lj = order[q]
                         rj = lj // cols
                         cj = lj - rj * cols

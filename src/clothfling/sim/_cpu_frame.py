@@ -188,7 +188,7 @@ def frame_block(
             count[e] = 0
         if search[0] >= F0 and lane[0][lan] > 0:
             tab = (tables[0][b], tables[1][b], tables[2][b], tables[3][b], tables[4][b])
-            stamp = np.int64(search[2]) * LANES + lan
+            stamp = (np.int64(search[2]) * LANES + lan) * 2  # even, unique per (frame, lane)
             m, dropped = find_pairs(
                 s[0],
                 lan,

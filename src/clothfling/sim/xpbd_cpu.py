@@ -67,11 +67,11 @@ class XpbdCpuCloth(XpbdCloth):
         )
         cells = GRID_DIM**3
         self._tables = (
-            np.zeros((b, n), np.int64),  # (B, N) cell hashes
-            np.zeros((b, n), np.int64),  # (B, N) cells sorted by hash
-            np.full((b, cells), -1, np.int64),  # (B, 32^3) stamp of the search that filled a cell
-            np.zeros((b, cells), np.int64),  # (B, 32^3) first sorted cell
-            np.zeros((b, cells), np.int64),  # (B, 32^3) one past the last sorted cell
+            np.zeros((b, n), np.int32),  # (B, N) hash of each cell
+            np.zeros((b, n), np.int32),  # (B, N) cells bucketed by hash
+            np.full((b, cells), -1, np.int64),  # (B, 32^3) stamp of the search that filled a bucket
+            np.zeros((b, cells), np.int32),  # (B, 32^3) first entry of a bucket in ``order``
+            np.zeros((b, cells), np.int32),  # (B, 32^3) entries in a bucket
         )
 
     def _state_views(self) -> tuple:
