@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from clothfling.cli import main
-from clothfling.config import EnvCfg
+from clothfling.config import ConfigError, EnvCfg
+from clothfling.export.replay import approach, load_joints, replay
 from clothfling.export.report import violations
 from clothfling.export.run import _entry
 from clothfling.export.spline import REST_S, resample, rest_frames, with_rest
@@ -153,3 +154,21 @@ def test_cli_export_bad_input_exits_2(run, tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
     assert main(["export", str(run), "--cloths", "0", "--out", str(tmp_path / "o")]) == 2
     assert "eval.n_cloths" in capsys.readouterr().err
+
+
+def test_replay_approach_is_gentle_and_inputs_are_checked(tmp_path):
+    """The move to a trajectory's start uses at most 20 % of the FR3's joint velocity and acceleration."""
+    q0 = np.array(panda.Q_READY)
+    q1 = q0 + np.array([1.0, -0.5, 0.3, 0.4, -1.0, 0.6, 2.0])
+    move = approach(q0, q1)  # (N, 7) at 1 kHz
+    fr3 = panda.limits(model="fr3")
+    assert np.allclose(move[0], q0) and np.allclose(move[-1], q1)
+    assert np.all(np.abs(np.diff(move, axis=0)).max(0) * 1e3 <= 0.2 * fr3.qd_max.numpy() * 1.01)
+    assert np.all(np.abs(np.diff(move, 2, axis=0)).max(0) * 1e6 <= 0.2 * fr3.qdd_max.numpy() * 1.01)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_joints(tmp_path / "x.npz")
+    np.savez(tmp_path / "bad.npz", t=np.arange(5) * 0.002, q=np.zeros((5, 14)))
+    with pytest.raises(ConfigError, match="1 ms apart"):
+        load_joints(tmp_path / "bad.npz")
+    with pytest.raises(ConfigError, match="two different arms"):
+        replay(tmp_path / "bad.npz", ("127.0.0.11", "127.0.0.11"))

@@ -335,6 +335,27 @@ def export_policy(
     print(f"clothfling: wrote {', '.join(str(p) for p in run_export(target, onnx, jit))}")
 
 
+def replay(
+    trajectory: Annotated[Path, tyro.conf.Positional],
+    hosts: tuple[str, str] = ("127.0.0.11", "127.0.0.12"),
+    speed: float = 1.0,
+) -> None:
+    """Stream an exported cloth_<i>.npz to two arms (arm 1 to --hosts[0]) at 1 kHz through libfranka.
+
+    Each arm first moves slowly to the trajectory's start; the samples then go out one per control cycle,
+    unchanged. --speed N plays every N-th sample. Exits 1 naming the arm and libfranka's reason when an
+    arm refuses (a reflex or limit abort). Needs pylibfranka (clothfling[robot]).
+    """
+    from clothfling.export.replay import replay as run_replay
+
+    results = run_replay(trajectory, hosts, speed)
+    for arm, r in enumerate(results, 1):
+        state = "finished" if r.finished else f"refused after {r.commands - r.approach} samples: {r.message}"
+        print(f"clothfling: arm {arm} ({r.host}): {state}")
+    if not all(r.finished for r in results):
+        raise SystemExit(1)
+
+
 SUBCOMMANDS = {
     "config": config,
     "train": train,
@@ -345,6 +366,7 @@ SUBCOMMANDS = {
     "bench": bench,
     "export": export,
     "export-policy": export_policy,
+    "replay": replay,
 }
 
 

@@ -1,0 +1,153 @@
+"""``clothfling replay``: stream an exported 1 kHz trajectory to two arms through libfranka, unchanged.
+
+Client: ``pylibfranka`` (Franka's own Python bindings of libfranka, PyPI): ``start_joint_position_control``
+then one ``readOnce`` / ``writeOnce`` per 1 ms control cycle, so every exported sample is one command and
+nothing re-times it. ``franky-control`` 2.0 was tried first: its joint-position motions all go through
+Ruckig (``JointMotion``, ``JointWaypointMotion``: re-timed) and its per-cycle callbacks only observe, so it
+cannot stream samples as they are.
+
+Each arm first moves from where it stands to the trajectory's first sample by a rest-to-rest quintic
+slow enough for ``APPROACH_FRACTION`` of the FR3's velocity and acceleration limits (the exported motion
+is not touched), then streams the samples on the robot's clock (a control cycle that came late, with a
+period of n ms, advances n samples, as libfranka's own loops advance time by the period); the last one
+carries ``motion_finished``. ``speed`` > 1 plays every speed-th sample (a motion speed-times faster:
+velocities x speed, accelerations x speed^2), which the robot's own limit check is expected to refuse.
+Each arm runs in its own process, so the two 1 kHz loops do not share a Python interpreter.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from clothfling.config import ConfigError
+from clothfling.robot import panda
+
+APPROACH_FRACTION = 0.2
+"""Share of the FR3's joint velocity and acceleration limits the move to the first sample may use."""
+APPROACH_MIN_S = 1.0
+"""Shortest move to the first sample [s]."""
+CONNECT_TIMEOUT_S = 60.0
+
+
+@dataclass
+class ArmResult:
+    """How one arm's replay ended."""
+
+    host: str
+    finished: bool
+    commands: int  # 1 kHz commands sent (approach + trajectory)
+    approach: int  # of which the move to the first sample
+    message: str  # empty when finished; else libfranka's exception text (e.g. the reflex named)
+
+
+def _pylibfranka():
+    try:
+        import pylibfranka
+    except ImportError as err:
+        raise ConfigError("replay needs pylibfranka: pip install 'clothfling[robot]'") from err
+    return pylibfranka
+
+
+def _errors(fr) -> tuple[type, ...]:
+    """pylibfranka's exception types (a reflex or limit abort is a ControlException; none share a base)."""
+    return (
+        fr.FrankaException,
+        fr.ControlException,
+        fr.NetworkException,
+        fr.CommandException,
+        fr.RealtimeException,
+        fr.InvalidOperationException,
+    )
+
+
+def load_joints(path: Path) -> np.ndarray:
+    """(T, 14) [rad] joint positions of an exported trajectory (NPZ), checked for the 1 kHz layout."""
+    if not path.is_file():
+        raise ConfigError(f"trajectory {path} does not exist; pass a cloth_<i>.npz from clothfling export")
+    data = np.load(path)
+    if "q" not in data.files or "t" not in data.files:
+        raise ConfigError(f"{path} has no 't' and 'q' arrays; it is not a clothfling export")
+    q, t = data["q"], data["t"]
+    if q.ndim != 2 or q.shape[1] != 14 or len(t) != len(q):
+        raise ConfigError(f"{path}: q must be (T, 14) with T = len(t); got {q.shape} and {t.shape}")
+    if not np.allclose(np.diff(t), 1e-3, atol=1e-9):
+        raise ConfigError(f"{path}: samples must be 1 ms apart (libfranka's control rate)")
+    return q
+
+
+def approach(q_from: np.ndarray, q_to: np.ndarray, hz: float = 1000.0) -> np.ndarray:
+    """(N, 7) rest-to-rest quintic from q_from to q_to (7,) [rad] within APPROACH_FRACTION of FR3 limits."""
+    lim = panda.limits(model="fr3")
+    d = np.abs(q_to - q_from)  # (7,)
+    vmax, amax = APPROACH_FRACTION * lim.qd_max.numpy(), APPROACH_FRACTION * lim.qdd_max.numpy()
+    # quintic smoothstep: peak velocity 1.875 d / T, peak acceleration 5.7735 d / T^2
+    duration = max(APPROACH_MIN_S, float(np.max(1.875 * d / vmax)), float(np.max(np.sqrt(5.7735 * d / amax))))
+    u = np.linspace(0.0, 1.0, math.ceil(duration * hz) + 1)[:, None]
+    return q_from + (q_to - q_from) * (u**3 * (10 - 15 * u + 6 * u**2))
+
+
+def stream_arm(host: str, q: np.ndarray, speed: float) -> ArmResult:
+    """Connect to ``host``, move to q[0] (7,), then command every ``speed``-th sample of q (T, 7) [rad]."""
+    fr = _pylibfranka()
+    sent = n_app = 0
+    try:
+        robot = fr.Robot(host, fr.RealtimeConfig.kIgnore)
+        control = robot.start_joint_position_control(fr.ControllerMode.JointImpedance)
+        state, _ = control.readOnce()
+        idx = np.round(np.arange(0, len(q) - 1 + 1e-9, speed)).astype(int)
+        idx[-1] = len(q) - 1
+        move = approach(np.array(state.q_d), q[0])  # (A, 7)
+        n_app = len(move)
+        commands = np.concatenate([move, q[idx]])  # (N, 7)
+        k, last = 0, len(commands) - 1
+        while True:
+            cmd = fr.JointPositions(commands[k].tolist())
+            cmd.motion_finished = k == last
+            control.writeOnce(cmd)
+            sent = k + 1
+            if k == last:
+                break
+            _, period = control.readOnce()
+            k = min(last, k + max(1, round(period.to_sec() * 1000.0)))  # the robot's clock: skip lost cycles
+    except _errors(fr) as err:
+        return ArmResult(host, False, sent, n_app, f"{type(err).__name__}: {err}")
+    return ArmResult(host, True, sent, n_app, "")
+
+
+def _worker(host: str, q: np.ndarray, speed: float, out) -> None:
+    """One arm's process: always answers, so the parent never waits on a crashed child."""
+    try:
+        out.put(stream_arm(host, q, speed))
+    except Exception as err:  # anything but libfranka's own errors: still one line for the user
+        out.put(ArmResult(host, False, 0, 0, f"{type(err).__name__}: {err}"))
+
+
+def replay(path: Path, hosts: tuple[str, str], speed: float = 1.0) -> list[ArmResult]:
+    """Stream arm 1's 7 joints of the trajectory at ``path`` to hosts[0] and arm 2's to hosts[1] at once."""
+    if not (1.0 <= speed <= 100.0):
+        raise ConfigError(f"--speed = {speed!r} is not allowed; allowed 1 to 100 (1 = as exported)")
+    if len(hosts) != 2 or hosts[0] == hosts[1]:
+        raise ConfigError(f"--hosts must name two different arms (arm 1, arm 2); got {list(hosts)}")
+    _pylibfranka()
+    q = load_joints(path)
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    procs = [
+        ctx.Process(target=_worker, args=(h, q[:, 7 * i : 7 * i + 7], speed, out))
+        for i, h in enumerate(hosts)
+    ]
+    for p in procs:
+        p.start()
+    results = [out.get(timeout=CONNECT_TIMEOUT_S + len(q) / 1000.0 * 4) for _ in procs]
+    for p in procs:
+        p.join()
+    order = {h: i for i, h in enumerate(hosts)}
+    return sorted(results, key=lambda r: order[r.host])
+
+
+__all__ = ["ArmResult", "approach", "load_joints", "replay", "stream_arm"]

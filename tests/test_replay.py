@@ -1,0 +1,127 @@
+"""Replay against two franka-sim servers (FR3, --enforce-motion-limits) on loopback addresses.
+
+franka-sim pins numpy 1.26 and MuJoCo 3.2, so it lives in its own venv: set CLOTHFLING_FRANKA_SIM_PYTHON
+to that venv's python (``pip install franka-sim==1.1.7``). Its FR3 MJCF normally comes from
+``robot_descriptions`` (a download, refused offline); the servers here load the FR3 URDF that franka-sim
+ships, with its mesh geometry stripped (kinematics, inertia, friction kept; joint armature 0.1 and
+damping 1 as in Menagerie's FR3, without which joint 7 is unstable at the 1 ms step).
+"""
+
+import os
+import socket
+import subprocess
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from clothfling.cli import main
+from clothfling.config import EnvCfg
+from clothfling.export.report import violations
+from clothfling.export.run import _entry, write_trajectory
+from clothfling.export.spline import with_rest
+from clothfling.export.trajectory import export_episode, scene_for
+from clothfling.robot import panda
+
+pytestmark = pytest.mark.robot
+pytest.importorskip("pylibfranka")
+SIM_PYTHON = os.environ.get("CLOTHFLING_FRANKA_SIM_PYTHON")
+if not SIM_PYTHON:
+    pytest.skip("CLOTHFLING_FRANKA_SIM_PYTHON (a python with franka-sim) is not set", allow_module_level=True)
+
+from clothfling.export.replay import replay  # noqa: E402
+
+HOSTS = ("127.0.0.11", "127.0.0.12")
+DT = 1.0 / 120.0
+SERVER = textwrap.dedent(
+    """
+    import os, re, sys, xml.etree.ElementTree as ET
+    import mujoco, franka_sim
+    urdf = ET.parse(os.path.join(os.path.dirname(franka_sim.__file__), "models", "fr3.urdf")).getroot()
+    for link in urdf.iter("link"):
+        for el in link.findall("visual") + link.findall("collision"):
+            link.remove(el)
+    mjcf = sys.argv[2]
+    mujoco.mj_saveLastXML(mjcf, mujoco.MjModel.from_xml_string(ET.tostring(urdf, encoding="unicode")))
+    text = re.sub(r'<joint name="(joint\\d)"', r'<joint armature="0.1" name="\\1"', open(mjcf).read())
+    open(mjcf, "w").write(re.sub(r'damping="[0-9.]+"', 'damping="1"', text))
+    os.environ["FR3_MJCF"] = mjcf
+    from franka_sim import FrankaSimServer
+    kw = dict(enable_gripper=False, physics="mujoco", enforce_motion_limits=True)
+    FrankaSimServer(host=sys.argv[1], **kw).start()
+    """
+)
+
+
+def _wait_for(host: str, port: int = 1337, seconds: float = 90.0) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        with socket.socket() as s:
+            s.settimeout(0.5)
+            if s.connect_ex((host, port)) == 0:
+                return
+        time.sleep(0.5)
+    raise TimeoutError(f"franka-sim on {host}:{port} did not come up in {seconds} s")
+
+
+@pytest.fixture(scope="module")
+def servers(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("sim")
+    procs = [
+        subprocess.Popen(
+            [SIM_PYTHON, "-c", SERVER, h, str(tmp / f"fr3_{i}.xml")],
+            stdout=(tmp / f"server_{i}.log").open("w"),
+            stderr=subprocess.STDOUT,
+        )
+        for i, h in enumerate(HOSTS)
+    ]
+    try:
+        for h in HOSTS:
+            _wait_for(h)
+        yield tmp
+    finally:
+        for p in procs:
+            p.terminate()
+            p.wait(timeout=30)
+
+
+def _exported(tmp, amplitude: float, hz: float) -> tuple:
+    """A trajectory in export format: both arms' joint 4 and 7 swing from Q_READY, at rest at both ends."""
+    t = np.arange(round(1.0 / hz / DT) + 1) * DT
+    wave = (1 - np.cos(2 * np.pi * hz * t))[:, None] / 2  # (K, 1), one period
+    amp = np.zeros(14)
+    amp[[3, 6, 10, 13]] = amplitude
+    q = with_rest(np.array(panda.Q_READY * 2) + amp * wave, 30, 30)
+    ex = export_episode(q, DT, scene_for(EnvCfg()))
+    write_trajectory(tmp / "wave", ex)
+    return tmp / "wave.npz", _entry(ex, 0.6, 0.0)
+
+
+def test_exported_trajectory_runs_to_the_end_and_3x_is_refused(servers):
+    """0.3 rad at 0.6 Hz: within every FR3 limit (ours agree); 3x faster breaks acceleration (9x)."""
+    path, entry = _exported(servers, 0.3, 0.6)
+    assert not violations(entry["limits"], "fr3", "wave")
+    for r in replay(path, HOSTS, 1.0):
+        assert r.finished, r.message
+    assert entry["limits"]["fr3"]["qdd"]["ratio"] * 9 > 1.0
+    assert main(["replay", str(path), "--hosts", *HOSTS]) == 0  # the command, as a user runs it
+    for r in replay(path, HOSTS, 3.0):
+        assert not r.finished and "aborted by reflex" in r.message and "joint_motion_generator" in r.message
+
+
+def test_the_server_refuses_where_our_fr3_check_does(servers):
+    """0.6 rad at 1 Hz: 11.8 rad/s^2 against the FR3's 10 (velocity 1.9 of 2.62 rad/s is fine).
+
+    The server aborts at the first command over its acceleration limit, which it computes from the
+    commands themselves; our 1 kHz spline derivatives name the same sample (within 3 ms: the abort shows
+    on the read after the write that caused it).
+    """
+    path, entry = _exported(servers, 0.6, 1.0)
+    assert not entry["limits"]["fr3"]["qdd"]["ok"] and entry["limits"]["fr3"]["qd"]["ok"]
+    ddq = np.load(path)["ddq"]  # (T, 14)
+    fr3 = panda.limits(model="fr3").qdd_max.numpy()
+    for arm, r in enumerate(replay(path, HOSTS, 1.0)):
+        assert not r.finished and "joint_motion_generator" in r.message, r.message
+        first = np.flatnonzero((np.abs(ddq[:, 7 * arm : 7 * arm + 7]) > fr3).any(1))[0]
+        assert abs(r.commands - r.approach - first) <= 3, (r.commands, r.approach, first)
