@@ -59,6 +59,29 @@ def test_resume_continues_at_the_next_iteration(run, tmp_path):
     assert its == [0, 1, 2] and last.name == "model_2.pt"
 
 
+def _tensors(obj, prefix=""):
+    if torch.is_tensor(obj):
+        return {prefix: obj}
+    if isinstance(obj, dict):
+        return {k: v for key, val in obj.items() for k, v in _tensors(val, f"{prefix}.{key}").items()}
+    if isinstance(obj, (list, tuple)):
+        return {k: v for i, val in enumerate(obj) for k, v in _tensors(val, f"{prefix}[{i}]").items()}
+    return {}
+
+
+def test_training_is_bit_identical_for_the_same_seed(run, tmp_path):
+    """Same seed, same CPU: every checkpoint tensor (weights, optimiser, normaliser, RNG states) and
+    metrics.csv byte for byte (the determinism README states)."""
+    out, _ = run
+    again = tmp_path / "again"
+    train(dataclasses.replace(train_preset("ci"), iterations=3), again, progress=False)
+    for it, path in checkpoints(out):
+        a = _tensors(torch.load(path, weights_only=True))
+        b = _tensors(torch.load(again / path.name, weights_only=True))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), it
+    assert (out / "metrics.csv").read_bytes() == (again / "metrics.csv").read_bytes()
+
+
 def test_eval_schema_and_determinism(run):
     out, _ = run
     a = evaluate(out, EV)

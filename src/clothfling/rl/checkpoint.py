@@ -104,9 +104,15 @@ def _build(cls: type, data: dict, prefix: str = "") -> Any:
         raise ConfigError(
             f"unknown field {prefix}{unknown[0]}; allowed fields of {cls.__name__}: {', '.join(names)}"
         )
-    missing = [n for n in names if n not in data]
+    missing = [f for f in dataclasses.fields(cls) if f.name not in data]
     if missing:
-        raise ConfigError(f"field {prefix}{missing[0]} is missing; a run's config lists every field")
+        f = missing[0]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        shown = default if not dataclasses.is_dataclass(default) else f"{type(default).__name__}()"
+        raise ConfigError(
+            f"field {prefix}{f.name} is missing; a run's config lists every field "
+            f"(from an older clothfling? its default is {shown!r})"
+        )
     kwargs = {n: _coerce(f"{prefix}{n}", data[n], hints[n]) for n in names}
     return cls(**kwargs)
 
