@@ -85,10 +85,11 @@ def centre_coord(x, a, i, lan, cols, inv):
 
 
 @njit(**JIT)
-def build_table(x, lan, rows, cols, inv, keys, order, stamp, start, count, cur):
+def build_table(x, lan, rows, cols, inv, keys, order, grid_rc, stamp, start, count, cur):
     """Bucket lane ``lan``'s cell centres by hash, each bucket in ascending cell index (Warp's order).
 
-    x (3, N, LANES) [m]; keys, order (N,) scratch; stamp, start, count (32^3,). A counting sort
+    x (3, N, LANES) [m]; keys, order (N,) scratch; grid_rc (2, N) the row and column of each
+    ``order`` entry (no division per candidate); stamp, start, count (32^3,). A counting sort
     (no clearing, no allocation): the first pass counts and stamps ``cur``, the second places the
     cells and stamps ``cur + 1``, the mark ``find_pairs`` looks for.
     """
@@ -113,8 +114,65 @@ def build_table(x, lan, rows, cols, inv, keys, order, stamp, start, count, cur):
             stamp[h], start[h] = cur + 1, offset
             offset += count[h]
             count[h] = 0
-        order[start[h] + count[h]] = (q // (cols - 1)) * cols + q % (cols - 1)
+        r, c = q // (cols - 1), q % (cols - 1)
+        slot = start[h] + count[h]
+        order[slot], grid_rc[0, slot], grid_rc[1, slot] = r * cols + c, r, c
         count[h] += 1
+
+
+@njit(**JIT)
+def triangle_table(x, lan, rows, cols, tri):
+    """Per-triangle terms of lane ``lan``'s candidate tests, computed once per search.
+
+    tri (2, N, 16) float32 per (triangle of the cell, cell i00): unit normal, the edges b - a and
+    c - a, their dot products d00, d01, d11, den (``_barycentric``) and 1 if the normal is valid.
+    Warp recomputes them for every (particle, triangle) candidate with the same float32 operations,
+    so reading them back gives the same bits at a quarter of the cost.
+    """
+    for r in range(rows - 1):
+        for c in range(cols - 1):
+            cell = r * cols + c
+            for t in range(2):
+                ia, ib, ic = tri_of(cell, cols, t)
+                e0, e1, e2 = (
+                    x[0, ib, lan] - x[0, ia, lan],
+                    x[1, ib, lan] - x[1, ia, lan],
+                    x[2, ib, lan] - x[2, ia, lan],
+                )
+                g0, g1, g2 = (
+                    x[0, ic, lan] - x[0, ia, lan],
+                    x[1, ic, lan] - x[1, ia, lan],
+                    x[2, ic, lan] - x[2, ia, lan],
+                )
+                n0, n1, n2 = e1 * g2 - e2 * g1, e2 * g0 - e0 * g2, e0 * g1 - e1 * g0
+                n_len = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                row = tri[t, cell]
+                row[0], row[1], row[2] = n0 / n_len, n1 / n_len, n2 / n_len
+                row[3], row[4], row[5], row[6], row[7], row[8] = e0, e1, e2, g0, g1, g2
+                d00 = e0 * e0 + e1 * e1 + e2 * e2
+                d01 = e0 * g0 + e1 * g1 + e2 * g2
+                d11 = g0 * g0 + g1 * g1 + g2 * g2
+                row[9], row[10], row[11], row[12] = d00, d01, d11, d00 * d11 - d01 * d01
+                row[13] = F1 if n_len > EPS_AREA else F0
+
+
+@njit(inline="always", **JIT)
+def accepts(row, q0, q1, q2, reach):
+    """Warp's candidate test of p = a + q against one triangle's ``triangle_table`` row.
+
+    Returns (accepted, signed distance to the plane [m]).
+    """
+    hh = q0 * row[0] + q1 * row[1] + q2 * row[2]
+    d20 = q0 * row[3] + q1 * row[4] + q2 * row[5]
+    d21 = q0 * row[6] + q1 * row[7] + q2 * row[8]
+    d00, d01, d11, den = row[9], row[10], row[11], row[12]
+    if den < BARY_EPS:
+        return False, hh
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    u = F1 - v - w
+    inside = u > INSIDE_SEARCH and v > INSIDE_SEARCH and w > INSIDE_SEARCH
+    return abs(hh) < reach and inside, hh
 
 
 @njit(**JIT)
@@ -122,11 +180,12 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
     """Lane ``lan``'s (particle, triangle, side) pairs within ``reach`` [m], in Warp's order.
 
     pp (cap,), ptri (cap, 3) particle ids as Warp's (``base`` + local), pside (cap,) +-1;
-    tab: (keys, order, stamp, start, count); cur: an even stamp unique to this search.
+    tab: (keys, order, grid_rc, stamp, start, count, tri); cur: an even stamp unique to this search.
     Returns (pairs kept, pairs dropped for capacity).
     """
-    keys, order, stamp, start, count = tab
-    build_table(x, lan, rows, cols, inv, keys, order, stamp, start, count, cur)
+    keys, order, grid_rc, stamp, start, count, tri = tab
+    build_table(x, lan, rows, cols, inv, keys, order, grid_rc, stamp, start, count, cur)
+    triangle_table(x, lan, rows, cols, tri)
     radius = reach + np.float32(0.525) * (dx + dy)
     cap = pp.shape[0]
     m, lost = 0, 0
@@ -150,34 +209,24 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
                         continue
                     for q in range(start[h], start[h] + count[h]):
                         lj = order[q]
-                        rj = lj // cols
-                        cj = lj - rj * cols
-                        if abs(rj - r) <= 2 and abs(cj - c) <= 2:
+                        if abs(grid_rc[0, q] - r) <= 2 and abs(grid_rc[1, q] - c) <= 2:
                             continue
+                        q0, q1, q2 = p0 - x[0, lj, lan], p1 - x[1, lj, lan], p2 - x[2, lj, lan]
                         for t in range(2):
-                            ia, ib, ic = tri_of(lj, cols, t)
-                            a0, a1, a2 = x[0, ia, lan], x[1, ia, lan], x[2, ia, lan]
-                            b0, b1, b2 = x[0, ib, lan], x[1, ib, lan], x[2, ib, lan]
-                            c0, c1, c2 = x[0, ic, lan], x[1, ic, lan], x[2, ic, lan]
-                            e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
-                            g0, g1, g2 = c0 - a0, c1 - a1, c2 - a2
-                            n0, n1, n2 = e1 * g2 - e2 * g1, e2 * g0 - e0 * g2, e0 * g1 - e1 * g0
-                            n_len = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-                            if not n_len > EPS_AREA:
+                            row = tri[t, lj]
+                            if row[13] == F0:
                                 continue
-                            hh = (
-                                (p0 - a0) * (n0 / n_len) + (p1 - a1) * (n1 / n_len) + (p2 - a2) * (n2 / n_len)
-                            )
-                            u, v, w = barycentric(p0, p1, p2, a0, a1, a2, b0, b1, b2, c0, c1, c2)
-                            inside = u > INSIDE_SEARCH and v > INSIDE_SEARCH and w > INSIDE_SEARCH
-                            if abs(hh) < reach and inside:
-                                if m < cap:
-                                    pp[m] = base + k
-                                    ptri[m, 0], ptri[m, 1], ptri[m, 2] = base + ia, base + ib, base + ic
-                                    pside[m] = F1 if hh >= F0 else -F1
-                                    m += 1
-                                else:
-                                    lost += 1
+                            ok, hh = accepts(row, q0, q1, q2, reach)
+                            if not ok:
+                                continue
+                            if m < cap:
+                                ia, ib, ic = tri_of(lj, cols, t)
+                                pp[m] = base + k
+                                ptri[m, 0], ptri[m, 1], ptri[m, 2] = base + ia, base + ib, base + ic
+                                pside[m] = F1 if hh >= F0 else -F1
+                                m += 1
+                            else:
+                                lost += 1
     return m, lost
 
 

@@ -187,7 +187,15 @@ def frame_block(
         if e < n_env:
             count[e] = 0
         if search[0] >= F0 and lane[0][lan] > 0:
-            tab = (tables[0][b], tables[1][b], tables[2][b], tables[3][b], tables[4][b])
+            tab = (
+                tables[0][b],
+                tables[1][b],
+                tables[2][b],
+                tables[3][b],
+                tables[4][b],
+                tables[5][b],
+                tables[6][b],
+            )
             stamp = (np.int64(search[2]) * LANES + lan) * 2  # even, unique per (frame, lane)
             m, dropped = find_pairs(
                 s[0],

@@ -69,9 +69,11 @@ class XpbdCpuCloth(XpbdCloth):
         self._tables = (
             np.zeros((b, n), np.int32),  # (B, N) hash of each cell
             np.zeros((b, n), np.int32),  # (B, N) cells bucketed by hash
+            np.zeros((b, 2, n), np.int32),  # (B, 2, N) grid row and column of each bucketed cell
             np.full((b, cells), -1, np.int64),  # (B, 32^3) stamp of the search that filled a bucket
             np.zeros((b, cells), np.int32),  # (B, 32^3) first entry of a bucket in ``order``
             np.zeros((b, cells), np.int32),  # (B, 32^3) entries in a bucket
+            np.zeros((b, 2, n, 16), f32),  # (B, 2, N, 16) per-triangle terms of the candidate tests
         )
 
     def _state_views(self) -> tuple:
