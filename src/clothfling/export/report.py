@@ -8,7 +8,7 @@ trajectory breaks a table when any ratio exceeds 1; the message names arm, joint
 from __future__ import annotations
 
 from clothfling.robot import panda
-from clothfling.robot.dual_arm import LIMIT_KINDS, Worst
+from clothfling.robot.limits import LIMIT_KINDS, Worst
 
 UNITS = {
     "q": "rad",

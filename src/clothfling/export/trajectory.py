@@ -19,7 +19,8 @@ from clothfling.config import EnvCfg
 from clothfling.export.spline import REST_S, Resampled, resample, rest_frames, with_rest
 from clothfling.motion.probing import probe_trajectory
 from clothfling.robot import panda
-from clothfling.robot.dual_arm import Scene, Worst, arm_poses, limit_use, make_scene, track
+from clothfling.robot.dual_arm import Scene, arm_poses, make_scene, track
+from clothfling.robot.limits import Worst, limit_use
 
 
 @dataclass
@@ -28,8 +29,6 @@ class Exported:
 
     traj: Resampled
     tcp: np.ndarray  # (T, 2, 3) [m] world TCP positions, arm 1 then arm 2
-    tcp_vel: np.ndarray  # (T, 2, 3) [m/s]
-    tcp_acc: np.ndarray  # (T, 2, 3) [m/s^2]
     knot_tcp_error: float  # [m] largest TCP distance, spline vs sample, at the sample times
     between_tcp_dev: float  # [m] largest TCP distance, 1 kHz FK vs a quintic through the sample TCPs
     use: dict[str, dict[str, Worst]]  # model -> kind -> worst sample
@@ -82,8 +81,6 @@ def export_episode(samples: np.ndarray, knot_dt: float, scene: Scene) -> Exporte
     return Exported(
         traj,
         tcp,
-        vel,
-        acc,
         knot_tcp_error=float(np.linalg.norm(at_knots - knot_tcp, axis=-1).max()),
         between_tcp_dev=float(np.linalg.norm(tcp - smooth, axis=-1).max()),
         use=use,

@@ -36,6 +36,7 @@ import torch
 
 from clothfling.config import RobotCfg
 from clothfling.robot import panda
+from clothfling.robot.limits import LIMIT_KINDS, Worst, limit_use
 
 
 def so3_log(r: torch.Tensor) -> torch.Tensor:
@@ -282,68 +283,6 @@ def track(
     q_traj = torch.stack(out, 1)  # (E, T, 14)
     tcp_w, e_pos, e_rot = residuals(q_traj, abs_xz.to(q_traj.dtype), scene)
     return Tracking(q_traj, tcp_w, e_pos, e_rot)
-
-
-LIMIT_KINDS = ("q", "qd", "qdd", "jerk", "cart_speed", "cart_acc")
-"""Limits checked, in report order: joint position, velocity, acceleration, jerk; TCP speed, acceleration."""
-
-
-@dataclass
-class Worst:
-    """The sample of one trajectory that uses one limit the most, per env (all (E,))."""
-
-    ratio: torch.Tensor  # |value| / limit; for q: |q - mid| / half-range (1 at the nearer bound)
-    margin: torch.Tensor  # limit - |value| [unit of the kind]; for q the distance inside the bound
-    value: torch.Tensor  # the value there [rad, rad/s, ..., m/s, m/s^2]
-    limit: torch.Tensor  # the limit there (for q: the nearer bound)
-    sample: torch.Tensor  # int64 index into the checked array's time axis
-    arm: torch.Tensor  # int64 0 (arm 1) or 1 (arm 2)
-    joint: torch.Tensor  # int64 0..6, or -1 for the TCP (Cartesian kinds)
-
-
-def _worst(ratio: torch.Tensor, value: torch.Tensor, limit: torch.Tensor, scale: torch.Tensor) -> Worst:
-    """Worst sample of ratio (E, T, 2, K) (K = 7 joints or 1 TCP); value like ratio, limit and scale
-    broadcastable to it; margin = scale (1 - ratio). T = 0 (too short for that difference) gives zeros."""
-    e, t, _, k = ratio.shape
-    if t == 0:
-        ratio, value = ratio.new_zeros(e, 1, 2, k), value.new_zeros(e, 1, 2, k)
-    r, i = ratio.flatten(1).max(1)  # (E,)
-
-    def at(x):  # (E,) the entry of x (broadcast to ratio's shape) at the worst sample
-        return x.expand(ratio.shape).flatten(1).gather(1, i[:, None])[:, 0]
-
-    rest = i % (2 * k)
-    joint = rest % k if k > 1 else torch.full_like(i, -1)
-    return Worst(r, at(scale) * (1 - r), at(value), at(limit), i // (2 * k), rest // k, joint)
-
-
-def limit_use(
-    q: torch.Tensor,
-    qd: torch.Tensor,
-    qdd: torch.Tensor,
-    jerk: torch.Tensor,
-    tcp_vel_w: torch.Tensor,
-    tcp_acc_w: torch.Tensor,
-    lim: panda.Limits,
-) -> dict[str, Worst]:
-    """The worst sample of each of ``LIMIT_KINDS``: the one checker of the env (120 Hz finite
-    differences, ``feasibility``) and the export (1 kHz spline derivatives, ``clothfling.export``).
-
-    q, qd, qdd, jerk: (E, T_k, 14) [rad, rad/s, rad/s^2, rad/s^3], arm 1 then arm 2, each with its own
-    T_k; tcp_vel_w, tcp_acc_w: (E, T_k, 2, 3) [m/s, m/s^2] TCP translation derivatives in the world.
-    """
-    mid, half = (lim.q_max + lim.q_min) / 2, (lim.q_max - lim.q_min) / 2  # (7,)
-    q2 = q.reshape(q.shape[:2] + (2, 7))  # (E, T, 2, 7)
-    out = {"q": _worst((q2 - mid).abs() / half, q2, mid + half * torch.sign(q2 - mid), half)}
-    for name, x, table in (("qd", qd, lim.qd_max), ("qdd", qdd, lim.qdd_max), ("jerk", jerk, lim.jerk_max)):
-        x2 = x.reshape(x.shape[:2] + (2, 7))  # (E, T_k, 2, 7)
-        out[name] = _worst(x2.abs() / table, x2, table, table)
-    cart = (("cart_speed", tcp_vel_w, lim.cart_speed_max), ("cart_acc", tcp_acc_w, lim.cart_acc_max))
-    for name, x, bound in cart:
-        n = x.norm(dim=-1, keepdim=True)  # (E, T_k, 2, 1)
-        b = x.new_tensor([bound])
-        out[name] = _worst(n / b, n, b, b)
-    return out
 
 
 @dataclass
