@@ -132,6 +132,7 @@ def test_limit_use_names_the_worst_arm_joint_and_sample():
     assert (int(w.sample[1]), int(w.arm[1]), int(w.joint[1])) == (17, 1, 4)
     assert float(w.value[1]) == -3.0 and float(w.ratio[1]) == pytest.approx(3.0 / 2.61)
     assert float(w.margin[1]) == pytest.approx(2.61 - 3.0)
+    assert w.first_over.tolist() == [-1, 17]  # env 0 never exceeds; env 1 first (and only) at sample 17
     w = use["qdd"]
     assert (int(w.sample[0]), int(w.arm[0]), int(w.joint[0])) == (5, 0, 1) and float(w.ratio[0]) == 0.8
     w = use["q"]

@@ -95,6 +95,9 @@ def test_too_fast_trajectory_is_refused_naming_arm_joint_and_time():
     line = next(x for x in lines if " qd " in x)
     assert line.startswith("cloth_007: panda qd limit broken at arm 2 joint 3, t = 0.450 s")
     assert "against 2.175 rad/s" in line
+    first = np.flatnonzero(np.abs(ex.traj.dq[:, 9]) > 2.175)[0]  # where a robot's check would trip first
+    assert qd["first_over_t_s"] == pytest.approx(ex.traj.t[first]) and qd["first_over_t_s"] < qd["t_s"]
+    assert f"first over the limit at t = {ex.traj.t[first]:.3f} s" in line
     # the same motion 4x slower passes every Panda limit
     slow = export_episode(with_rest(_wave(amp, 1.25 / 4, 3.2), 30, 30), DT, SCENE)
     assert not violations(_entry(slow, 0.6, 0.9)["limits"], "panda", "cloth_007")

@@ -37,6 +37,7 @@ def worst_json(w: Worst, kind: str, t: list[float] | None) -> dict:
         "arm": int(w.arm[0]) + 1,
         "joint": joint + 1 if joint >= 0 else None,
         "t_s": None if t is None else t[sample],
+        "first_over_t_s": None if t is None or int(w.first_over[0]) < 0 else t[int(w.first_over[0])],
     }
 
 
@@ -66,7 +67,8 @@ def violations(limits: dict[str, dict], model: str, name: str) -> list[str]:
         out.append(
             f"{name}: {model} {kind} limit broken at {where}, t = {w['t_s']:.3f} s: "
             f"{w['value']:.4g} {w['unit']} against {w['limit']:.4g} {w['unit']} "
-            f"({over:.4g} {w['unit']} over, ratio {w['ratio']:.3f})"
+            f"({over:.4g} {w['unit']} over, ratio {w['ratio']:.3f}; first over the limit at "
+            f"t = {w['first_over_t_s']:.3f} s)"
         )
     return out
 

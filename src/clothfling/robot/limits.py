@@ -28,6 +28,7 @@ class Worst:
     sample: torch.Tensor  # int64 index into the checked array's time axis
     arm: torch.Tensor  # int64 0 (arm 1) or 1 (arm 2)
     joint: torch.Tensor  # int64 0..6, or -1 for the TCP (Cartesian kinds)
+    first_over: torch.Tensor  # int64 first sample with any ratio > 1 (where a robot aborts), -1 if none
 
 
 def _worst(ratio: torch.Tensor, value: torch.Tensor, limit: torch.Tensor, scale: torch.Tensor) -> Worst:
@@ -43,7 +44,9 @@ def _worst(ratio: torch.Tensor, value: torch.Tensor, limit: torch.Tensor, scale:
 
     rest = i % (2 * k)
     joint = rest % k if k > 1 else torch.full_like(i, -1)
-    return Worst(r, at(scale) * (1 - r), at(value), at(limit), i // (2 * k), rest // k, joint)
+    over = (ratio > 1.0).flatten(2).any(2)  # (E, T)
+    first = torch.where(over.any(1), over.long().argmax(1), torch.full_like(i, -1))  # (E,)
+    return Worst(r, at(scale) * (1 - r), at(value), at(limit), i // (2 * k), rest // k, joint, first)
 
 
 def limit_use(
