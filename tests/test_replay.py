@@ -7,6 +7,7 @@ ships, with its mesh geometry stripped (kinematics, inertia, friction kept; join
 damping 1 as in Menagerie's FR3, without which joint 7 is unstable at the 1 ms step).
 """
 
+import json
 import os
 import socket
 import subprocess
@@ -125,3 +126,23 @@ def test_the_server_refuses_where_our_fr3_check_does(servers):
         assert not r.finished and "joint_motion_generator" in r.message, r.message
         first = np.flatnonzero((np.abs(ddq[:, 7 * arm : 7 * arm + 7]) > fr3).any(1))[0]
         assert abs(r.commands - r.approach - first) <= 3, (r.commands, r.approach, first)
+
+
+def test_a_trained_policy_trajectory_is_refused_where_its_report_says(servers, tmp_path):
+    """A ci policy's exported episode breaks the FR3's 10 rad/s^2 (its probe already does, on joint 7):
+    the server aborts each arm at the first sample its report gives as over the FR3 acceleration limit."""
+    from clothfling.presets import train_preset
+    from clothfling.rl.train import train
+
+    train(train_preset("ci"), tmp_path / "run", progress=False)
+    out = tmp_path / "traj"
+    argv = ["export", str(tmp_path / "run"), "--cloths", "1", "--out", str(out), "--robot", "fr3"]
+    assert main([*argv, "--allow-violations"]) == 0
+    limits = json.loads((out / "report.json").read_text())["cloths"][0]["limits"]["fr3"]
+    assert not limits["qdd"]["ok"]
+    t = np.load(out / "cloth_000.npz")["t"]
+    first = int(np.argmin(np.abs(t - limits["qdd"]["first_over_t_s"])))
+    results = replay(out / "cloth_000.npz", HOSTS, 1.0)
+    for r in results:
+        assert not r.finished and "joint_motion_generator" in r.message, r.message
+    assert min(abs(r.commands - r.approach - first) for r in results) <= 3
