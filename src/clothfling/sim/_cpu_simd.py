@@ -24,6 +24,11 @@ _F32, _I64, _I32 = ir.FloatType(), ir.IntType(64), ir.IntType(32)
 _VF, _VI = ir.VectorType(_F32, LANES), ir.VectorType(_I64, LANES)
 
 
+def _c_arrays(*tys) -> bool:
+    """True if every type is a C-contiguous array: the kernels index rows as flat LANES-wide runs."""
+    return all(isinstance(t, types.Array) and t.layout == "C" for t in tys)
+
+
 class _Vec:
     """IR-building helpers for one intrinsic: typed array rows as vectors, lane-wise float maths."""
 
@@ -31,7 +36,7 @@ class _Vec:
         self.c, self.b = context, builder
         self.tys, self.args = tys, args
 
-    def int(self, k: int) -> ir.Value:
+    def i64(self, k: int) -> ir.Value:
         """Scalar argument k as i64."""
         return self.c.cast(self.b, self.args[k], self.tys[k], types.int64)
 
@@ -115,22 +120,24 @@ def project_simd(typingctx, x, w, lam, geo, rows, slot, i, j, rest_row, alpha_t,
 
     mode: 0 accumulate the multiplier, 1 start it at 0, 2 keep none (``_kernels.LAM_*``).
     """
+    if not _c_arrays(x, w, lam, geo, rows):
+        return None
 
     def codegen(context, builder, sig, args):
         v = _Vec(context, builder, sig.args, args)
-        slot_, i_, j_, mode_ = v.int(5), v.int(6), v.int(7), v.int(10)
+        slot_, i_, j_, mode_ = v.i64(5), v.i64(6), v.i64(7), v.i64(10)
         px = [v.ptr(0, c, i_) for c in range(3)]
         pj = [v.ptr(0, c, j_) for c in range(3)]
         plam = v.ptr(2, slot_, i_)
         xi, xj = [v.load(p) for p in px], [v.load(p) for p in pj]
         wi, wj = v.load(v.ptr(1, i_)), v.load(v.ptr(1, j_))
-        lam_old, rest = v.load(plam), v.load(v.ptr(3, v.int(8)))
+        lam_old, rest = v.load(plam), v.load(v.ptr(3, v.i64(8)))
         alpha, zero = v.f32(9), v.const(0.0)
         wsum = v.add(wi, wj)
         d = [v.sub(a, b) for a, b in zip(xi, xj, strict=True)]
         length = v.norm(d)
         lam0 = v.sel(builder.icmp_signed("==", mode_, ir.Constant(_I64, 0)), lam_old, zero)
-        ok = builder.and_(v.active(4, v.int(11)), v.gt(wsum, zero))
+        ok = builder.and_(v.active(4, v.i64(11)), v.gt(wsum, zero))
         ok = builder.and_(ok, v.gt(length, v.const(1.0e-9)))
         den = v.add(wsum, alpha)
         num = v.sub(v.sub(rest, length), v.mul(alpha, lam0))
@@ -153,12 +160,14 @@ def predict_simd(typingctx, x, v, xp, f, w, rows, k, row, dt, gravity, decay):
 
     x, v, xp, f (3, N, L); w (N, L); rows (L,) int64. Free (w > 0) particles of real rows only.
     """
+    if not _c_arrays(x, v, xp, f, w, rows):
+        return None
 
     def codegen(context, builder, sig, args):
         q = _Vec(context, builder, sig.args, args)
-        k_ = q.int(6)
+        k_ = q.i64(6)
         wk = q.load(q.ptr(4, k_))
-        upd = builder.and_(q.active(5, q.int(7)), q.gt(wk, q.const(0.0)))
+        upd = builder.and_(q.active(5, q.i64(7)), q.gt(wk, q.const(0.0)))
         dt_, decay_ = q.f32(8), q.f32(10)
         grav = (q.const(0.0), q.const(0.0), q.f32(9))
         for c in range(3):
@@ -181,12 +190,14 @@ def ground_simd(typingctx, x, v, xp, w, rows, k, row, dt, thickness, mu):
 
     x, v, xp (3, N, L); w (N, L); rows (L,) int64. Free particles of real rows only.
     """
+    if not _c_arrays(x, v, xp, w, rows):
+        return None
 
     def codegen(context, builder, sig, args):
         q = _Vec(context, builder, sig.args, args)
-        k_ = q.int(5)
+        k_ = q.i64(5)
         zero = q.const(0.0)
-        upd = builder.and_(q.active(4, q.int(6)), q.gt(q.load(q.ptr(3, k_)), zero))
+        upd = builder.and_(q.active(4, q.i64(6)), q.gt(q.load(q.ptr(3, k_)), zero))
         dt_, th, mu_ = q.f32(7), q.f32(8), q.f32(9)
         px, pv = [q.ptr(0, c, k_) for c in range(3)], [q.ptr(1, c, k_) for c in range(3)]
         p = [q.load(a) for a in px]
@@ -214,10 +225,12 @@ def aero_simd(typingctx, x, v, f, rows, i0, i1, i2, need, k_drag, k_lift):
 
     x, v, f (3, N, L) [m], [m/s], [N]; rows (L,) int64; active where need < rows.
     """
+    if not _c_arrays(x, v, f, rows):
+        return None
 
     def codegen(context, builder, sig, args):
         q = _Vec(context, builder, sig.args, args)
-        ids = [q.int(4), q.int(5), q.int(6)]
+        ids = [q.i64(4), q.i64(5), q.i64(6)]
         xs = [[q.load(q.ptr(0, c, i)) for c in range(3)] for i in ids]
         vs = [[q.load(q.ptr(1, c, i)) for c in range(3)] for i in ids]
         e = [q.sub(xs[1][c], xs[0][c]) for c in range(3)]
@@ -230,7 +243,7 @@ def aero_simd(typingctx, x, v, f, rows, i0, i1, i2, need, k_drag, k_lift):
         three = q.const(3.0)
         vr = [q.div(q.add(q.add(vs[0][c], vs[1][c]), vs[2][c]), three) for c in range(3)]
         speed = q.norm(vr)
-        ok = builder.and_(q.active(3, q.int(7)), q.gt(n_len, q.const(1.0e-12)))
+        ok = builder.and_(q.active(3, q.i64(7)), q.gt(n_len, q.const(1.0e-12)))
         ok = builder.and_(ok, q.gt(speed, q.const(1.0e-9)))
         area = q.mul(q.const(0.5), n_len)
         u = [q.div(n[c], n_len) for c in range(3)]
