@@ -44,8 +44,8 @@ def grasp(e: int, z: float = 1.0) -> torch.Tensor:
     return g
 
 
-def folded(c: XpbdCloth) -> torch.Tensor:
-    """(E, n_max, 3) [m] each cloth on the ground with its second half folded back 6 mm above the first."""
+def folded(c: XpbdCloth, low: float = 0.0, high: float = 0.006) -> torch.Tensor:
+    """(E, n_max, 3) [m] each cloth flat at z = low [m], its second half folded back at z = high."""
     x = c.positions().clone()
     for e, r in enumerate(c.rows.tolist()):
         half = r // 2
@@ -53,7 +53,7 @@ def folded(c: XpbdCloth) -> torch.Tensor:
         fold_x = torch.where(row < half, row, 2 * half - row) * float(c._t["rest"][e][1])
         p = x[e, : r * c.cols].view(r, c.cols, 3)
         p[..., 0] = fold_x[:, None]
-        p[..., 2] = torch.where(row < half, 0.0, 0.006)[:, None]
+        p[..., 2] = torch.where(row < half, low, high)[:, None]
     return x
 
 
@@ -170,9 +170,36 @@ def test_pair_search_gives_the_reference_pair_lists(pairs_per_particle):
             assert torch.equal(a[e, :m] - offset, b[e, :m])
 
 
+def test_pair_colouring_is_a_partition_into_independent_sets():
+    from clothfling.sim._block_kernels import NCOL
+
+    lengths = torch.tensor([0.45, 0.6, 0.7])
+    blk = BlockXpbdCloth(ClothCfg(), BLOCK, lengths, grasp(3))
+    blk.positions().copy_(folded(blk))
+    blk._find_pairs()
+    count = blk.contact_pairs()[0]
+    cap, nc = blk._pair_cap, int(NCOL) + 1
+    order = wp.to_torch(blk._pair_order).view(3, cap)
+    start = wp.to_torch(blk._pair_cstart).view(3, nc)
+    pp = wp.to_torch(blk._pair_p).view(3, cap)
+    tri = wp.to_torch(blk._pair_tri).view(3, cap, 3)
+    ncol = wp.to_torch(blk._pair_ncol)
+    for e in range(3):
+        m = int(count[e])
+        assert sorted(order[e, :m].tolist()) == list(range(m)) and int(start[e, int(ncol[e])]) == m
+        # a whole half-cloth 6 mm over the other: ~40-70 pairs a colour, the serial last one 5-9 %
+        serial = int(start[e, int(NCOL)] - start[e, int(NCOL) - 1])
+        assert int(ncol[e]) > 1 and serial < 0.15 * m
+        for col in range(min(int(ncol[e]), int(NCOL) - 1)):
+            slots = order[e, int(start[e, col]) : int(start[e, col + 1])]
+            touched = torch.cat([pp[e, slots][:, None], tri[e, slots]], 1).flatten()
+            assert touched.unique().numel() == touched.numel()  # no particle twice in a colour
+
+
 def test_multi_lane_cpu_blocks_equal_one_lane():
-    # Warp's experimental CPU blocks run 4 lanes as fibers: the lane loops, the in-order prefix sum
-    # and the guard's reduction give the one-lane result bitwise (colours hold independent sets)
+    # Warp's experimental CPU blocks run 4 lanes as fibers: the lane loops, the in-order prefix sum,
+    # the pair colours and the guard's reduction give the one-lane result bitwise (colours hold
+    # independent sets); this caught tile-element writes, which sync the block, in divergent loops
     lengths = torch.tensor([0.5, 0.7])
     one = BlockXpbdCloth(ClothCfg(), replace(BLOCK, cpu_threads=1), lengths, grasp(2))
     old = wp.config.enable_cpu_blocks
@@ -183,13 +210,23 @@ def test_multi_lane_cpu_blocks_equal_one_lane():
         for f in range(1, 8):
             one.step(targets[:, f])
             four.step(targets[:, f])
+        for c in (one, four):  # then released on the ground, folded: self-contact pairs by colour
+            state = c.snapshot()  # layers 4.5 mm apart: in reach (19 mm), not overlapping (4 mm)
+            state.positions, state.grasped[:] = folded(c, 0.004, 0.0085), False
+            state.velocities.zero_()
+            c.restore(state, torch.ones(2, dtype=torch.bool))
+        for _ in range(3):
+            one.step(targets[:, 0])
+            four.step(targets[:, 0])
+        assert int(one.contact_pairs()[0].min()) > 0
     finally:
         wp.config.enable_cpu_blocks = old
     assert torch.equal(one.positions(), four.positions())
 
 
+@pytest.mark.slow
 def test_cuda_code_compiles_for_sm90():
-    # NVRTC ships with warp-lang, so the CUDA build of the kernels is checked without a GPU
+    # NVRTC ships with warp-lang, so the CUDA build of the kernels is checked without a GPU (~25 s)
     from warp._src.context import runtime
 
     from clothfling.sim import _block_frame as BF

@@ -2,8 +2,8 @@
 
 ``gpu``: env-frames/s of the cloth step at ``--big-envs`` envs for the env-thread and the block kernel
 (per-frame ``step`` and, for the block kernel, the episode graph ``run_frames``; block_dim 32 / 64 /
-128 on CUDA), and of whole FlingEnv placement episodes on the block kernel. scripts/device-check.sh
-runs it at 256 .. 16,384 envs. Cloths draw their lengths evenly over [length_min, length_max].
+128 on CUDA at >= 4,096 envs). ``gpu_env``: whole FlingEnv placement episodes on the block kernel.
+scripts/device-check.sh runs both at 256 .. 16,384 envs. Cloth lengths spread evenly over the range.
 ``block_parity``: the scripted motion suite (``bench.fidelity``) on both kernels and the per-motion
 ensemble gap against twice its standard error (issue 14's criterion), plus the swing scene's peak
 pinned stretch on each kernel.
@@ -100,18 +100,35 @@ def episode_rate(envs: int, device: str) -> dict:
     return out
 
 
-def gpu_section(opts) -> dict:
-    """The cloth step on both kernels and FlingEnv episodes on the block kernel at ``big_envs``."""
+def _sizes(opts) -> tuple[int, int, int]:
+    """(envs, block-kernel frames, env-thread frames) of a ``gpu`` run."""
     cuda = opts.device.startswith("cuda")
     envs = min(opts.big_envs, 2) if opts.quick else opts.big_envs
     frames = 4 if opts.quick else (SWING_FRAMES if cuda else 12)
-    thread_frames = frames if (opts.quick or envs < 4096) else ENV_THREAD_FRAMES
+    return envs, frames, frames if (opts.quick or envs < 4096) else ENV_THREAD_FRAMES
+
+
+def gpu_section(opts) -> dict:
+    """The cloth step on both kernels at ``big_envs`` (the block_dim sweep on CUDA at >= 4,096 envs)."""
+    envs, frames, thread_frames = _sizes(opts)
+    cuda = opts.device.startswith("cuda")
+    dims = CUDA_BLOCK_DIMS if cuda and envs >= 4096 else (None,)
     out: dict = {"device": opts.device, "envs": envs, "runs": []}
     out["runs"].append(step_rate("env-thread", envs, thread_frames, opts.device))
-    for bd in CUDA_BLOCK_DIMS if cuda else (None,):
+    for bd in dims:
         out["runs"].append(step_rate("block", envs, frames, opts.device, bd))
-    out["episode"] = episode_rate(envs, opts.device)
     print("\n".join(gpu_summary(out)), flush=True)  # runner.summary does not know this section
+    return out
+
+
+def gpu_env_section(opts) -> dict:
+    """Whole FlingEnv placement episodes on the block kernel at ``big_envs`` envs."""
+    out = episode_rate(_sizes(opts)[0], opts.device)
+    print(
+        f"FlingEnv block {out['envs']} envs: {out['episodes_per_s']:.1f} episodes/s, "
+        f"{out['env_frames_per_s']:.0f} env-frames/s",
+        flush=True,
+    )
     return out
 
 
@@ -123,11 +140,6 @@ def gpu_summary(res: dict) -> list[str]:
         lines.append(
             f"{r['kernel']:10s}{bd} {r['envs']:6d} envs: step {r['env_frames_per_s']:.0f}{graph} env-frames/s"
         )
-    ep = res["episode"]
-    lines.append(
-        f"FlingEnv block {ep['envs']} envs: {ep['episodes_per_s']:.1f} episodes/s, "
-        f"{ep['env_frames_per_s']:.0f} env-frames/s"
-    )
     return lines
 
 

@@ -252,9 +252,9 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
 
 
 def _gpu_sections() -> dict[str, Callable[[BenchOpts], dict]]:
-    from clothfling.bench.gpu import block_parity_section, gpu_section
+    from clothfling.bench.gpu import block_parity_section, gpu_env_section, gpu_section
 
-    return {"gpu": gpu_section, "block_parity": block_parity_section}
+    return {"gpu": gpu_section, "gpu_env": gpu_env_section, "block_parity": block_parity_section}
 
 
 SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {

@@ -5,8 +5,9 @@ Kernels are built per block_dim because their shared tiles need compile-time sha
 own Warp module (``module="unique"``) and is cached here. On the CPU a module's "shared" memory is one
 static buffer (warp/native/tile.h), so two CPU threads must not run the same module at once: ``copy``
 builds a separate module (own buffer) per CPU thread. Launch them with
-``wp.launch_tiled(k, dim=[envs], block_dim=block_dim, ...)``; ``env0`` offsets the env index so that
-disjoint env ranges can run from parallel CPU threads.
+``wp.launch(k, dim=envs * block_dim, block_dim=block_dim, ...)``: a scalar ``wp.tid()`` and flat 1-D
+arrays let Warp's CPU build use its contiguous-stride specialisation. ``env0`` offsets the env index
+so that disjoint env ranges can run from parallel CPU threads.
 """
 
 from __future__ import annotations
@@ -24,19 +25,19 @@ _CACHE: dict[tuple, object] = {}
 
 
 def frame_kernel(block_dim: int, copy: int = 0):
-    """The frame kernel run by blocks of ``block_dim`` lanes."""
+    """The frame kernel run by blocks of ``block_dim`` lanes: launch ``dim = envs * block_dim``."""
     key = ("frame", block_dim, copy)
     if key in _CACHE:
         return _CACHE[key]
     BD, COPY = block_dim, copy
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def block_frame_kernel(
-        x: wp.array2d(dtype=wp.vec3),  # (E, n_max) [m] world
-        v: wp.array2d(dtype=wp.vec3),  # (E, n_max) [m/s]
-        x_prev: wp.array2d(dtype=wp.vec3),  # (E, n_max) [m] substep prediction (scratch)
-        w: wp.array2d(dtype=float),  # (E, n_max) [1/kg], held corners 0
-        lam_all: wp.array2d(dtype=float),  # (E, n_max*LAM_SLOTS) multipliers (substep scratch)
+        x: wp.array(dtype=wp.vec3),  # (E*n_max,) [m] world
+        v: wp.array(dtype=wp.vec3),  # (E*n_max,) [m/s]
+        x_prev: wp.array(dtype=wp.vec3),  # (E*n_max,) [m] substep prediction (scratch)
+        w: wp.array(dtype=float),  # (E*n_max,) [1/kg], held corners 0
+        lam: wp.array(dtype=float),  # (E*n_max*LAM_SLOTS,) multipliers (substep scratch)
         f: wp.array(dtype=wp.vec3),  # (E*n_max,) [N] air force, held across aero_every substeps
         f_tri: wp.array(dtype=wp.vec3),  # (E*2*n_max,) [N] per-triangle vertex share (scratch)
         rows_arr: wp.array(dtype=int),  # (E,)
@@ -51,7 +52,9 @@ def frame_kernel(block_dim: int, copy: int = 0):
         pair_p: wp.array(dtype=int),  # (E*cap,) local particle
         pair_tri: wp.array(dtype=wp.vec3i),  # (E*cap,) local triangle
         pair_side: wp.array(dtype=float),  # (E*cap,)
-        pair_count: wp.array(dtype=int),  # (E,)
+        pair_order: wp.array(dtype=int),  # (E*cap,) list slots colour by colour
+        pair_cstart: wp.array(dtype=int),  # (E*(NCOL+1),) colour starts in pair_order
+        pair_ncol: wp.array(dtype=int),  # (E,) colours used
         pair_cap: int,
         env0: int,
         cols: int,
@@ -76,22 +79,18 @@ def frame_kernel(block_dim: int, copy: int = 0):
         max_speed: float,
         max_stretch: float,
     ):
-        """Advance env ``env0 + block`` one control frame, then run the divergence guard on it."""
-        eb, lane = wp.tid()
-        e = env0 + eb + COPY * 0  # COPY only makes each copy its own module
+        """Advance env ``env0 + tid // block_dim`` one control frame, then run the divergence guard."""
+        tid = wp.tid()
+        bd = BD  # the launch's block_dim, as a compile-time constant
+        e = env0 + tid // bd + COPY * 0  # COPY only makes each copy its own module
+        lane = tid - (tid // bd) * bd
         if flags[e] != 0:  # uniform over the block: every lane returns
             return
-        bd = wp.block_dim()
         base = e * n_max
         rows = rows_arr[e]
         n = rows * cols
         dx = rest[e][0]
         dy = rest[e][1]
-        xs = x[e]  # (n_max,) views of env e, indexed locally
-        vs = v[e]
-        xp = x_prev[e]
-        ws = w[e]
-        lam = lam_all[e]
         bad_s = wp.tile_zeros(shape=BD, dtype=int, storage="shared")  # (block_dim,) written uniformly
         g = wp.vec3(0.0, 0.0, gravity)
         from0 = grasp_from[2 * e]
@@ -101,22 +100,26 @@ def frame_kernel(block_dim: int, copy: int = 0):
         held0 = held[2 * e]
         held1 = held[2 * e + 1]
         diag = wp.sqrt(dx * dx + dy * dy)
+        s0 = e * pair_cap
+        c0 = e * (B.NCOL + 1)
+        n_col = pair_ncol[e]
         for s in range(substeps):
             if (k_drag > 0.0 or k_lift > 0.0) and s % aero_every == 0:
-                B._aero(xs, vs, f, f_tri, base, lane, bd, rows, cols, k_drag, k_lift)
+                B._aero(x, v, f, f_tri, base, lane, bd, rows, cols, k_drag, k_lift)
             t = float(s + 1) / float(substeps)
             for k in range(lane, n, bd):  # predict; held corners move on their line (kinematic)
+                i = base + k
                 if k == 0 and held0 != 0:
-                    xs[k] = from0 + t * (to0 - from0)
-                    vs[k] = (to0 - from0) / (dt * float(substeps))
+                    x[i] = from0 + t * (to0 - from0)
+                    v[i] = (to0 - from0) / (dt * float(substeps))
                 elif k == cols - 1 and held1 != 0:
-                    xs[k] = from1 + t * (to1 - from1)
-                    vs[k] = (to1 - from1) / (dt * float(substeps))
-                elif ws[k] > 0.0:
-                    vk = vs[k] * decay + dt * (g + f[base + k] * ws[k])
-                    vs[k] = vk
-                    xs[k] = xs[k] + dt * vk
-                xp[k] = xs[k]
+                    x[i] = from1 + t * (to1 - from1)
+                    v[i] = (to1 - from1) / (dt * float(substeps))
+                elif w[i] > 0.0:
+                    vk = v[i] * decay + dt * (g + f[i] * w[i])
+                    v[i] = vk
+                    x[i] = x[i] + dt * vk
+                x_prev[i] = x[i]
             block_sync()
             for it in range(iterations):
                 mode = LAM_ACC
@@ -126,27 +129,36 @@ def frame_kernel(block_dim: int, copy: int = 0):
                     b_mode = mode
                     if bend_once != 0:
                         b_mode = LAM_NONE
-                    B._bend_sweep(xs, ws, lam, lane, bd, rows, cols, dx, dy, a_bend, b_mode)
-                B._shear_sweep(xs, ws, lam, lane, bd, rows, cols, diag, a_shear, mode)
+                    B._bend_sweep(x, w, lam, base, lane, bd, rows, cols, dx, dy, a_bend, b_mode)
+                B._shear_sweep(x, w, lam, base, lane, bd, rows, cols, diag, a_shear, mode)
                 for rep in range(stretch_passes):
                     s_mode = LAM_NONE
                     if stretch_rigid == 0:
                         s_mode = LAM_ACC
                         if it == 0 and rep == 0:
                             s_mode = LAM_FRESH
-                    B._stretch_wavefront(xs, ws, lam, lane, bd, rows, cols, dx, dy, a_stretch, s_mode)
-                if lane == 0:
-                    B._project_pairs(xs, ws, xp, vs, e * pair_cap, pair_count[e], pair_p, pair_tri, pair_side,
-                                     thickness, dt, mu_self)  # fmt: skip
-                block_sync()
+                    B._stretch_wavefront(x, w, lam, base, lane, bd, rows, cols, dx, dy, a_stretch, s_mode)
+                for col in range(n_col):  # self-contact pairs, colour by colour
+                    q0 = s0 + pair_cstart[c0 + col]
+                    q1 = s0 + pair_cstart[c0 + col + 1]
+                    if col < B.NCOL - 1:
+                        for q in range(q0 + lane, q1, bd):
+                            B.project_pair(x, w, x_prev, v, base, s0 + pair_order[q], pair_p, pair_tri,
+                                           pair_side, thickness, dt, mu_self)  # fmt: skip
+                    elif lane == 0:  # the rest, in list order
+                        for q in range(q0, q1):
+                            B.project_pair(x, w, x_prev, v, base, s0 + pair_order[q], pair_p, pair_tri,
+                                           pair_side, thickness, dt, mu_self)  # fmt: skip
+                    block_sync()
             for k in range(lane, n, bd):
-                if ws[k] > 0.0:
-                    B._ground(xs, xp[k] - dt * vs[k], k, thickness, mu)
-                    vs[k] = vs[k] + (xs[k] - xp[k]) / dt
+                i = base + k
+                if w[i] > 0.0:
+                    B._ground(x, x_prev[i] - dt * v[i], i, thickness, mu)
+                    v[i] = v[i] + (x[i] - x_prev[i]) / dt
             block_sync()
         bad = wp.int32(0)
         for k in range(lane, n, bd):
-            bad = wp.max(bad, B._particle_bad(xs, vs, k, rows, cols, dx, dy, max_speed, max_stretch))
+            bad = wp.max(bad, B._particle_bad(x, v, base + k, k, rows, cols, dx, dy, max_speed, max_stretch))
         bad_s[lane] = bad
         block_sync()
         any_bad = wp.int32(0)
@@ -154,9 +166,9 @@ def frame_kernel(block_dim: int, copy: int = 0):
             any_bad = wp.max(any_bad, bad_s[j])
         if any_bad != 0:  # zero what is not finite, stop the cloth: nothing downstream reads NaN
             for k in range(lane, n, bd):
-                if not wp.isfinite(xs[k]):
-                    xs[k] = wp.vec3(0.0)
-                vs[k] = wp.vec3(0.0)
+                if not wp.isfinite(x[base + k]):
+                    x[base + k] = wp.vec3(0.0)
+                v[base + k] = wp.vec3(0.0)
         if lane == 0:
             if any_bad != 0:
                 flags[e] = 1
@@ -213,7 +225,7 @@ def pairs_kernel(block_dim: int, copy: int = 0):
         return _CACHE[key]
     BD, COPY = block_dim, copy
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def block_pairs_kernel(
         grid: wp.uint64,
         x: wp.array(dtype=wp.vec3),  # (E*n_max,) [m]
@@ -229,16 +241,25 @@ def pairs_kernel(block_dim: int, copy: int = 0):
         pair_side: wp.array(dtype=float),  # (E*cap,)
         count: wp.array(dtype=int),  # (E,)
         overflow: wp.array(dtype=int),  # (E,)
+        pmask: wp.array(dtype=int),  # (E*n_max,) colour bits per particle (scratch)
+        pair_col: wp.array(dtype=int),  # (E*cap,) colour per list slot (scratch)
+        pair_order: wp.array(dtype=int),  # (E*cap,) list slots colour by colour
+        pair_cstart: wp.array(dtype=int),  # (E*(NCOL+1),)
+        pair_cursor: wp.array(dtype=int),  # (E*(NCOL+1),) scratch
+        pair_ncol: wp.array(dtype=int),  # (E,)
         env0: int,
     ):
-        """Env ``env0 + block``'s pair list in the reference's order: particle, then hash-query order."""
-        eb, lane = wp.tid()
-        e = env0 + eb + COPY * 0
+        """Env ``env0 + tid // block_dim``'s pair list in the reference's order (particle, then
+        hash-query order), then its colouring (``_block_kernels.colour_pairs``)."""
+        tid = wp.tid()
+        bd = BD  # the launch's block_dim, as a compile-time constant
+        e = env0 + tid // bd + COPY * 0
+        lane = tid - (tid // bd) * bd
         if lane == 0:
             count[e] = 0
+            pair_ncol[e] = 0
         if flags[e] != 0:
             return
-        bd = wp.block_dim()
         cnt_s = wp.tile_zeros(shape=BD, dtype=int, storage="shared")  # (block_dim,) pairs per lane
         base = e * n_max
         rows = rows_arr[e]
@@ -266,15 +287,22 @@ def pairs_kernel(block_dim: int, copy: int = 0):
                                pair_p, pair_tri, pair_side)  # fmt: skip
             total += chunk
             block_sync()  # cnt_s is rewritten by the next chunk
+        listed = wp.min(total, cap)
         if lane == 0:
-            count[e] = wp.min(total, cap)
+            count[e] = listed
             overflow[e] = wp.max(total - cap, 0)
+        for k in range(lane, n, bd):
+            pmask[base + k] = 0
+        block_sync()
+        if lane == 0 and listed > 0:
+            B.colour_pairs(e, base, e * cap, listed, pair_p, pair_tri, pmask, pair_col, pair_order,
+                           pair_cstart, pair_cursor, pair_ncol)  # fmt: skip
 
     _CACHE[key] = block_pairs_kernel
     return block_pairs_kernel
 
 
-@wp.kernel
+@wp.kernel(enable_backward=False)
 def centres_kernel(
     x: wp.array(dtype=wp.vec3),  # (E*n_max,) [m]
     rows_arr: wp.array(dtype=int),  # (E,)
@@ -291,7 +319,7 @@ def centres_kernel(
         centres[i] = 0.25 * (x[i] + x[i + 1] + x[i + cols] + x[i + cols + 1])
 
 
-@wp.kernel
+@wp.kernel(enable_backward=False)
 def release_kernel(
     held: wp.array(dtype=int),  # (E*2,)
     w: wp.array(dtype=float),  # (E*n_max,) [1/kg]

@@ -6,13 +6,14 @@ Why: ``_kernels.frame_kernel`` runs one thread per env, so a GPU sees only E thr
 pattern) and meet at ``block_sync`` (``__syncthreads`` on CUDA) between colours. On the CPU Warp runs
 tile kernels with block_dim 1, so the same code (and the same order) runs in CI.
 
-Where the state lives: in global memory, as per-env views ``x[e]`` (an env's ~30 KB stays in the
-SM's L1/L2 while its block runs), not in shared-memory tiles as NvCloth does. Warp 1.19 synchronises
-the block after every write to a tile element (``tile_element_assign`` in warp/native/tile.h), which
-is undefined on CUDA inside the divergent lane loops used here, and measurably wrong with Warp's
-multi-lane CPU blocks (tests/test_block_kernel.py). Shared tiles hold only per-lane values that every
-lane writes exactly once (the guard's reduction, the pair search's prefix sum). The functions take
-``Any`` arrays, so a shared-memory state can be tried without rewriting them.
+Where the state lives: in the flat global arrays of ``XpbdCloth`` (env ``e`` from ``base = e * n_max``;
+an env's ~30 KB stays in the SM's L1/L2 while its block runs), not in shared-memory tiles as NvCloth
+does. Warp 1.19 synchronises the block after every write to a tile element (``tile_element_assign`` in
+warp/native/tile.h), which is undefined on CUDA inside the divergent lane loops used here, and
+measurably wrong with Warp's multi-lane CPU blocks (tests/test_block_kernel.py). Shared tiles hold only
+per-lane values that every lane writes exactly once (the guard's reduction, the pair search's prefix
+sum). Flat 1-D arrays and a scalar ``wp.tid()`` also let Warp compile the CPU build with its
+contiguous-stride specialisation (3-4x faster than 2-D per-env views, measured).
 
 Same physics as ``_kernels`` from the same parameters, with three differences of order only:
 - structural edges run as a wavefront, row by row: the row's even then odd along-row edges, then its
@@ -21,8 +22,11 @@ Same physics as ``_kernels`` from the same parameters, with three differences of
 - aerodynamic forces are computed per triangle, then gathered per vertex in a fixed order (no
   scatter), so sums round differently;
 - the divergence guard runs at the end of the frame kernel instead of in its own launch.
-Self-contact pairs are projected in list order by lane 0 (Gauss-Seidel, as the reference); the pair
-search gives the reference's pair lists (particle order, then hash-query order) with local indices.
+- self-contact pairs are projected colour by colour (``colour_pairs``: a greedy colouring of each
+  frame's pair list, pairs of one colour share no particle; the few past 31 colours run in list order
+  on lane 0), instead of in list order.
+The pair search gives the reference's pair lists (particle order, then hash-query order), with local
+indices.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ def block_sync(): ...  # block barrier: __syncthreads on CUDA, a fiber switch (o
 
 @wp.func
 def _project(xs: Any, ws: Any, lam: Any, slot: int, i: int, j: int, rest: float, alpha_t: float, mode: int):
-    """``_constraints._project`` on one env's views (local indices)."""
+    """``_constraints._project`` (global indices)."""
     wi = ws[i]
     wj = ws[j]
     wsum = wi + wj
@@ -68,57 +72,70 @@ def _project(xs: Any, ws: Any, lam: Any, slot: int, i: int, j: int, rest: float,
 
 
 @wp.func
-def _bend_sweep(xs: Any, ws: Any, lam: Any, lane: int, bd: int, rows: int, cols: int, dx: float, dy: float,
-                alpha_t: float, mode: int):  # fmt: skip
-    """Skip-one bending in the reference's 4 colours: (c, c + 2) by column pairs, then (r, r + 2)."""
-    nh = rows * (cols - 2)
+def _pair_count(n: int, colour: int) -> int:
+    """How many of 0 .. n-1 lie in colour ``colour`` (0/1) of blocks of two: k % 4 in {2c, 2c + 1}."""
+    return (n // 4) * 2 + wp.clamp(n % 4 - 2 * colour, 0, 2)
+
+
+@wp.func
+def _pair_member(j: int, colour: int) -> int:
+    """The ``j``-th index of that colour: 4 (j // 2) + 2 colour + j % 2."""
+    return 4 * (j // 2) + 2 * colour + j % 2
+
+
+@wp.func
+def _bend_sweep(xs: Any, ws: Any, lam: Any, base: int, lane: int, bd: int, rows: int, cols: int, dx: float,
+                dy: float, alpha_t: float, mode: int):  # fmt: skip
+    """Skip-one bending in the reference's 4 colours: (c, c + 2) by column pairs, then (r, r + 2).
+
+    Lanes enumerate a colour's members directly (one division each, nothing skipped)."""
     for colour in range(2):
-        for q in range(lane, nh, bd):
-            c = q % (cols - 2)
-            if (c // 2) % 2 == colour:
-                i = (q // (cols - 2)) * cols + c
-                _project(xs, ws, lam, i * LAM_SLOTS + 4, i, i + 2, 2.0 * dx, alpha_t, mode)
+        m = _pair_count(cols - 2, colour)  # columns of this colour per row
+        for q in range(lane, rows * m, bd):
+            r = q // m
+            i = base + r * cols + _pair_member(q - r * m, colour)
+            _project(xs, ws, lam, i * LAM_SLOTS + 4, i, i + 2, 2.0 * dx, alpha_t, mode)
         block_sync()
-    nv = (rows - 2) * cols
     for colour in range(2):
-        for q in range(lane, nv, bd):
-            r = q // cols
-            if (r // 2) % 2 == colour:
-                _project(xs, ws, lam, q * LAM_SLOTS + 5, q, q + 2 * cols, 2.0 * dy, alpha_t, mode)
+        m = _pair_count(rows - 2, colour)  # rows of this colour
+        for q in range(lane, m * cols, bd):
+            j = q // cols
+            i = base + _pair_member(j, colour) * cols + q - j * cols
+            _project(xs, ws, lam, i * LAM_SLOTS + 5, i, i + 2 * cols, 2.0 * dy, alpha_t, mode)
         block_sync()
 
 
 @wp.func
-def _shear_sweep(xs: Any, ws: Any, lam: Any, lane: int, bd: int, rows: int, cols: int, diag: float,
+def _shear_sweep(xs: Any, ws: Any, lam: Any, base: int, lane: int, bd: int, rows: int, cols: int, diag: float,
                  alpha_t: float, mode: int):  # fmt: skip
     """Both diagonals of the cells of one (row, column) parity per colour, 4 colours."""
-    nc = (rows - 1) * (cols - 1)
     for k in range(4):
-        for q in range(lane, nc, bd):
-            r = q // (cols - 1)
-            c = q - r * (cols - 1)
-            if r % 2 == k // 2 and c % 2 == k % 2:
-                i = r * cols + c
-                _project(xs, ws, lam, i * LAM_SLOTS + 2, i, i + cols + 1, diag, alpha_t, mode)
-                _project(xs, ws, lam, i * LAM_SLOTS + 3, i + 1, i + cols, diag, alpha_t, mode)
+        pr = k // 2
+        pc = k % 2
+        nc = (cols - pc) // 2  # cells of column parity pc per row
+        for q in range(lane, ((rows - pr) // 2) * nc, bd):
+            a = q // nc
+            i = base + (pr + 2 * a) * cols + pc + 2 * (q - a * nc)
+            _project(xs, ws, lam, i * LAM_SLOTS + 2, i, i + cols + 1, diag, alpha_t, mode)
+            _project(xs, ws, lam, i * LAM_SLOTS + 3, i + 1, i + cols, diag, alpha_t, mode)
         block_sync()
 
 
 @wp.func
-def _stretch_wavefront(xs: Any, ws: Any, lam: Any, lane: int, bd: int, rows: int, cols: int, dx: float,
-                       dy: float, alpha_t: float, mode: int):  # fmt: skip
+def _stretch_wavefront(xs: Any, ws: Any, lam: Any, base: int, lane: int, bd: int, rows: int, cols: int,
+                       dx: float, dy: float, alpha_t: float, mode: int):  # fmt: skip
     """Structural edges row by row: even along-row edges, odd ones, then the row's down edges."""
     half = cols // 2
     for r in range(rows):
         for parity in range(2):
             for q in range(lane, half, bd):
-                i = r * cols + 2 * q + parity
+                i = base + r * cols + 2 * q + parity
                 if 2 * q + parity + 1 < cols:
                     _project(xs, ws, lam, i * LAM_SLOTS, i, i + 1, dx, alpha_t, mode)
             block_sync()
         if r + 1 < rows:
             for c in range(lane, cols, bd):
-                i = r * cols + c
+                i = base + r * cols + c
                 _project(xs, ws, lam, i * LAM_SLOTS + 1, i, i + cols, dy, alpha_t, mode)
             block_sync()
 
@@ -126,7 +143,7 @@ def _stretch_wavefront(xs: Any, ws: Any, lam: Any, lane: int, bd: int, rows: int
 @wp.func
 def _layer_friction(xs: Any, ws: Any, xp: Any, vs: Any, dt: float, ip: int, tri: wp.vec3i, bary: wp.vec3,
                     n: wp.vec3, limit: float):  # fmt: skip
-    """``contact._layer_friction`` on one env's views."""
+    """``contact._layer_friction`` (global indices)."""
     d = xs[ip] - (xp[ip] - dt * vs[ip])
     for j in range(3):
         k = tri[j]
@@ -148,39 +165,80 @@ def _layer_friction(xs: Any, ws: Any, xp: Any, vs: Any, dt: float, ip: int, tri:
 
 
 @wp.func
-def _project_pairs(xs: Any, ws: Any, xp: Any, vs: Any, slot0: int, count: int, pair_p: wp.array(dtype=int),
-                   pair_tri: wp.array(dtype=wp.vec3i), pair_side: wp.array(dtype=float), thickness: float,
-                   dt: float, mu: float):  # fmt: skip
-    """``contact.project_pairs`` on one env's views, pairs in list order (run by one lane)."""
+def project_pair(xs: Any, ws: Any, xp: Any, vs: Any, base: int, slot: int, pair_p: wp.array(dtype=int),
+                 pair_tri: wp.array(dtype=wp.vec3i), pair_side: wp.array(dtype=float), thickness: float,
+                 dt: float, mu: float):  # fmt: skip
+    """One pair of ``contact.project_pairs`` (list ``slot``, local indices from ``base``)."""
+    ip = base + pair_p[slot]
+    tri = pair_tri[slot] + wp.vec3i(base)
+    p = xs[ip]
+    a = xs[tri[0]]
+    b = xs[tri[1]]
+    c = xs[tri[2]]
+    nrm = wp.cross(b - a, c - a)
+    n_len = wp.length(nrm)
+    if n_len > 1.0e-12:
+        n = (pair_side[slot] / n_len) * nrm
+        gap = wp.dot(p - a, n) - thickness
+        bary = _barycentric(p, a, b, c)
+        inside = bary[0] > -0.05 and bary[1] > -0.05 and bary[2] > -0.05
+        if gap < 0.0 and inside:
+            floor = thickness + 1.0e-4
+            wp_ = _ground_weight(ws[ip], p[2], n[2], floor)
+            wa = _ground_weight(ws[tri[0]], a[2], -n[2], floor)
+            wb = _ground_weight(ws[tri[1]], b[2], -n[2], floor)
+            wc = _ground_weight(ws[tri[2]], c[2], -n[2], floor)
+            denom = wp_ + bary[0] * bary[0] * wa + bary[1] * bary[1] * wb + bary[2] * bary[2] * wc
+            if denom > 0.0:
+                s = -gap / denom
+                xs[ip] = p + (s * wp_) * n
+                xs[tri[0]] = a - (s * wa * bary[0]) * n
+                xs[tri[1]] = b - (s * wb * bary[1]) * n
+                xs[tri[2]] = c - (s * wc * bary[2]) * n
+            if mu > 0.0:
+                _layer_friction(xs, ws, xp, vs, dt, ip, tri, bary, n, -gap * mu)
+
+
+NCOL = wp.constant(32)
+"""Pair colours: 31 parallel ones (bits of an int32 mask per particle) and a last, serial one."""
+
+
+@wp.func
+def colour_pairs(e: int, base: int, s0: int, count: int, pair_p: wp.array(dtype=int),
+                 pair_tri: wp.array(dtype=wp.vec3i), pmask: wp.array(dtype=int),
+                 pair_col: wp.array(dtype=int), order: wp.array(dtype=int), cstart: wp.array(dtype=int),
+                 cursor: wp.array(dtype=int),
+                 ncol: wp.array(dtype=int)):  # fmt: skip
+    """Greedy colouring of env ``e``'s ``count`` pairs (one lane): each takes the lowest colour that
+    none of its 4 particles holds yet; ``order[s0 + ...]`` lists the pairs colour by colour, colour
+    ``j`` in ``cstart[e * (NCOL + 1) + j ..  j + 1]``; ``ncol[e]`` colours used. ``pmask`` starts at 0."""
+    c0 = e * (NCOL + 1)
+    for j in range(NCOL + 1):
+        cstart[c0 + j] = 0
+    top = wp.int32(0)
     for m in range(count):
-        ip = pair_p[slot0 + m]
-        tri = pair_tri[slot0 + m]
-        p = xs[ip]
-        a = xs[tri[0]]
-        b = xs[tri[1]]
-        c = xs[tri[2]]
-        nrm = wp.cross(b - a, c - a)
-        n_len = wp.length(nrm)
-        if n_len > 1.0e-12:
-            n = (pair_side[slot0 + m] / n_len) * nrm
-            gap = wp.dot(p - a, n) - thickness
-            bary = _barycentric(p, a, b, c)
-            inside = bary[0] > -0.05 and bary[1] > -0.05 and bary[2] > -0.05
-            if gap < 0.0 and inside:
-                floor = thickness + 1.0e-4
-                wp_ = _ground_weight(ws[ip], p[2], n[2], floor)
-                wa = _ground_weight(ws[tri[0]], a[2], -n[2], floor)
-                wb = _ground_weight(ws[tri[1]], b[2], -n[2], floor)
-                wc = _ground_weight(ws[tri[2]], c[2], -n[2], floor)
-                denom = wp_ + bary[0] * bary[0] * wa + bary[1] * bary[1] * wb + bary[2] * bary[2] * wc
-                if denom > 0.0:
-                    s = -gap / denom
-                    xs[ip] = p + (s * wp_) * n
-                    xs[tri[0]] = a - (s * wa * bary[0]) * n
-                    xs[tri[1]] = b - (s * wb * bary[1]) * n
-                    xs[tri[2]] = c - (s * wc * bary[2]) * n
-                if mu > 0.0:
-                    _layer_friction(xs, ws, xp, vs, dt, ip, tri, bary, n, -gap * mu)
+        ip = base + pair_p[s0 + m]
+        tri = pair_tri[s0 + m] + wp.vec3i(base)
+        used = pmask[ip] | pmask[tri[0]] | pmask[tri[1]] | pmask[tri[2]]
+        col = wp.int32(0)
+        while col < NCOL - 1 and ((used >> col) & 1) != 0:
+            col += 1
+        if col < NCOL - 1:
+            bit = wp.int32(1) << col
+            pmask[ip] = pmask[ip] | bit
+            for j in range(3):
+                pmask[tri[j]] = pmask[tri[j]] | bit
+        pair_col[s0 + m] = col
+        cstart[c0 + col + 1] = cstart[c0 + col + 1] + 1
+        top = wp.max(top, col + 1)
+    for j in range(NCOL):
+        cstart[c0 + j + 1] = cstart[c0 + j + 1] + cstart[c0 + j]
+        cursor[c0 + j] = cstart[c0 + j]
+    for m in range(count):
+        col = pair_col[s0 + m]
+        order[s0 + cursor[c0 + col]] = m
+        cursor[c0 + col] = cursor[c0 + col] + 1
+    ncol[e] = top
 
 
 @wp.func
@@ -190,13 +248,13 @@ def _aero(xs: Any, vs: Any, f: wp.array(dtype=wp.vec3), f_tri: wp.array(dtype=wp
     then every vertex sums its (up to) six triangles in a fixed order."""
     nc = (rows - 1) * (cols - 1)
     for q in range(lane, nc, bd):
-        i = (q // (cols - 1)) * cols + q % (cols - 1)
+        i = base + (q // (cols - 1)) * cols + q % (cols - 1)
         t0 = aero_vertex_force(xs[i], xs[i + cols], xs[i + cols + 1], vs[i], vs[i + cols], vs[i + cols + 1],
                                k_drag, k_lift)  # fmt: skip
         t1 = aero_vertex_force(xs[i], xs[i + cols + 1], xs[i + 1], vs[i], vs[i + cols + 1], vs[i + 1],
                                k_drag, k_lift)  # fmt: skip
-        f_tri[2 * (base + i)] = t0
-        f_tri[2 * (base + i) + 1] = t1
+        f_tri[2 * i] = t0
+        f_tri[2 * i + 1] = t1
     block_sync()
     for k in range(lane, rows * cols, bd):
         r = k // cols
@@ -216,7 +274,7 @@ def _aero(xs: Any, vs: Any, f: wp.array(dtype=wp.vec3), f_tri: wp.array(dtype=wp
 
 @wp.func
 def _ground(xs: Any, x0: wp.vec3, i: int, thickness: float, mu: float):
-    """``_kernels._ground`` on one env's view."""
+    """``_kernels._ground`` (global index)."""
     p = xs[i]
     depth = thickness - p[2]
     if depth > 0.0:
@@ -226,11 +284,11 @@ def _ground(xs: Any, x0: wp.vec3, i: int, thickness: float, mu: float):
 
 
 @wp.func
-def _particle_bad(xs: Any, vs: Any, i: int, rows: int, cols: int, dx: float, dy: float, max_speed: float,
-                  max_stretch: float) -> int:  # fmt: skip
-    """``_kernels._particle_bad`` on one env's views (local index ``i``)."""
-    r = i // cols
-    c = i - r * cols
+def _particle_bad(xs: Any, vs: Any, i: int, k: int, rows: int, cols: int, dx: float, dy: float,
+                  max_speed: float, max_stretch: float) -> int:  # fmt: skip
+    """``_kernels._particle_bad`` of particle ``i`` (global), local index ``k``."""
+    r = k // cols
+    c = k - r * cols
     p = xs[i]
     bad = wp.int32(0)
     if not (wp.isfinite(p) and wp.isfinite(vs[i])):  # noqa: SIM114

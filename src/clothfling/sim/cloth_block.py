@@ -22,6 +22,7 @@ import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import _block_frame as BF
+from clothfling.sim import _block_kernels as BK
 from clothfling.sim.cloth import XpbdCloth
 
 CUDA_BLOCK_DIM = 64
@@ -44,10 +45,20 @@ class BlockXpbdCloth(XpbdCloth):
         super().__init__(cloth, sim, lengths, grasp_w)
         cpu = self._wp_device.is_cpu
         self.block_dim = block_dim or (1 if cpu else CUDA_BLOCK_DIM)
-        if not 1 <= self.block_dim <= 1024:
-            raise ConfigError(f"block_dim = {self.block_dim} out of range; allowed [1, 1024]")
+        top = 1 if cpu and not wp.config.enable_cpu_blocks else 1024  # Warp runs one CPU lane by default
+        if not 1 <= self.block_dim <= top:
+            raise ConfigError(
+                f"block_dim = {self.block_dim} out of range on {self.device}; allowed [1, {top}]"
+            )
         d = self._wp_device
-        self._f_tri = wp.zeros(2 * self.num_envs * self.n_max, dtype=wp.vec3, device=d)  # scratch
+        e, cap, nc = self.num_envs, self._pair_cap, int(BK.NCOL) + 1
+        self._f_tri = wp.zeros(2 * e * self.n_max, dtype=wp.vec3, device=d)  # (E*2*n_max,) scratch
+        self._pmask = wp.zeros(e * self.n_max, dtype=int, device=d)  # (E*n_max,) colouring scratch
+        self._pair_col = wp.zeros(e * cap, dtype=int, device=d)  # (E*cap,) scratch
+        self._pair_order = wp.zeros(e * cap, dtype=int, device=d)  # (E*cap,) slots by colour
+        self._pair_cstart = wp.zeros(e * nc, dtype=int, device=d)  # (E*(NCOL+1),)
+        self._pair_cursor = wp.zeros(e * nc, dtype=int, device=d)  # (E*(NCOL+1),) scratch
+        self._pair_ncol = wp.zeros(e, dtype=int, device=d)  # (E,) colours used this frame
         self._w_free = wp.from_torch(self._inv_mass.reshape(-1))  # (E*n_max,) view, updated in place
         copies = range(len(self._ranges) if self._pool is not None else 1)  # one module per CPU thread
         self._frame = [BF.frame_kernel(self.block_dim, k) for k in copies]
@@ -67,16 +78,16 @@ class BlockXpbdCloth(XpbdCloth):
         self._grid.build(self._centres, cell, groups=self._groups)
         head = [self._grid.id, self._x, self._rows, self._rest, self._flags, self.cols, self.n_max]
         head += [self._pair_cap, reach, self._pair_p, self._pair_tri, self._pair_side]
-        head += [self._pair_count, self._pair_overflow]
+        head += [self._pair_count, self._pair_overflow, self._pmask, self._pair_col, self._pair_order]
+        head += [self._pair_cstart, self._pair_cursor, self._pair_ncol]
         self._launch_blocks(self._pairs, head, [], threads)
 
     def _frame_args(self, targets: wp.array, n_frames: int, frame: int) -> tuple[list, list]:
         """Head (before env0) and tail (after) arguments of the frame kernel."""
-        e = self.num_envs
-        views = [a.reshape((e, -1)) for a in (self._x, self._v, self._x_prev, self._w, self._lam)]
-        head = [*views, self._f, self._f_tri, self._rows, self._rest, targets]
-        head += [n_frames, frame, self._g_from, self._g_to, self._held, self._flags]
-        head += [self._pair_p, self._pair_tri, self._pair_side, self._pair_count, self._pair_cap]
+        head = [self._x, self._v, self._x_prev, self._w, self._lam, self._f, self._f_tri, self._rows]
+        head += [self._rest, targets, n_frames, frame, self._g_from, self._g_to, self._held, self._flags]
+        head += [self._pair_p, self._pair_tri, self._pair_side, self._pair_order, self._pair_cstart]
+        head += [self._pair_ncol, self._pair_cap]
         return head, [*self._params, self.sim.max_speed, self.sim.max_stretch]
 
     def _frame_launches(self, targets: wp.array, n_frames: int, frame: int, threads: bool) -> None:
@@ -91,16 +102,14 @@ class BlockXpbdCloth(XpbdCloth):
         self._frame_launches(self._g_to, 1, 0, threads=True)
 
     def _launch_blocks(self, kernels: list, head: list, tail: list, threads: bool) -> None:
-        """``wp.launch_tiled`` over all envs, or over the CPU threads' env ranges in parallel, each
-        thread with its own copy of the kernel (``_block_frame``)."""
+        """One block of ``block_dim`` lanes per env, over all envs or over the CPU threads' env ranges
+        in parallel, each thread with its own copy of the kernel (``_block_frame``)."""
         d, bd = self._wp_device, self.block_dim
         if self._pool is None or not threads:
-            wp.launch_tiled(kernels[0], dim=[self.num_envs], inputs=[*head, 0, *tail], block_dim=bd, device=d)
+            wp.launch(kernels[0], dim=self.num_envs * bd, inputs=[*head, 0, *tail], block_dim=bd, device=d)
             return
         jobs = [
-            self._pool.submit(
-                wp.launch_tiled, kern, dim=[n], inputs=[*head, e0, *tail], block_dim=bd, device=d
-            )
+            self._pool.submit(wp.launch, kern, dim=n * bd, inputs=[*head, e0, *tail], block_dim=bd, device=d)
             for kern, (e0, n) in zip(kernels, self._ranges, strict=True)
         ]
         for j in jobs:
