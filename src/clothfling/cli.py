@@ -232,7 +232,10 @@ def play(
     check_range("--fps", fps, 1, 240)
     errs.check_output(out, "--out", (".mp4", ".gif"))
     if rrd is not None:
+        from clothfling.eval.rerun import require_rerun
+
         errs.check_output(rrd, "--rrd", (".rrd",))
+        require_rerun()  # before the rollout, not after it
     _setup_torch("cpu")
     if target is not None:
         run_dir, ckpt = resolve_checkpoint(target)
@@ -304,6 +307,7 @@ def export(
     ev = EvalCfg(n_cloths=cloths, seed=seed, batch_envs=max(1, min(batch_envs, cloths)))
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; pass a folder for the trajectories")
+    errs.check_output(out / "report.json", "--out")
     _setup_torch("cpu")
     res = export_trajectories(
         target, out, ev, placement_only=placement_only, allow_violations=allow_violations, robot=robot

@@ -23,7 +23,7 @@ GROUND_HALF = (1.2, 0.9)
 TCP_COLOURS = ((230, 90, 40), (40, 120, 230))
 
 
-def _rerun():
+def require_rerun():
     """The rerun module, or a one-line error saying how to get it."""
     try:
         import rerun as rr
@@ -79,7 +79,7 @@ def write_rrd(env, path: Path, application_id: str = "clothfling") -> Path:
 
     The recording is built in memory and written atomically, so a killed run leaves no half file.
     """
-    rr = _rerun()
+    rr = require_rerun()
     if env.recording is None or env.last is None:
         raise ValueError("env has no recorded episode: set env.record_every > 0 before step()")
     rec = rr.RecordingStream(application_id, recording_id=path.stem)
@@ -91,4 +91,4 @@ def write_rrd(env, path: Path, application_id: str = "clothfling") -> Path:
     return path
 
 
-__all__ = ["ENV_SPACING", "terminal_values", "write_rrd"]
+__all__ = ["ENV_SPACING", "require_rerun", "terminal_values", "write_rrd"]
