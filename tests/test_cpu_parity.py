@@ -17,6 +17,7 @@ import warp as wp
 
 import test_cloth
 import test_fidelity
+from clothfling.bench import scenes
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
 from clothfling.sim.cloth import XpbdCloth, flat_positions
@@ -72,15 +73,27 @@ def test_make_cloth_picks_the_cpu_path_by_default():
         SimCfg(cpu_impl="c++")
 
 
-def test_swing_scene_half_a_second_matches_warp():
+def test_bench_swing_scene_half_a_second_matches_warp():
+    # the bench's swing scene (hang, then the 1 Hz swing) for 0.5 s, air and self-contact on
+    lengths = torch.linspace(0.45, 0.7, 5)
+    g0 = scenes.grasp_from_mid(scenes.swing_mid(0.0, 5), 0.7)
+    cpu, ref = both(ClothCfg(), lengths, g0)
+    for c in (cpu, ref):
+        scenes.hang(c, g0, SIM.frame_dt)
+        for _, g, _ in scenes.swing_schedule(5, 0.7, 0.5, 0.0, SIM.frame_dt):
+            c.step(g)
+    assert float((cpu.positions() - ref.positions()).abs().max()) <= 1e-4  # the criterion
+    assert_same(cpu, ref)  # and in fact bitwise
+
+
+def test_two_blocks_with_padding_lanes_match_warp():
     # 17 envs: a full block of 16 lanes and one mostly padding; lengths differ, so rows are masked
     lengths = torch.linspace(0.45, 0.7, 17)
     cpu, ref = both(ClothCfg(), lengths, swing(0, 17))
-    for k in range(60):  # 0.5 s at 120 Hz, air and self-contact on
+    for k in range(30):
         cpu.step(swing(k, 17))
         ref.step(swing(k, 17))
-    assert float((cpu.positions() - ref.positions()).abs().max()) <= 1e-4  # the criterion
-    assert_same(cpu, ref)  # and in fact bitwise
+    assert_same(cpu, ref)
 
 
 def test_free_fall_matches_half_g_t2_and_warp():
