@@ -111,9 +111,10 @@ def test_ten_random_kills_lose_nothing(tmp_path):
     base = tmp_path / "base"
     assert _step(base, iterations).returncode == 0
     out, kills, moments, t0 = tmp_path / "run", 0, [], time.time()
+    offset = rng.randrange(3)
     while True:
         if len(moments) < 10:
-            point = rng.choice(["rollout", "update", "write"])
+            point = ("rollout", "update", "write")[(len(moments) + offset) % 3]  # each point >= 3 times
             moment = f"{point}@{rng.randint(1, 8 if point == 'update' else 2)}"
             r = _step(out, iterations, moment)
         elif len(moments) < 13:

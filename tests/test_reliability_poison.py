@@ -13,7 +13,8 @@ import torch
 
 from clothfling.presets import env_preset, train_preset
 from clothfling.rl.checkpoint import load_checkpoint
-from clothfling.rl.train import DIVERGENCE_NAME, REPEAT_DIVERGENCE, train
+from clothfling.rl.runlog import DIVERGENCE_NAME, REPEAT_DIVERGENCE
+from clothfling.rl.train import train
 from clothfling.task.poison import poison, poison_hook
 
 ITERATIONS = 3

@@ -18,42 +18,36 @@ to A = r_T - V(s0) (paper Eq. 9).
 from __future__ import annotations
 
 import contextlib
-import csv
 import io
-import json
-import math
 import os
-import random
 import signal
-import sys
 import threading
 from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
-from clothfling.atomic import atomic_torch_save, atomic_write_text, failpoint
+from clothfling.atomic import failpoint
 from clothfling.config import ConfigError, PpoCfg, TrainCfg
 from clothfling.rl.checkpoint import (
     CONFIG_NAME,
     CheckpointError,
     checkpoints,
     config_difference,
-    config_json,
     load_checkpoint,
     load_config,
-    load_weights,
     save_config,
 )
-
-METRICS_NAME = "metrics.csv"
-DIVERGENCE_NAME = "divergence.json"
-REPEAT_DIVERGENCE = 3
-"""An env whose simulation diverged this many times is reported by id (a cloth the solver cannot hold)."""
-CHECKPOINT_FORMAT = 2
+from clothfling.rl.runlog import (
+    METRICS_NAME,
+    REPEAT_DIVERGENCE,
+    RunLog,
+    report_repeats,
+    rewrite_metrics,
+)
+from clothfling.rl.state import capture, restore, seed_everything
 
 
 class TrainingInterrupted(Exception):
@@ -186,60 +180,6 @@ def prepare_run_dir(
     return cfg, 0, None
 
 
-def _read_rows(path: Path) -> tuple[list[str] | None, list[dict]]:
-    """(header, complete rows) of a metrics CSV; a row cut short by a kill is dropped, not an error."""
-    with path.open(newline="") as f:
-        reader = csv.DictReader(f)
-        rows = []
-        for r in reader:
-            try:
-                int(r["iteration"])
-            except (TypeError, ValueError, KeyError):
-                continue
-            if None in r.values() or None in r:
-                continue
-            rows.append(r)
-        return reader.fieldnames, rows
-
-
-def _rewrite_metrics(path: Path, upto: int) -> None:
-    """Keep CSV rows of iterations < ``upto`` (a killed run's rows past its checkpoint are recomputed)."""
-    if not path.is_file():
-        return
-    fields, rows = _read_rows(path)
-    keep = [r for r in rows if int(r["iteration"]) < upto]
-    if fields is None or (len(keep) == len(rows) and path.read_text().endswith("\n")):
-        return
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=fields)
-    writer.writeheader()
-    writer.writerows(keep)
-    atomic_write_text(path, buf.getvalue())
-
-
-class _MetricsCsv:
-    """Append-only CSV with a fixed header taken from the first row."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.fields: list[str] | None = None
-        if path.is_file():
-            with path.open() as f:
-                self.fields = next(csv.reader(f), None)
-
-    def write(self, row: dict[str, float]) -> None:
-        new = self.fields is None
-        if new:
-            self.fields = list(row)
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=self.fields, extrasaction="ignore")
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
-        with self.path.open("a", newline="") as f:
-            f.write(buf.getvalue())  # one write: a kill leaves whole rows or a cut last row, never mixed
-
-
 # -- the rollout ----------------------------------------------------------------------------------
 
 
@@ -276,156 +216,7 @@ def _per_rank(cfg: TrainCfg) -> tuple[TrainCfg, bool]:
     return replace(cfg, env=replace(cfg.env, seed=cfg.env.seed + rank, sim=sim)), rank == 0
 
 
-# -- exact state: RNGs, env, optimiser ------------------------------------------------------------
-
-
-def seed_everything(seed: int) -> None:
-    """The one place a run is seeded: torch, numpy and python (the env has its own generator)."""
-    torch.manual_seed(seed)
-    np.random.seed(seed)  # noqa: NPY002 (the global state third-party code draws from)
-    random.seed(seed)
-
-
-def rng_state(device: torch.device) -> dict:
-    """torch (and CUDA), numpy and python RNG states as weights_only-loadable values."""
-    _, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002 (the global state libraries use)
-    state = {
-        "torch": torch.get_rng_state(),
-        "numpy": {
-            "keys": torch.from_numpy(keys.astype(np.int64)),
-            "pos": int(pos),
-            "has_gauss": int(has_gauss),
-            "cached": float(cached),
-        },
-        "python": random.getstate(),
-    }
-    if device.type == "cuda":
-        state["cuda"] = torch.cuda.get_rng_state(device)
-    return state
-
-
-def set_rng_state(state: dict, device: torch.device) -> None:
-    """Inverse of ``rng_state``."""
-    torch.set_rng_state(state["torch"])
-    n = state["numpy"]
-    keys = n["keys"].numpy().astype(np.uint32)
-    np.random.set_state(("MT19937", keys, n["pos"], n["has_gauss"], n["cached"]))  # noqa: NPY002
-    random.setstate(state["python"])
-    if device.type == "cuda" and "cuda" in state:
-        torch.cuda.set_rng_state(state["cuda"], device)
-
-
-def _frozen(obj):
-    """A deep copy of nested state (tensors cloned to CPU): later training steps cannot change it."""
-    if torch.is_tensor(obj):
-        return obj.detach().to("cpu", copy=True)
-    if isinstance(obj, dict):
-        return {k: _frozen(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return type(obj)(_frozen(v) for v in obj)
-    return obj
-
-
-def capture(it: int, alg, env, cfg: TrainCfg, divergence: torch.Tensor) -> dict:
-    """The full checkpoint after iteration ``it``: what RSL-RL saves plus all a bit-exact resume needs."""
-    from clothfling.task.env_state import env_state
-
-    return _frozen(
-        {
-            **alg.save(),
-            "iter": it,
-            "infos": None,
-            "clothfling": {
-                "format": CHECKPOINT_FORMAT,
-                "config": config_json(cfg),
-                "learning_rate": float(alg.learning_rate),
-                "rng": rng_state(env.device),
-                "env": env_state(env),
-                "divergence": divergence,
-            },
-        }
-    )
-
-
-def _restore(data: dict, path: Path, alg, env, divergence: torch.Tensor) -> None:
-    """Put a checkpoint's full state back (weights, optimiser, lr, RNGs, env, divergence counts)."""
-    from clothfling.task.env_state import load_env_state
-
-    load_weights(alg, data, path)
-    extra = data.get("clothfling")
-    if not isinstance(extra, dict):
-        tqdm.write(f"clothfling: warning: {path} has no RNG or env state; the resume is not bit-exact")
-        return
-    try:
-        load_env_state(env, extra["env"])
-        set_rng_state(extra["rng"], env.device)
-        alg.learning_rate = float(extra["learning_rate"])
-        divergence.copy_(extra["divergence"])
-    except (KeyError, TypeError, ValueError, RuntimeError) as err:
-        raise CheckpointError(f"checkpoint {path} has an unusable resume state: {err}") from err
-
-
 # -- side effects of rank 0 -------------------------------------------------------------------------
-
-
-class _RunLog:
-    """Rank 0's side effects: CSV row, TensorBoard scalars, atomic checkpoints, divergence report."""
-
-    def __init__(self, out: Path, start: int):
-        from torch.utils.tensorboard import SummaryWriter
-
-        for leftover in out.glob(".*.tmp"):  # temporary files of writes that a kill cut short
-            leftover.unlink(missing_ok=True)
-        _rewrite_metrics(out / METRICS_NAME, start)
-        self.out = out
-        self.metrics = _MetricsCsv(out / METRICS_NAME)
-        self.writer = SummaryWriter(log_dir=str(out / "tb"), purge_step=start)
-        self.saved_it = start - 1
-
-    def row(self, it: int, row: dict[str, float]) -> None:
-        self.metrics.write(row)
-        for key, value in row.items():
-            if key != "iteration" and math.isfinite(value):
-                self.writer.add_scalar(key, value, it)
-
-    def save(self, state: dict, lengths: torch.Tensor) -> Path:
-        it = state["iter"]
-        path = self.out / f"model_{it}.pt"
-        divergence = state["clothfling"]["divergence"]
-        if divergence.any():
-            atomic_write_text(self.out / DIVERGENCE_NAME, _divergence_json(it, divergence, lengths))
-        atomic_torch_save(path, state)
-        self.saved_it = it
-        return path
-
-    def close(self) -> None:
-        self.writer.close()
-
-
-def _divergence_json(it: int, counts: torch.Tensor, lengths: torch.Tensor) -> str:
-    """Per-env divergence counts up to iteration ``it``; the repeat offenders by id and cloth length."""
-    ids = counts.nonzero().flatten().tolist()
-    repeated = [i for i in ids if counts[i] >= REPEAT_DIVERGENCE]
-    return json.dumps(
-        {
-            "iteration": it,
-            "threshold": REPEAT_DIVERGENCE,
-            "counts": {str(i): int(counts[i]) for i in ids},
-            "repeated": [{"env": i, "count": int(counts[i]), "length": float(lengths[i])} for i in repeated],
-        },
-        indent=2,
-    )
-
-
-def _report_repeats(before: torch.Tensor, after: torch.Tensor, lengths: torch.Tensor) -> None:
-    """One warning line per env that has just diverged for the REPEAT_DIVERGENCE-th time."""
-    new = ((before < REPEAT_DIVERGENCE) & (after >= REPEAT_DIVERGENCE)).nonzero().flatten().tolist()
-    for i in new:
-        tqdm.write(
-            f"clothfling: warning: env {i} (cloth length {float(lengths[i]):.3f} m) diverged "
-            f"{int(after[i])} times; see {DIVERGENCE_NAME}",
-            file=sys.stderr,
-        )
 
 
 @contextlib.contextmanager
@@ -448,7 +239,7 @@ def _interruptible():
             signal.signal(s, h)
 
 
-def _save_on_interrupt(log: _RunLog | None, state: dict, lengths: torch.Tensor) -> Path | None:
+def _save_on_interrupt(log: RunLog | None, state: dict, lengths: torch.Tensor) -> Path | None:
     """Write the last finished iteration (signals ignored meanwhile) and trim the CSV to it."""
     if log is None:
         return None
@@ -456,7 +247,7 @@ def _save_on_interrupt(log: _RunLog | None, state: dict, lengths: torch.Tensor) 
     try:
         if state["iter"] > log.saved_it:
             log.save(state, lengths)
-        _rewrite_metrics(log.out / METRICS_NAME, log.saved_it + 1)
+        rewrite_metrics(log.out / METRICS_NAME, log.saved_it + 1)
         log.close()
     finally:
         for s, h in old.items():
@@ -491,7 +282,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
     divergence = torch.zeros(env.num_envs, dtype=torch.long)  # (E,) diverged episodes per env so far
     if ckpt_path is not None:
         data = load_checkpoint(ckpt_path, str(env.device), expect=run_cfg)
-        _restore(data, ckpt_path, alg, env, divergence)
+        restore(data, ckpt_path, alg, env, divergence)
         start = int(data["iter"]) + 1
     if start >= cfg.iterations:
         raise CheckpointError(f"nothing to train: {out} is already at iteration {start} of {cfg.iterations}")
@@ -500,7 +291,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
     if runner.is_distributed:
         alg.broadcast_parameters()
     _install_update_failpoint(alg)
-    log = _RunLog(out, start) if main else None
+    log = RunLog(out, start) if main else None
     alg.train_mode()
     obs = env.get_observations().to(env.device)
     state = capture(start - 1, alg, env, run_cfg, divergence)
@@ -535,7 +326,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
                     coverage=f"{logs.get('coverage/height_aware', float('nan')):.3f}",
                 )
                 if log is not None:
-                    _report_repeats(before, divergence, env.lengths)
+                    report_repeats(before, divergence, env.lengths)
                     log.row(it, row)  # before the capture: a saved iteration always has its row
                 state = capture(it, alg, env, run_cfg, divergence)
                 due = (it + 1) % cfg.save_every == 0 or it + 1 == cfg.iterations
