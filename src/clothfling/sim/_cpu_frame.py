@@ -53,7 +53,7 @@ def ground_and_velocity(x, v, xp, w, n_all, dt, thickness, mu, rows, cols):
 
 @njit(**JIT)
 def substeps(s, p, b, rows_max, rows, geo, gf, gt, held, pairs, count):
-    """All substeps of block b's frame. s: its scratch (x, v, xp, f, w, lam); pairs as ``frame``'s."""
+    """All substeps of block b's frame. s: its scratch (x, v, xp, f, w, lam); pairs as ``frame_blocks``'."""
     x, v, xp, f, w, lam = s
     pp, ptri, pside = pairs
     n_env, n_max = count.shape[0], p[P_N_MAX]
