@@ -3,8 +3,9 @@
 Colouring changes the constraint order, so the physics is checked statistically (issue 14): peak
 stretch at the defaults <= 5 % and the motion suite's ensemble coverage within 2 standard errors of
 the env-thread kernel's, here on a reduced ensemble (the full suite: ``clothfling bench --sections
-block_parity``). Per feature: free fall, NaN guard, bitwise snapshot/restore, the episode graph, the
-pair search. CUDA checks are marked ``gpu`` and skip without a CUDA device.
+block_parity``). Per feature: free fall, a self-contact fold, NaN guard, bitwise snapshot/restore,
+the episode graph, the pair search and its colouring, 4 CPU lanes against 1. CUDA checks are marked
+``gpu`` and skip without a CUDA device.
 """
 
 from __future__ import annotations
@@ -94,6 +95,26 @@ def test_reduced_suite_ensemble_agrees_with_the_env_thread_kernel():
     for name, gap in g["motion_mean_gap_points"].items():
         se = g["motion_mean_gap_se_points"][name]
         assert abs(gap) <= max(2.0 * se, 1.0), (name, gap, se)
+
+
+@pytest.mark.parametrize("self_contact", [True, False])
+def test_a_folded_layer_rests_on_the_one_below(self_contact):
+    # a folded cloth released on the ground: with self-contact the top layer keeps >= 3/4 of the
+    # thickness over the layer below (the pairs run colour by colour); without, it falls through
+    cfg = replace(ClothCfg(), self_contact=self_contact)
+    c = make_cloth(cfg, BLOCK, torch.tensor([0.6]), grasp(1))
+    state = c.snapshot()
+    state.positions, state.grasped[:] = folded(c, 0.004, 0.0085), False
+    state.velocities.zero_()
+    c.restore(state, torch.tensor([True]))
+    for _ in range(30):
+        c.step(grasp(1))
+    r = int(c.rows[0])
+    z = c.positions()[0, : r * c.cols, 2].view(r, c.cols)
+    half = r // 2
+    gap = z[half + 1 : 2 * half - 1] - z[2:half].flip(0)  # row h + k over row h - k, inner rows
+    assert not c.diverged().any()
+    assert (float(gap.min()) >= 0.75 * cfg.thickness) == self_contact
 
 
 def test_divergence_guard_flags_only_the_poisoned_env():
