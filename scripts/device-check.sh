@@ -23,9 +23,9 @@ export WARP_CACHE_PATH="${WARP_CACHE_PATH:-$PWD/.warp_cache}"  # the same cache 
 if [ "${1:-}" != "--cpu" ] && python -c "import warp as wp, sys; wp.config.quiet = True; wp.init(); sys.exit(0 if wp.is_cuda_available() else 1)" >/dev/null 2>&1; then
     DEVICE=cuda
     SIZES=(256 1024 4096 16384)
-    LIMITS=(60 60 90 120)   # [s] per size: bench compile + both kernels + FlingEnv episodes
+    LIMITS=(50 50 90 110)   # [s] per size: both kernels' steps + FlingEnv episodes (compiled by the tests)
     QUICK=()
-    TEST_LIMIT=120
+    TEST_LIMIT=150          # [s] compiles the CUDA kernels (block_dim 32 / 64 / 128) into WARP_CACHE_PATH
 else
     DEVICE=cpu
     SIZES=(2)

@@ -267,7 +267,8 @@ def test_cuda_block_kernel_matches_cpu_and_its_graph():
     targets = _targets(8, 31, 0.7, BLOCK.frame_dt, "cpu")
     out = {}
     for dev, bd in (("cpu", None), ("cuda", 32), ("cuda", 64), ("cuda", 128)):
-        c = BlockXpbdCloth(ClothCfg(), replace(BLOCK, device=dev), lengths, grasp(8).to(dev), block_dim=bd)
+        sim = replace(BLOCK, device=dev, cpu_threads=1)  # one CPU module copy to compile
+        c = BlockXpbdCloth(ClothCfg(), sim, lengths, grasp(8).to(dev), block_dim=bd)
         start = c.snapshot()
         tg = targets.to(dev)
         c.run_frames(tg, release_at=20, graph=False)
@@ -294,6 +295,8 @@ def test_cuda_pair_search_and_guard():
         c.positions().copy_(x)
         c._find_pairs()
     assert torch.equal(ref.contact_pairs()[0], blk.contact_pairs()[0])
+    ref.step(grasp(3).cuda())  # the env-thread CUDA kernels too (the device check benches both)
+    assert not ref.diverged().any()
     blk.positions()[1, 30, 0] = float("nan")
     blk.step(grasp(3).cuda())
     assert blk.diverged().tolist() == [False, True, False] and torch.isfinite(blk.positions()).all()
