@@ -27,6 +27,12 @@ ENV_THREAD_FRAMES = 12
 CUDA_BLOCK_DIMS = (32, 64, 128)
 
 
+def _sim(device: str, kernel: str) -> SimCfg:
+    """The default ``SimCfg`` on the Warp kernel ``kernel`` (``cpu_impl="warp"``: on the CPU the numba path
+    would otherwise stand in for the env-thread kernel; it is bitwise equal, but this compares Warp's)."""
+    return SimCfg(device=device, xpbd_kernel=kernel, cpu_impl="warp")
+
+
 def _sync(device: str) -> None:
     wp.synchronize_device(device)
 
@@ -46,7 +52,7 @@ def _build(kernel: str, envs: int, device: str, block_dim: int | None):
     from clothfling.sim import make_cloth
     from clothfling.sim.cloth_block import BlockXpbdCloth
 
-    cloth_cfg, sim = ClothCfg(), SimCfg(device=device, xpbd_kernel=kernel)
+    cloth_cfg, sim = ClothCfg(), _sim(device, kernel)
     grasp0 = grasp_from_mid(swing_mid(0.0, envs), cloth_cfg.width).to(device)
     if kernel == "block":
         return BlockXpbdCloth(cloth_cfg, sim, _lengths(envs, cloth_cfg), grasp0, block_dim=block_dim)
@@ -150,9 +156,7 @@ def suite_gaps(device: str, names: list[str], scales: tuple[float, ...], lengths
     from clothfling.bench.fidelity import gaps, run_backend
 
     runs = {
-        k: run_backend(
-            ClothCfg(), SimCfg(device=device, xpbd_kernel=k), names, scales, lengths_1, settle, workers
-        )
+        k: run_backend(ClothCfg(), _sim(device, k), names, scales, lengths_1, settle, workers)
         for k in ("block", "env-thread")
     }
     g = gaps(runs["block"]["motions"], runs["env-thread"]["motions"], len(scales))
@@ -172,7 +176,7 @@ def _with_kernel(opts, kernel: str):
 
     class _KernelOpts(cls):
         def sim(self, backend: str) -> SimCfg:
-            return dataclasses.replace(cls.sim(self, backend), xpbd_kernel=kernel)
+            return dataclasses.replace(cls.sim(self, backend), xpbd_kernel=kernel, cpu_impl="warp")
 
     return _KernelOpts(**{f.name: getattr(opts, f.name) for f in dataclasses.fields(opts)})
 
