@@ -48,15 +48,19 @@ def test_existing_run_is_never_overwritten(run):
         train(train_preset("ci"), out, progress=False)
 
 
-def test_resume_continues_at_the_next_iteration(run, tmp_path):
+def test_resume_continues_at_the_next_iteration_bit_for_bit(run, tmp_path):
+    """Killed after saving iteration 0 while writing iteration 1's CSV row (cut short): the resume
+    drops the partial row and ends identical to the uninterrupted run, every tensor and CSV byte."""
     out, _ = run
     killed = tmp_path / "killed"
     killed.mkdir()
-    for name in ("config.json", "metrics.csv", "model_0.pt"):
-        (killed / name).write_bytes((out / name).read_bytes())  # as if killed after saving iteration 0
+    for name in ("config.json", "model_0.pt"):
+        (killed / name).write_bytes((out / name).read_bytes())
+    rows = (out / "metrics.csv").read_text().splitlines(keepends=True)
+    (killed / "metrics.csv").write_text("".join(rows[:2]) + rows[2][: len(rows[2]) // 2])
     last = train(load_config(killed), killed, resume=True, progress=False)
-    its = [int(r.split(",")[0]) for r in (killed / "metrics.csv").read_text().splitlines()[1:]]
-    assert its == [0, 1, 2] and last.name == "model_2.pt"
+    assert last.name == "model_2.pt"
+    _assert_same_run(out, killed)
 
 
 def _tensors(obj, prefix=""):
@@ -69,17 +73,27 @@ def _tensors(obj, prefix=""):
     return {}
 
 
-def test_training_is_bit_identical_for_the_same_seed(run, tmp_path):
-    """Same seed, same CPU: every checkpoint tensor (weights, optimiser, normaliser, RNG states) and
-    metrics.csv byte for byte (the determinism README states)."""
+def _assert_same_run(a, b) -> None:
+    """Every checkpoint tensor (weights, optimiser, normaliser, RNG and env state) and metrics.csv equal."""
+    assert [p.name for _, p in checkpoints(a)] == [p.name for _, p in checkpoints(b)]
+    for it, path in checkpoints(a):
+        ta = _tensors(torch.load(path, weights_only=True))
+        tb = _tensors(torch.load(b / path.name, weights_only=True))
+        assert ta.keys() == tb.keys() and all(torch.equal(ta[k], tb[k]) for k in ta), it
+    assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
+
+
+def test_same_seed_is_bit_identical_also_when_killed_before_the_first_checkpoint(run, tmp_path):
+    """Same seed, same CPU -> the same run (README's determinism). Started here as the resume of a run
+    killed before its first checkpoint (config.json, a half-written temporary file): it starts over."""
     out, _ = run
     again = tmp_path / "again"
-    train(dataclasses.replace(train_preset("ci"), iterations=3), again, progress=False)
-    for it, path in checkpoints(out):
-        a = _tensors(torch.load(path, weights_only=True))
-        b = _tensors(torch.load(again / path.name, weights_only=True))
-        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), it
-    assert (out / "metrics.csv").read_bytes() == (again / "metrics.csv").read_bytes()
+    again.mkdir()
+    (again / "config.json").write_bytes((out / "config.json").read_bytes())
+    (again / ".model_0.pt.x1y2.tmp").write_bytes(b"PK\x03\x04half")
+    train(load_config(again), again, resume=True, progress=False)
+    _assert_same_run(out, again)
+    assert not list(again.glob(".*.tmp"))
 
 
 def test_eval_schema_and_determinism(run):
