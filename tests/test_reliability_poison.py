@@ -71,20 +71,22 @@ def test_poisoned_envs_are_penalised_reset_counted_and_reported(tmp_path, capsys
     assert torch.equal(data["clothfling"]["divergence"], per_env) and rewards_seen > 0
 
 
-@pytest.mark.xfail(
-    strict=True, reason="open: sim guard misses huge velocities on cloth resting on the ground"
-)
-def test_huge_velocity_on_resting_cloth_is_flagged():
-    """Found by the campaign: v = 1e4 m/s written into a cloth lying on the ground is neither integrated nor
-    flagged (positions stay, velocities keep 1e4, diverged() stays False) in env 1 of 2, on both CPU paths
-    (sim.cpu_impl numba and warp); the same poke in a 1-env batch is flagged."""
+@pytest.mark.parametrize("path", [{"cpu_impl": "numba"}, {"cpu_impl": "warp"}, {"xpbd_kernel": "block"}])
+def test_huge_velocity_on_resting_cloth_is_flagged(path):
+    """Found by the campaign: v = 1e4 m/s written into a cloth lying on the ground went unflagged, because
+    the frame's drag and ground contact absorbed it (9 m/s after the frame) before the guard looked. The
+    backends now guard the incoming state as well, on every CPU path."""
     from clothfling.task.env import FlingEnv
 
-    env = FlingEnv(dataclasses.replace(env_preset("ci"), num_envs=2))  # with num_envs=1 it is flagged
+    cfg = env_preset("ci")
+    env = FlingEnv(dataclasses.replace(cfg, num_envs=2, sim=dataclasses.replace(cfg.sim, **path)))
     cloth, grasp = env.cloth, env.cloth.snapshot().grasp_w
     cloth.set_grasped(torch.zeros(2, 2, dtype=torch.bool))
     for _ in range(100):
         cloth.step(grasp)
+    x1 = cloth.positions()[1].clone()
     poison(cloth, torch.tensor([1]), "speed")
     cloth.step(grasp)
-    assert bool(cloth.diverged()[1])
+    assert cloth.diverged().tolist() == [False, True]
+    assert torch.equal(cloth.positions()[1], x1)  # frozen before it was integrated
+    assert float(cloth.velocities()[1].abs().max()) == 0.0  # the guard clears a flagged env's velocities

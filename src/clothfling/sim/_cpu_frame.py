@@ -181,6 +181,7 @@ def frame_block(
     n_env, n_max = x.shape[0], x.shape[1]
     s = (scratch[0][b], scratch[1][b], scratch[2][b], scratch[3][b], scratch[4][b], scratch[5][b])
     lane = (lanes[0][b], lanes[1][b], lanes[2][b], lanes[3][b], lanes[4][b])
+    guard_envs(b, x, v, rows, rest, flags, p)  # the incoming state (``XpbdCloth.guard``)
     rows_max = load_block(b, x, v, w, rows, rest, g_from, g_to, held, flags, s, lane)
     for lan in range(LANES):
         e = b * LANES + lan
@@ -217,11 +218,25 @@ def frame_block(
     if rows_max > 0:
         substeps(s, p, b, rows_max, lane[0], lane[1], lane[2], lane[3], lane[4], pairs, count)
     store_block(b, x, v, g_from, s, lane, rows_max, cols)
+    guard_envs(b, x, v, rows, rest, flags, p)
+
+
+@njit(**JIT)
+def guard_envs(b, x, v, rows, rest, flags, p):
+    """``guard`` over the envs of block b, in place on their flags."""
     for lan in range(LANES):
         e = b * LANES + lan
-        if e < n_env:
+        if e < x.shape[0]:
             flags[e] = guard(
-                x[e], v[e], rows[e], rest[e, 0], rest[e, 1], flags[e], cols, p[P_MAX_SPEED], p[P_MAX_STRETCH]
+                x[e],
+                v[e],
+                rows[e],
+                rest[e, 0],
+                rest[e, 1],
+                flags[e],
+                p[P_COLS],
+                p[P_MAX_SPEED],
+                p[P_MAX_STRETCH],
             )
 
 

@@ -303,16 +303,25 @@ class XpbdCloth:
     def step(self, grasp_w: torch.Tensor) -> None:
         """Advance one control frame; held corners move linearly to ``grasp_w`` (E, 2, 3) [m]."""
         self._t["g_to3"].copy_(grasp_w)
-        d = self._wp_device
         K_args = [self._x, self._v, self._x_prev, self._f, self._w, self._lam, self._rows, self._rest]
         K_args += [self._g_from, self._g_to, self._held, self._flags]
         K_args += [self._pair_p, self._pair_tri, self._pair_side, self._pair_count, self._pair_cap]
+        self.guard()  # the incoming state: written from outside (a view, a restore) since the last frame
         if self._grid is not None:
             self._find_pairs()
         self._launch_ranges(K.frame_kernel, K_args, list(self._params))
-        guard = [self._x, self._v, self._rows, self._rest, self._flags, self.cols, self.n_max]
-        guard += [self.sim.max_speed, self.sim.max_stretch]
-        wp.launch(K.guard_kernel, dim=self.num_envs, inputs=guard, device=d)
+        self.guard()
+
+    def guard(self) -> None:
+        """Flag (and freeze) every env whose state is non-finite, too fast or overstretched right now.
+
+        ``step`` runs it after the frame and also before: a corrupted state written between frames
+        (through the zero-copy views) would otherwise be integrated first, and a frame's drag and ground
+        contact can absorb a velocity spike into a plausible state that no check ever sees.
+        """
+        args = [self._x, self._v, self._rows, self._rest, self._flags, self.cols, self.n_max]
+        args += [self.sim.max_speed, self.sim.max_stretch]
+        wp.launch(K.guard_kernel, dim=self.num_envs, inputs=args, device=self._wp_device)
 
     def _launch_ranges(self, kernel, head: list, tail: list) -> None:
         """Launch a per-env kernel ``kernel(*head, env0, *tail)`` over the env ranges, one per thread."""

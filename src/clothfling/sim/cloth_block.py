@@ -99,6 +99,7 @@ class BlockXpbdCloth(XpbdCloth):
     def step(self, grasp_w: torch.Tensor) -> None:
         """Advance one control frame; held corners move linearly to ``grasp_w`` (E, 2, 3) [m]."""
         self._t["g_to3"].copy_(grasp_w)
+        self.guard()  # the incoming state (``XpbdCloth.guard``); the frame kernel guards its own result
         self._frame_launches(self._g_to, 1, 0, threads=True)
 
     def _launch_blocks(self, kernels: list, head: list, tail: list, threads: bool) -> None:

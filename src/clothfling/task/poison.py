@@ -24,12 +24,14 @@ def poison(cloth, envs: torch.Tensor, kind: str) -> None:
     """Corrupt envs ``envs`` (K,) int64 of ``cloth``: NaN positions or ``HUGE_SPEED`` velocities."""
     if kind not in KINDS:
         raise ValueError(f"kind = {kind!r} is not allowed; choose one of {', '.join(KINDS)}")
+    view = cloth.positions() if kind == "nan" else cloth.velocities()  # (E, n_max, 3) zero-copy
+    hit = torch.zeros(view.shape[:2], dtype=torch.bool, device=view.device)  # (E, n_max)
+    hit[envs.to(view.device)] = True
+    hit &= cloth.active_mask().to(view.device)  # real particles only: padding slots are never simulated
     if kind == "nan":
-        view = cloth.positions()  # (E, n_max, 3) [m] world, zero-copy
-        view[envs.to(view.device)] = float("nan")
+        view[hit] = float("nan")
     else:
-        view = cloth.velocities()  # (E, n_max, 3) [m/s] world, zero-copy
-        view[envs.to(view.device), :, 2] = HUGE_SPEED
+        view[..., 2] = torch.where(hit, HUGE_SPEED, view[..., 2])
 
 
 @dataclass
