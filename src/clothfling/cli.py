@@ -140,6 +140,7 @@ def bench(
     workers: int = 1,
     difficulty_objective: Literal["coverage", "reward"] = "coverage",
     difficulty_weight_blocks: int = 0,
+    frontier_weight_blocks: int = 4,
     quick: bool = False,
     sections: tuple[str, ...] = (
         "cloth",
@@ -175,6 +176,7 @@ def bench(
         workers=workers,
         difficulty_objective=difficulty_objective,
         difficulty_weight_blocks=difficulty_weight_blocks,
+        frontier_weight_blocks=frontier_weight_blocks,
         quick=quick,
         sections=sections,
         **scales,
