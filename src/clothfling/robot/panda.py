@@ -160,6 +160,45 @@ def _jacobian_from_frames(joint: torch.Tensor, tcp: torch.Tensor) -> torch.Tenso
     return torch.cat([torch.linalg.cross(z, r, dim=-1), z], -1).transpose(-1, -2)
 
 
+def chain_coefficients(base: torch.Tensor, tool: torch.Tensor) -> torch.Tensor:
+    """Constants (3, 8, 1, B, 4, 4) for ``chain_pose_and_jacobian`` of B arms (base, tool (B, 4, 4)).
+
+    Rows 0-6 are joints 1-7, with ``base`` folded into joint 1 (base @ T_1 is affine in cos, sin too);
+    row 7 is joint 7 with the constant flange, hand and ``tool`` transforms folded in, giving the TCP.
+    """
+    coef = _coefficients(base.device, base.dtype)  # (3, 8, 4, 4)
+    c, s = math.cos(HAND_ANGLE), math.sin(HAND_ANGLE)
+    end = (coef[0, 7] + c * coef[1, 7] + s * coef[2, 7]) @ tool  # (B, 4, 4)
+    out = coef[:, :7, None].expand(3, 7, base.shape[0], 4, 4)  # (3, 7, B, 4, 4)
+    out = torch.cat([out, (coef[:, 6, None] @ end)[:, None]], 1).clone()  # (3, 8, B, 4, 4)
+    out[:, 0] = base @ coef[:, 0, None]
+    return out.unsqueeze(2).contiguous()
+
+
+def chain_pose_and_jacobian(q: torch.Tensor, coef: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``pose_and_jacobian(q, base, tool)`` for q (..., B, 7) from ``chain_coefficients(base, tool)``.
+
+    The IK loop's hot path: plain 3-D ``bmm`` on contiguous (N, 4, 4) slices (a broadcast 4-D matmul
+    costs ~4x in reshapes and copies at these sizes) and no separate base or tool products.
+    """
+    lead, b = q.shape[:-2], q.shape[-2]
+    theta = q.reshape(-1, b, 7).movedim(-1, 0)[..., None, None]  # (7, E, B, 1, 1)
+    theta = torch.cat([theta, theta[6:]], 0)  # (8, E, B, 1, 1)
+    local = torch.addcmul(coef[0], theta.cos(), coef[1]).addcmul_(theta.sin(), coef[2])  # (8, E, B, 4, 4)
+    local = local.reshape(8, -1, 4, 4)  # (8, N, 4, 4)
+    t = local[0]
+    joint = [t]
+    for i in range(1, 7):
+        t = torch.bmm(t, local[i])
+        joint.append(t)
+    tcp = torch.bmm(joint[5], local[7])  # (N, 4, 4)
+    cols = torch.stack(joint, 1)[..., :3, 2:]  # (N, 7, 3, 2): joint axis z, origin
+    z = cols[..., 0]  # (N, 7, 3)
+    lin = torch.linalg.cross(z, tcp[:, None, :3, 3] - cols[..., 1], dim=-1)  # (N, 7, 3)
+    jac = torch.cat([lin, z], -1).transpose(-1, -2)  # (N, 6, 7)
+    return tcp.reshape(lead + (b, 4, 4)), jac.reshape(lead + (b, 6, 7))
+
+
 def tcp_pose(
     q: torch.Tensor, base: torch.Tensor | None = None, tool: torch.Tensor | None = None
 ) -> torch.Tensor:
@@ -198,6 +237,8 @@ __all__ = [
     "MODELS",
     "Limits",
     "Q_READY",
+    "chain_coefficients",
+    "chain_pose_and_jacobian",
     "frames",
     "jacobian",
     "limits",
