@@ -1,0 +1,209 @@
+"""The run subcommands: config, train, eval, bench, reproduce. Heavy imports stay inside each."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from clothfling.cli import errors as errs
+from clothfling.config import ConfigError, EvalCfg
+
+PresetName = Literal["ci", "quick", "paper"]
+MethodName = Literal["full", "static-start", "single-length"]
+
+
+def _resolved(
+    preset: str,
+    method: str,
+    *,
+    device: str | None = None,
+    envs: int | None = None,
+    iterations: int | None = None,
+    seed: int | None = None,
+):
+    """The preset's TrainCfg with CLI overrides applied (each override re-validated by the dataclasses)."""
+    from clothfling.presets import train_preset
+
+    cfg = train_preset(preset, method)
+    env = cfg.env
+    if device is not None:
+        env = dataclasses.replace(env, sim=dataclasses.replace(env.sim, device=device))
+    if envs is not None:
+        env = dataclasses.replace(env, num_envs=envs)
+    if seed is not None:
+        env = dataclasses.replace(env, seed=seed)
+    cfg = dataclasses.replace(cfg, env=env)
+    if iterations is not None:
+        cfg = dataclasses.replace(cfg, iterations=iterations)
+    if seed is not None:
+        cfg = dataclasses.replace(cfg, seed=seed)
+    _setup_torch(cfg.env.sim.device)
+    return cfg
+
+
+def _setup_torch(device: str) -> None:
+    """One torch thread on the CPU: the cloth kernels own the cores; torch small ops lose to contention."""
+    import torch
+
+    if device == "cpu":
+        torch.set_num_threads(1)
+
+
+def config(preset: PresetName = "quick", method: MethodName = "full") -> None:
+    """Print the resolved training config of a preset as JSON."""
+    from clothfling.presets import train_preset
+
+    print(json.dumps(dataclasses.asdict(train_preset(preset, method)), indent=2))
+
+
+def train(
+    preset: PresetName = "quick",
+    method: MethodName = "full",
+    out: Path | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+    envs: int | None = None,
+    iterations: int | None = None,
+    resume: Path | None = None,
+    no_progress: bool = False,
+) -> None:
+    """Train PPO on FlingEnv. Writes checkpoints, config.json, metrics.csv and TensorBoard to --out.
+
+    --resume RUN_DIR continues a killed run from its last checkpoint with its saved config (an existing
+    --out is never overwritten). Default --out: runs/<preset>-<method>-s<seed>.
+    """
+    from clothfling.rl.train import train as run_train
+
+    if resume is not None:
+        _setup_torch(device)
+        from clothfling.rl.checkpoint import load_config
+
+        cfg, out = load_config(resume), resume
+        if iterations is not None:
+            cfg = dataclasses.replace(cfg, iterations=iterations)
+    else:
+        cfg = _resolved(preset, method, device=device, envs=envs, iterations=iterations, seed=seed)
+        out = out or Path("runs") / f"{preset}-{method}-s{seed}"
+    last = run_train(cfg, out, resume=resume is not None, progress=not no_progress)
+    print(f"clothfling: trained {cfg.iterations} iterations; last checkpoint {last}")
+
+
+def evaluate(
+    target: Annotated[Path, tyro.conf.Positional],
+    cloths: int = 500,
+    seed: int = 1_000_003,
+    json: Path | None = None,
+    batch_envs: int = 100,
+    untrained: bool = False,
+) -> None:
+    """Evaluate a run folder (its latest checkpoint) or a checkpoint file on unseen cloths.
+
+    Writes Tables I and II as JSON (--json, default <run>/eval.json) and Markdown beside it.
+    --untrained evaluates the run's freshly initialised policy instead (the learning baseline).
+    """
+    from clothfling.eval.evaluate import evaluate as run_eval
+    from clothfling.eval.evaluate import write_results
+
+    ev = EvalCfg(n_cloths=cloths, seed=seed, batch_envs=batch_envs)
+    run_dir = target if target.is_dir() else target.parent
+    path = json or run_dir / ("eval_untrained.json" if untrained else "eval.json")
+    errs.check_output(path, "--json", (".json",))
+    _setup_torch("cpu")
+    result = run_eval(target, ev, untrained=untrained)
+    write_results(result, path)
+    cov = result["coverage"]["height_aware"]
+    print(
+        f"clothfling: {result['n_cloths']} cloths, height-aware coverage {cov['mean'] * 100:.2f} "
+        f"± {cov['std'] * 100:.2f} %, {cov['frac_above_80'] * 100:.1f} % above 80 %; wrote {path}"
+    )
+
+
+def bench(
+    json: str | None = None,
+    device: str = "cpu",
+    envs: int = 8,
+    big_envs: int = 64,
+    skip_vbd: bool = False,
+    vbd_material: Literal["springs", "neo-hookean"] = "springs",
+    vbd_iterations: int = 5,
+    vbd_substeps: int = 8,
+    vbd_contact_ke: float = 1.0e4,
+    motions: tuple[str, ...] = (),
+    time_scales: tuple[float, ...] | None = None,
+    vbd_reference: tuple[str, ...] = (),
+    workers: int = 1,
+    difficulty_objective: Literal["coverage", "reward"] = "coverage",
+    difficulty_weight_blocks: int = 0,
+    frontier_weight_blocks: int = 4,
+    quick: bool = False,
+    sections: tuple[str, ...] = (
+        "cloth",
+        "features",
+        "motion",
+        "env",
+        "difficulty",
+        "landing",
+        "fidelity",
+        "convergence",
+    ),
+) -> None:
+    """Benchmark the cloth backends side by side (xpbd vs Newton VBD) and the scripted motion suite.
+
+    Writes JSON to ``--json PATH`` (atomically) and prints a summary. ``--quick`` is a smoke run.
+    ``--vbd-reference F.json ...`` reuses the VBD side of earlier fidelity runs instead of rerunning it.
+    """
+    from clothfling.bench import BenchOpts, run
+
+    _setup_torch(device)
+    scales = {} if time_scales is None else {"time_scales": time_scales}  # default: TIME_SCALES
+    opts = BenchOpts(
+        device=device,
+        envs=envs,
+        big_envs=big_envs,
+        skip_vbd=skip_vbd,
+        vbd_material=vbd_material,
+        vbd_iterations=vbd_iterations,
+        vbd_substeps=vbd_substeps,
+        vbd_contact_ke=vbd_contact_ke,
+        motions=motions,
+        vbd_reference=vbd_reference,
+        workers=workers,
+        difficulty_objective=difficulty_objective,
+        difficulty_weight_blocks=difficulty_weight_blocks,
+        frontier_weight_blocks=frontier_weight_blocks,
+        quick=quick,
+        sections=sections,
+        **scales,
+    )
+    run(opts, json_path=json)
+
+
+def reproduce(
+    preset: PresetName = "quick",
+    methods: tuple[MethodName, ...] = ("full", "static-start", "single-length"),
+    out: Path = Path("results/reproduce"),
+    seed: int = 0,
+    device: str = "cpu",
+    cloths: int = 500,
+    iterations: int | None = None,
+    no_video: bool = False,
+    no_progress: bool = False,
+) -> None:
+    """Train each method, evaluate all on the same unseen cloths, write REPORT.md with Tables I-II, Figs. 2-4.
+
+    Re-running the same command resumes: finished runs and evaluations are reused, partial runs resumed.
+    """
+    from clothfling.eval.reproduce import reproduce as run_reproduce
+
+    if not methods:
+        raise ConfigError("--methods is empty; choose one or more of full, static-start, single-length")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; pass a folder for the report")
+    ev = EvalCfg(n_cloths=cloths, batch_envs=max(1, min(cloths, 100)))
+    cfg = _resolved(preset, methods[0], device=device, iterations=iterations, seed=seed)
+    path = run_reproduce(cfg, methods, out, ev, video=not no_video, progress=not no_progress)
+    print(f"clothfling: report written to {path}")
