@@ -17,7 +17,7 @@ import warp as wp
 from clothfling.sim import _block_kernels as B
 from clothfling.sim._block_kernels import block_sync
 from clothfling.sim._constraints import LAM_ACC, LAM_FRESH, LAM_NONE
-from clothfling.sim.contact import _barycentric, _tri_vertices
+from clothfling.sim.contact import _barycentric, _tri_vertices, project_pair
 
 wp.set_module_options({"enable_backward": False})
 
@@ -143,11 +143,11 @@ def frame_kernel(block_dim: int, copy: int = 0):
                     q1 = s0 + pair_cstart[c0 + col + 1]
                     if col < B.NCOL - 1:
                         for q in range(q0 + lane, q1, bd):
-                            B.project_pair(x, w, x_prev, v, base, s0 + pair_order[q], pair_p, pair_tri,
+                            project_pair(x, w, x_prev, v, base, s0 + pair_order[q], pair_p, pair_tri,
                                            pair_side, thickness, dt, mu_self)  # fmt: skip
                     elif lane == 0:  # the rest, in list order
                         for q in range(q0, q1):
-                            B.project_pair(x, w, x_prev, v, base, s0 + pair_order[q], pair_p, pair_tri,
+                            project_pair(x, w, x_prev, v, base, s0 + pair_order[q], pair_p, pair_tri,
                                            pair_side, thickness, dt, mu_self)  # fmt: skip
                     block_sync()
             for k in range(lane, n, bd):

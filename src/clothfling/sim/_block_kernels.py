@@ -37,7 +37,6 @@ import warp as wp
 
 from clothfling.sim._constraints import LAM_ACC, LAM_NONE, LAM_SLOTS
 from clothfling.sim._kernels import aero_vertex_force
-from clothfling.sim.contact import _barycentric, _ground_weight
 
 wp.set_module_options({"enable_backward": False})
 
@@ -138,65 +137,6 @@ def _stretch_wavefront(xs: Any, ws: Any, lam: Any, base: int, lane: int, bd: int
                 i = base + r * cols + c
                 _project(xs, ws, lam, i * LAM_SLOTS + 1, i, i + cols, dy, alpha_t, mode)
             block_sync()
-
-
-@wp.func
-def _layer_friction(xs: Any, ws: Any, xp: Any, vs: Any, dt: float, ip: int, tri: wp.vec3i, bary: wp.vec3,
-                    n: wp.vec3, limit: float):  # fmt: skip
-    """``contact._layer_friction`` (global indices)."""
-    d = xs[ip] - (xp[ip] - dt * vs[ip])
-    for j in range(3):
-        k = tri[j]
-        d = d - bary[j] * (xs[k] - (xp[k] - dt * vs[k]))
-    d_t = d - wp.dot(d, n) * n
-    slide = wp.length(d_t)
-    denom = (
-        ws[ip]
-        + bary[0] * bary[0] * ws[tri[0]]
-        + bary[1] * bary[1] * ws[tri[1]]
-        + bary[2] * bary[2] * ws[tri[2]]
-    )
-    if slide > 1.0e-12 and denom > 0.0:
-        corr = (-wp.min(1.0, limit / slide) / denom) * d_t
-        xs[ip] = xs[ip] + ws[ip] * corr
-        for j in range(3):
-            k = tri[j]
-            xs[k] = xs[k] - (ws[k] * bary[j]) * corr
-
-
-@wp.func
-def project_pair(xs: Any, ws: Any, xp: Any, vs: Any, base: int, slot: int, pair_p: wp.array(dtype=int),
-                 pair_tri: wp.array(dtype=wp.vec3i), pair_side: wp.array(dtype=float), thickness: float,
-                 dt: float, mu: float):  # fmt: skip
-    """One pair of ``contact.project_pairs`` (list ``slot``, local indices from ``base``)."""
-    ip = base + pair_p[slot]
-    tri = pair_tri[slot] + wp.vec3i(base)
-    p = xs[ip]
-    a = xs[tri[0]]
-    b = xs[tri[1]]
-    c = xs[tri[2]]
-    nrm = wp.cross(b - a, c - a)
-    n_len = wp.length(nrm)
-    if n_len > 1.0e-12:
-        n = (pair_side[slot] / n_len) * nrm
-        gap = wp.dot(p - a, n) - thickness
-        bary = _barycentric(p, a, b, c)
-        inside = bary[0] > -0.05 and bary[1] > -0.05 and bary[2] > -0.05
-        if gap < 0.0 and inside:
-            floor = thickness + 1.0e-4
-            wp_ = _ground_weight(ws[ip], p[2], n[2], floor)
-            wa = _ground_weight(ws[tri[0]], a[2], -n[2], floor)
-            wb = _ground_weight(ws[tri[1]], b[2], -n[2], floor)
-            wc = _ground_weight(ws[tri[2]], c[2], -n[2], floor)
-            denom = wp_ + bary[0] * bary[0] * wa + bary[1] * bary[1] * wb + bary[2] * bary[2] * wc
-            if denom > 0.0:
-                s = -gap / denom
-                xs[ip] = p + (s * wp_) * n
-                xs[tri[0]] = a - (s * wa * bary[0]) * n
-                xs[tri[1]] = b - (s * wb * bary[1]) * n
-                xs[tri[2]] = c - (s * wc * bary[2]) * n
-            if mu > 0.0:
-                _layer_friction(xs, ws, xp, vs, dt, ip, tri, bary, n, -gap * mu)
 
 
 NCOL = wp.constant(32)

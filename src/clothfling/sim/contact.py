@@ -20,6 +20,8 @@ layer speed that is caught: 1.5 cm per 1/120 s is 1.8 m/s.
 
 from __future__ import annotations
 
+from typing import Any
+
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
@@ -146,34 +148,67 @@ def _ground_weight(w: float, z: float, push_z: float, floor: float) -> float:
 
 
 @wp.func
-def _layer_friction(
-    x: wp.array(dtype=wp.vec3),
-    w: wp.array(dtype=float),
-    x_pred: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    dt: float,
-    ip: int,
-    tri: wp.vec3i,
-    bary: wp.vec3,
-    n: wp.vec3,
-    limit: float,
-):
-    """Cancel the substep's tangential slide of particle ``ip`` on triangle ``tri`` up to ``limit``."""
-    d = x[ip] - (x_pred[ip] - dt * v[ip])
+def _layer_friction(xs: Any, ws: Any, xp: Any, vs: Any, dt: float, ip: int, tri: wp.vec3i, bary: wp.vec3,
+                    n: wp.vec3, limit: float):  # fmt: skip
+    """Cancel the substep's tangential slide of particle ``ip`` on triangle ``tri`` up to ``limit``.
+
+    Generic in the array types (``Any``): the env-thread and the block-per-env kernels share it."""
+    d = xs[ip] - (xp[ip] - dt * vs[ip])
     for j in range(3):
         k = tri[j]
-        d = d - bary[j] * (x[k] - (x_pred[k] - dt * v[k]))
+        d = d - bary[j] * (xs[k] - (xp[k] - dt * vs[k]))
     d_t = d - wp.dot(d, n) * n
     slide = wp.length(d_t)
     denom = (
-        w[ip] + bary[0] * bary[0] * w[tri[0]] + bary[1] * bary[1] * w[tri[1]] + bary[2] * bary[2] * w[tri[2]]
+        ws[ip]
+        + bary[0] * bary[0] * ws[tri[0]]
+        + bary[1] * bary[1] * ws[tri[1]]
+        + bary[2] * bary[2] * ws[tri[2]]
     )
     if slide > 1.0e-12 and denom > 0.0:
         corr = (-wp.min(1.0, limit / slide) / denom) * d_t
-        x[ip] = x[ip] + w[ip] * corr
+        xs[ip] = xs[ip] + ws[ip] * corr
         for j in range(3):
             k = tri[j]
-            x[k] = x[k] - (w[k] * bary[j]) * corr
+            xs[k] = xs[k] - (ws[k] * bary[j]) * corr
+
+
+@wp.func
+def project_pair(xs: Any, ws: Any, xp: Any, vs: Any, base: int, slot: int, pair_p: wp.array(dtype=int),
+                 pair_tri: wp.array(dtype=wp.vec3i), pair_side: wp.array(dtype=float), thickness: float,
+                 dt: float, mu: float):  # fmt: skip
+    """Push pair ``slot``'s particle to >= thickness on its recorded side of its triangle, with layer
+    friction ``mu``; indices are local to ``base`` (0: global), so both XPBD kernels share it."""
+    ip = base + pair_p[slot]
+    tri = pair_tri[slot] + wp.vec3i(base)
+    p = xs[ip]
+    a = xs[tri[0]]
+    b = xs[tri[1]]
+    c = xs[tri[2]]
+    nrm = wp.cross(b - a, c - a)
+    n_len = wp.length(nrm)
+    if n_len > 1.0e-12:
+        n = (pair_side[slot] / n_len) * nrm
+        gap = wp.dot(p - a, n) - thickness
+        bary = _barycentric(p, a, b, c)
+        inside = bary[0] > -0.05 and bary[1] > -0.05 and bary[2] > -0.05
+        if gap < 0.0 and inside:
+            # a particle resting on the ground cannot be pushed into it: infinite mass for this push
+            # (shock propagation), so stacked layers rest on the lowest one
+            floor = thickness + 1.0e-4
+            wp_ = _ground_weight(ws[ip], p[2], n[2], floor)
+            wa = _ground_weight(ws[tri[0]], a[2], -n[2], floor)
+            wb = _ground_weight(ws[tri[1]], b[2], -n[2], floor)
+            wc = _ground_weight(ws[tri[2]], c[2], -n[2], floor)
+            denom = wp_ + bary[0] * bary[0] * wa + bary[1] * bary[1] * wb + bary[2] * bary[2] * wc
+            if denom > 0.0:
+                s = -gap / denom
+                xs[ip] = p + (s * wp_) * n
+                xs[tri[0]] = a - (s * wa * bary[0]) * n
+                xs[tri[1]] = b - (s * wb * bary[1]) * n
+                xs[tri[2]] = c - (s * wc * bary[2]) * n
+            if mu > 0.0:
+                _layer_friction(xs, ws, xp, vs, dt, ip, tri, bary, n, -gap * mu)
 
 
 @wp.func
@@ -200,34 +235,4 @@ def project_pairs(
     (static), shortened by it otherwise (dynamic), as on the ground.
     """
     for m in range(count[e]):
-        slot = e * cap + m
-        ip = pair_p[slot]
-        tri = pair_tri[slot]
-        p = x[ip]
-        a = x[tri[0]]
-        b = x[tri[1]]
-        c = x[tri[2]]
-        nrm = wp.cross(b - a, c - a)
-        n_len = wp.length(nrm)
-        if n_len > 1.0e-12:
-            n = (pair_side[slot] / n_len) * nrm
-            gap = wp.dot(p - a, n) - thickness
-            bary = _barycentric(p, a, b, c)
-            inside = bary[0] > -0.05 and bary[1] > -0.05 and bary[2] > -0.05
-            if gap < 0.0 and inside:
-                # a particle resting on the ground cannot be pushed into it: infinite mass for
-                # this push (shock propagation), so stacked layers rest on the lowest one
-                floor = thickness + 1.0e-4
-                wp_ = _ground_weight(w[ip], p[2], n[2], floor)
-                wa = _ground_weight(w[tri[0]], a[2], -n[2], floor)
-                wb = _ground_weight(w[tri[1]], b[2], -n[2], floor)
-                wc = _ground_weight(w[tri[2]], c[2], -n[2], floor)
-                denom = wp_ + bary[0] * bary[0] * wa + bary[1] * bary[1] * wb + bary[2] * bary[2] * wc
-                if denom > 0.0:
-                    s = -gap / denom
-                    x[ip] = p + (s * wp_) * n
-                    x[tri[0]] = a - (s * wa * bary[0]) * n
-                    x[tri[1]] = b - (s * wb * bary[1]) * n
-                    x[tri[2]] = c - (s * wc * bary[2]) * n
-                if mu > 0.0:
-                    _layer_friction(x, w, x_pred, v, dt, ip, tri, bary, n, -gap * mu)
+        project_pair(x, w, x_pred, v, 0, e * cap + m, pair_p, pair_tri, pair_side, thickness, dt, mu)
