@@ -198,11 +198,11 @@ def _task_error4(tool_w: torch.Tensor, target4: torch.Tensor, scene: Scene) -> t
     """
     e = tool_w.shape[0]
     r = tool_w[:, :, :3, :3]  # (E, 2, 3, 3)
-    lhs = r[:, [0, 1, 1]].reshape(-1, 3, 3)  # (3E, 3, 3): R1, R2, R2
+    lhs = torch.cat([r, r[:, 1:]], 1).reshape(-1, 3, 3)  # (3E, 3, 3): R1, R2, R2
     rhs = torch.cat([scene.rot_w.mT.expand(e, 2, 3, 3), r[:, :1].mT], 1).reshape(-1, 3, 3)  # R_d^T, R1^T
     w = so3_log(torch.bmm(lhs, rhs)).reshape(e, 3, 3)  # (E, 3, 3): -e_1, -e_2, -e_r
     x = torch.cat([tool_w[:, :, :3, 3], w], 1)  # (E, 5, 3)
-    return target4 - torch.matmul(_mix(x), x)  # (E, 4, 3)
+    return target4 - torch.nn.functional.linear(x.mT, _mix(x)).mT  # (E, 4, 3): one mm, no broadcast bmm
 
 
 def _stacked_jacobian(jac_w: torch.Tensor) -> torch.Tensor:
@@ -316,13 +316,15 @@ class Tracking:
     tcp_w: torch.Tensor  # (E, T, 2, 3) [m] world achieved TCP positions: cloth corner 0 (arm 1), corner 1
     pos_residual: torch.Tensor  # (E, T) [m] max(|p_a error|, |p_r error|)
     rot_residual: torch.Tensor  # (E, T) [rad] max(|R_a error|, |R_r error|) by axis-angle
+    scene: Scene | None = None
+    """The scene it was tracked in, so a re-timed joint path can get its exact residuals (``residuals``)."""
 
 
 def residuals(
     q: torch.Tensor, abs_xz: torch.Tensor, scene: Scene
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Exact Eq. 3 residuals of q (E, T, 14) vs abs_xz (E, T, 2): TCPs (E, T, 2, 3), pos (E, T), rot."""
-    tool_w, _ = arm_poses(q, scene)  # (E, T, 2, 4, 4)
+    tool_w = panda.chain_pose(q.reshape(q.shape[:-1] + (2, 7)), scene.chain)  # (E, T, 2, 4, 4)
     p_a, r_a, p_r, r_r = absolute_relative(tool_w)
     e_pos = torch.maximum((_abs_target(abs_xz) - p_a).norm(dim=-1), (scene.p_rel_w - p_r).norm(dim=-1))
     e_rot = torch.maximum(so3_log(scene.rot_w @ r_a.mT).norm(dim=-1), so3_log(r_r).norm(dim=-1))
@@ -360,7 +362,7 @@ def track(
         out.append(q)
     q_traj = torch.stack(out, 1)  # (E, T, 14)
     tcp_w, e_pos, e_rot = residuals(q_traj, abs_xz.to(q_traj.dtype), scene)
-    return Tracking(q_traj, tcp_w, e_pos, e_rot)
+    return Tracking(q_traj, tcp_w, e_pos, e_rot, scene)
 
 
 @dataclass

@@ -175,13 +175,9 @@ def chain_coefficients(base: torch.Tensor, tool: torch.Tensor) -> torch.Tensor:
     return out.unsqueeze(2).contiguous()
 
 
-def chain_pose_and_jacobian(q: torch.Tensor, coef: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``pose_and_jacobian(q, base, tool)`` for q (..., B, 7) from ``chain_coefficients(base, tool)``.
-
-    The IK loop's hot path: plain 3-D ``bmm`` on contiguous (N, 4, 4) slices (a broadcast 4-D matmul
-    costs ~4x in reshapes and copies at these sizes) and no separate base or tool products.
-    """
-    lead, b = q.shape[:-2], q.shape[-2]
+def _chain(q: torch.Tensor, coef: torch.Tensor) -> list[torch.Tensor]:
+    """Joint frames 1-7 and the TCP, 8 x (N, 4, 4), of q (..., B, 7) flattened to N = prod(...) B."""
+    b = q.shape[-2]
     theta = q.reshape(-1, b, 7).movedim(-1, 0)[..., None, None]  # (7, E, B, 1, 1)
     theta = torch.cat([theta, theta[6:]], 0)  # (8, E, B, 1, 1)
     local = torch.addcmul(coef[0], theta.cos(), coef[1]).addcmul_(theta.sin(), coef[2])  # (8, E, B, 4, 4)
@@ -191,7 +187,24 @@ def chain_pose_and_jacobian(q: torch.Tensor, coef: torch.Tensor) -> tuple[torch.
     for i in range(1, 7):
         t = torch.bmm(t, local[i])
         joint.append(t)
-    tcp = torch.bmm(joint[5], local[7])  # (N, 4, 4)
+    joint.append(torch.bmm(joint[5], local[7]))  # TCP: frame 6 @ (T_7 @ flange, hand, tool)
+    return joint
+
+
+def chain_pose(q: torch.Tensor, coef: torch.Tensor) -> torch.Tensor:
+    """TCP poses (..., B, 4, 4) of q (..., B, 7) from ``chain_coefficients``: FK only, no Jacobian."""
+    return _chain(q, coef)[-1].reshape(q.shape[:-1] + (4, 4))
+
+
+def chain_pose_and_jacobian(q: torch.Tensor, coef: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``pose_and_jacobian(q, base, tool)`` for q (..., B, 7) from ``chain_coefficients(base, tool)``.
+
+    The IK loop's hot path: plain 3-D ``bmm`` on contiguous (N, 4, 4) slices (a broadcast 4-D matmul
+    costs ~4x in reshapes and copies at these sizes) and no separate base or tool products.
+    """
+    lead, b = q.shape[:-2], q.shape[-2]
+    joint = _chain(q, coef)  # 8 x (N, 4, 4)
+    tcp = joint.pop()  # (N, 4, 4)
     cols = torch.stack(joint, 1)[..., :3, 2:]  # (N, 7, 3, 2): joint axis z, origin
     z = cols[..., 0]  # (N, 7, 3)
     lin = torch.linalg.cross(z, tcp[:, None, :3, 3] - cols[..., 1], dim=-1)  # (N, 7, 3)
@@ -238,6 +251,7 @@ __all__ = [
     "Limits",
     "Q_READY",
     "chain_coefficients",
+    "chain_pose",
     "chain_pose_and_jacobian",
     "frames",
     "jacobian",

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from clothfling.robot.dual_arm import Feasibility, Tracking
+from clothfling.robot.dual_arm import Feasibility, Tracking, residuals
 
 __all__ = [
     "HOLD_FRAMES",
@@ -38,6 +38,7 @@ __all__ = [
     "smooth_factors",
     "time_scale",
     "untouched",
+    "warp_joints",
     "warp_path",
     "within_limits",
 ]
@@ -116,20 +117,51 @@ def warp_path(
     J the longest env's frames, each env holding its end point after its own last frame n (E,) int64,
     and the source segment of every output frame k (E, J+1). Cubic Hermite: C1 and exact at the knots.
     """
-    e, t1, _ = xz.shape
+    k, u, n = _warp_index(s, dt, xz.shape[1])
+    return _hermite(xz.double(), vel.double() * dt, k, u).to(xz.dtype), n, k
+
+
+def _warp_index(s: torch.Tensor, dt: float, t1: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Source segment k (E, J+1), its fraction u (E, J+1, 1) and last frame n (E,) of each warped frame."""
+    e = s.shape[0]
     d = s.to(torch.float64) * dt  # (E, T) [s] warped segment durations
     c = F.pad(torch.cumsum(d, 1), (1, 0)).contiguous()  # (E, T+1) [s] warped time of each knot
     n = torch.ceil(c[:, -1] / dt - 1e-6).long()  # (E,) last frame of each env
-    t = torch.arange(int(n.max()) + 1, dtype=torch.float64, device=xz.device) * dt  # (J+1,) [s]
+    t = torch.arange(int(n.max()) + 1, dtype=torch.float64, device=s.device) * dt  # (J+1,) [s]
     t = t.expand(e, -1).contiguous()  # (E, J+1)
     k = (torch.searchsorted(c, t, right=True) - 1).clamp(0, t1 - 2)  # (E, J+1) segment index
     u = ((t - c.gather(1, k)) / d.gather(1, k)).clamp(0.0, 1.0).unsqueeze(-1)  # (E, J+1, 1)
-    idx = k.unsqueeze(-1).expand(-1, -1, 2)  # (E, J+1, 2)
-    p0, p1 = xz.gather(1, idx).double(), xz.gather(1, idx + 1).double()  # (E, J+1, 2) [m]
-    m0, m1 = vel.gather(1, idx).double() * dt, vel.gather(1, idx + 1).double() * dt  # (E, J+1, 2) [m]
+    return k, u, n
+
+
+def _hermite(p: torch.Tensor, m: torch.Tensor, k: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """Cubic Hermite of knots p (E, T+1, D) with slopes m (E, T+1, D) per segment at (k, u) -> (E, J+1, D)."""
+    idx = k.unsqueeze(-1).expand(-1, -1, p.shape[-1])  # (E, J+1, D)
+    p0, p1, m0, m1 = p.gather(1, idx), p.gather(1, idx + 1), m.gather(1, idx), m.gather(1, idx + 1)
     u2, u3 = u * u, u * u * u
-    p = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (3 * u2 - 2 * u3) * p1 + (u3 - u2) * m1
-    return p.to(xz.dtype), n, k
+    return (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (3 * u2 - 2 * u3) * p1 + (u3 - u2) * m1
+
+
+def warp_joints(q: torch.Tensor, s: torch.Tensor, dt: float) -> torch.Tensor:
+    """The joint path q (E, T+1, D) [rad] re-timed like ``warp_path`` re-times its positions -> (E, J+1, D).
+
+    The warped path is the same geometric path, so its IK is the same joint path at the warped times:
+    cubic Hermite with central-difference slopes (one-sided at the ends), exact at the knots, C1.
+    """
+    m = torch.empty_like(q, dtype=torch.float64)  # (E, T+1, D) [rad per source frame]
+    qd = q.double()
+    m[:, 1:-1] = (qd[:, 2:] - qd[:, :-2]) / 2
+    m[:, 0], m[:, -1] = qd[:, 1] - qd[:, 0], qd[:, -1] - qd[:, -2]
+    k, u, _ = _warp_index(s, dt, q.shape[1])
+    return _hermite(qd, m, k, u).to(q.dtype)
+
+
+def _retimed(base: Tracking, idx: torch.Tensor, s: torch.Tensor, wx: torch.Tensor, dt: float) -> Tracking:
+    """Tracking of the warped path wx (E', J+1, 2) as the base joint path of envs idx re-timed by s, with
+    its exact residuals against wx (no IK re-run: a re-track costs an IK pass per frame)."""
+    q = warp_joints(base.q[idx, : s.shape[1] + 1], s, dt)  # (E', J+1, 14)
+    tcp_w, e_pos, e_rot = residuals(q, wx.to(q.dtype), base.scene)
+    return Tracking(q, tcp_w.to(base.tcp_w.dtype), e_pos, e_rot, base.scene)
 
 
 def hold(x: torch.Tensor, frames: int) -> torch.Tensor:
@@ -140,7 +172,8 @@ def hold(x: torch.Tensor, frames: int) -> torch.Tensor:
 
 def _held(tr: Tracking, frames: int) -> Tracking:
     """A tracking result held at its last frame up to ``frames`` frames."""
-    return Tracking(*(hold(x, frames) for x in (tr.q, tr.tcp_w, tr.pos_residual, tr.rot_residual)))
+    held = (hold(x, frames) for x in (tr.q, tr.tcp_w, tr.pos_residual, tr.rot_residual))
+    return Tracking(*held, scene=tr.scene)
 
 
 @dataclass
@@ -179,12 +212,15 @@ def time_scale(
     dt: float,
     qd_max: torch.Tensor,
     qdd_max: torch.Tensor,
+    retrack: bool = False,
 ) -> Scaled:
     """Slow the infeasible placements xz (E, T+1, 2) [m] (velocities vel, [m/s]) down into the limits.
 
     ``track(path (E', J+1, 2), env_index (E',))`` runs the dual-arm IK of those envs, ``check`` is
     ``feasibility`` with the env's settings; qd_max, qdd_max (14,) are the tables the factors start from
-    (the check decides). Placements within the limits keep their exact tracking.
+    (the check decides). Placements within the limits keep their exact tracking. The warped paths get
+    the base joint path re-timed (``warp_joints``, checked with its exact residuals) unless ``retrack``
+    or the base tracking has no scene: then the IK is re-run on every warped path (~4x the IK time).
     """
     base = untouched(xz, track, check)
     todo = ~within_limits(base.requested)  # (E,)
@@ -198,7 +234,10 @@ def time_scale(
     for p in range(PASSES):
         wx, n, k = warp_path(x, v, s, dt)
         frames = wx.shape[1] + HOLD_FRAMES
-        tr = _held(track(wx, idx), frames)
+        if retrack or base.tracking.scene is None:
+            tr = _held(track(wx, idx), frames)
+        else:
+            tr = _held(_retimed(base.tracking, idx, s, wx, dt), frames)
         f = check(tr)
         ok = within_limits(f)
         if bool(ok.all()) or p == PASSES - 1:
