@@ -99,7 +99,8 @@ def rollout(
     """Integrate the DMP from rest at y0 -> positions and velocities (E, n_steps + 1, D) at t = k dt.
 
     y0, g (E, D) [m]; w (E, D, M); tau (E,) [s]. RK4 with ``cfg.integration_substeps`` substeps per dt;
-    the forcing term is evaluated once per frame for all stage times, which keeps the Python loop short.
+    the forcing is evaluated for all frames and stage times at once and each substep is one batched
+    2x2 update (RK4 is linear here), which keeps the Python loop short.
     """
     cfg = cfg or DmpCfg()
     _check_shapes(y0, g, w, tau)
@@ -116,33 +117,46 @@ def rollout(
     scale = (g - y0)[:, None, :] / tau_c[:, :, None] ** 2  # (E, 1, D) [m/s^2] (g - y0) / tau^2
     stage_t = torch.arange(2 * s + 1, device=y0.device, dtype=y0.dtype) * (h / 2)  # (2S+1,) [s]
 
-    def acc(y, v, f):  # (E, D) [m/s^2]
-        return k_y * (g - y) - k_v * v + f
-
-    y, v = y0.clone(), torch.zeros_like(y0)  # (E, D) [m], [m/s]
-    ys, vs = [y.clone()], [v.clone()]
-    # The phase is closed-form at every stage time, so the forcing of all steps is one batched call
-    # (the same values a per-step evaluation gives; per-step torch.exp calls cost ~60 % of the loop).
+    # The phase is closed-form at every stage time, so the forcing of all steps is one batched call.
     e, n_d = y0.shape
     k_dt = torch.arange(n_steps, device=y0.device, dtype=y0.dtype)[:, None] * dt  # (K, 1) [s]
     x_all = torch.exp(-cfg.alpha_x * (k_dt + stage_t).reshape(1, -1) / tau_c)  # (E, K (2S+1))
     f_all = (forcing(x_all, w, c, hw) * scale).reshape(e, n_steps, 2 * s + 1, n_d)  # (E, K, 2S+1, D)
+    # One RK4 substep is linear in (y - g, v, f0, f1, f2) with per-env coefficients: get them by
+    # stepping the 5 unit inputs (float64), then each substep is one batched 2x2 update.
+    coef = _rk4_coefficients(k_y.double(), k_v.double(), h).to(y0.dtype)  # (E, 2, 5)
+    stages = torch.stack([f_all[:, :, 2 * j : 2 * j + 3] for j in range(s)], 2)  # (E, K, S, 3, D)
+    drive = torch.einsum("eab,eksbd->eksad", coef[:, :, 2:], stages)  # (E, K, S, 2, D)
+    m = coef[:, :, :2].contiguous()  # (E, 2, 2)
+    state = torch.stack([y0 - g, torch.zeros_like(y0)], 1)  # (E, 2, D): y - g [m], v [m/s]
+    out = [state]
     for k in range(n_steps):
-        f = f_all[:, k]  # (E, 2S+1, D) [m/s^2]
         for j in range(s):
-            f0, f1, f2 = f[:, 2 * j], f[:, 2 * j + 1], f[:, 2 * j + 2]
-            a1 = acc(y, v, f0)
-            v2 = v + 0.5 * h * a1
-            a2 = acc(y + 0.5 * h * v, v2, f1)
-            v3 = v + 0.5 * h * a2
-            a3 = acc(y + 0.5 * h * v2, v3, f1)
-            v4 = v + h * a3
-            a4 = acc(y + h * v3, v4, f2)
-            y = y + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
-            v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
-        ys.append(y)
-        vs.append(v)
-    return torch.stack(ys, 1), torch.stack(vs, 1)  # (E, n_steps + 1, D) [m], [m/s]
+            state = torch.baddbmm(drive[:, k, j], m, state)
+        out.append(state)
+    traj = torch.stack(out, 1)  # (E, n_steps + 1, 2, D)
+    return traj[:, :, 0] + g[:, None], traj[:, :, 1]  # (E, n_steps + 1, D) [m], [m/s]
+
+
+def _rk4_coefficients(k_y: torch.Tensor, k_v: torch.Tensor, h: float) -> torch.Tensor:
+    """(E, 2, 5): one RK4 substep of y'' = -k_y (y - g) - k_v y' + f as a map of (y - g, v, f0, f1, f2)
+    (f at the substep's start, middle, end; k_y, k_v (E, 1)) to the new (y - g, v)."""
+    basis = torch.eye(5, dtype=k_y.dtype, device=k_y.device).expand(k_y.shape[0], 5, 5)  # (E, 5, 5)
+    y, v, f0, f1, f2 = basis.unbind(1)  # (E, 5) each: the five unit inputs side by side
+
+    def acc(y, v, f):
+        return -k_y * y - k_v * v + f
+
+    a1 = acc(y, v, f0)
+    v2 = v + 0.5 * h * a1
+    a2 = acc(y + 0.5 * h * v, v2, f1)
+    v3 = v + 0.5 * h * a2
+    a3 = acc(y + 0.5 * h * v2, v3, f1)
+    v4 = v + h * a3
+    a4 = acc(y + h * v3, v4, f2)
+    y_new = y + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
+    v_new = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+    return torch.stack([y_new, v_new], 1)
 
 
 def integrate(
