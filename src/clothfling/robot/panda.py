@@ -175,8 +175,11 @@ def chain_coefficients(base: torch.Tensor, tool: torch.Tensor) -> torch.Tensor:
     return out.unsqueeze(2).contiguous()
 
 
-def _chain(q: torch.Tensor, coef: torch.Tensor) -> list[torch.Tensor]:
-    """Joint frames 1-7 and the TCP, 8 x (N, 4, 4), of q (..., B, 7) flattened to N = prod(...) B."""
+def _chain(q: torch.Tensor, coef: torch.Tensor, frame7: bool = True) -> list[torch.Tensor]:
+    """Joint frames 1-7 (1-6 without ``frame7``) and the TCP, (N, 4, 4) each, of q (..., B, 7).
+
+    N = prod(...) B: the leading dims are flattened.
+    """
     b = q.shape[-2]
     theta = q.reshape(-1, b, 7).movedim(-1, 0)[..., None, None]  # (7, E, B, 1, 1)
     theta = torch.cat([theta, theta[6:]], 0)  # (8, E, B, 1, 1)
@@ -184,7 +187,7 @@ def _chain(q: torch.Tensor, coef: torch.Tensor) -> list[torch.Tensor]:
     local = local.reshape(8, -1, 4, 4)  # (8, N, 4, 4)
     t = local[0]
     joint = [t]
-    for i in range(1, 7):
+    for i in range(1, 7 if frame7 else 6):
         t = torch.bmm(t, local[i])
         joint.append(t)
     joint.append(torch.bmm(joint[5], local[7]))  # TCP: frame 6 @ (T_7 @ flange, hand, tool)
@@ -193,7 +196,7 @@ def _chain(q: torch.Tensor, coef: torch.Tensor) -> list[torch.Tensor]:
 
 def chain_pose(q: torch.Tensor, coef: torch.Tensor) -> torch.Tensor:
     """TCP poses (..., B, 4, 4) of q (..., B, 7) from ``chain_coefficients``: FK only, no Jacobian."""
-    return _chain(q, coef)[-1].reshape(q.shape[:-1] + (4, 4))
+    return _chain(q, coef, frame7=False)[-1].reshape(q.shape[:-1] + (4, 4))
 
 
 def chain_pose_and_jacobian(q: torch.Tensor, coef: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

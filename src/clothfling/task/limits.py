@@ -11,8 +11,10 @@ segment gets a slow-down factor s >= 1 from the joint velocity and acceleration 
 acceleration term (dq/dsigma * d^2 sigma / dt^2) stays small, and the path is re-sampled at the control
 rate in the warped time by cubic Hermite interpolation of the DMP's positions and velocities. Only the
 fast segments are slowed: the geometric path is unchanged, holds stay holds, and a placement already
-within the limits is not touched at all. The warped path is re-tracked and checked with
-``robot.dual_arm.feasibility``; where it still fails, the factors are raised where the re-tracked path
+within the limits is not touched at all. The warped path's joint path is the base tracking's re-timed
+along the same warp (``warp_joints``: the IK of the same geometric path at other times; ``retrack=True``
+re-runs the IK instead, ~2x the time-scaling cost for 0.1-0.2 mm lower residuals, tests/test_retime.py),
+and checked with ``robot.dual_arm.feasibility``; where it still fails, the factors are raised where the path
 needs it (``local_refine``) and, in the last pass, uniformly by the excess the check reports.
 """
 
