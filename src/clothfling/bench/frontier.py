@@ -188,6 +188,8 @@ def plot_frontier(result: dict, path: Path) -> Path:
                 xs, ys = zip(*pts, strict=True)
                 label = f"L = {per['length']:.3f} m, {key}"
                 ax.plot(xs, [100 * y for y in ys], style, color=colour, label=label)
+    ax.set_xlim(result["bins"][0], result["bins"][-1])  # a line that ends early: nothing reached further
+    ax.set_ylim(0.0, 105.0)
     ax.set_xlabel("raw corner-x reached [m] (at least)")
     ax.set_ylabel("best height-aware coverage [%]")
     ax.set_title("What the task allows within the Panda limits")
