@@ -11,6 +11,8 @@ from pytransform3d.rotations import compact_axis_angle_from_matrix, matrix_from_
 from clothfling.config import ConfigError, DmpCfg, RewardCfg, RobotCfg
 from clothfling.robot import dual_arm as da
 from clothfling.robot import panda
+from clothfling.robot.feasibility import feasibility
+from clothfling.robot.limits import limit_use
 
 CFG = RobotCfg(dtype="float64")  # the accuracy checks run in float64; float32 has its own test
 SCENE = da.make_scene(CFG)
@@ -95,7 +97,7 @@ def test_tracking_is_accurate_and_feasible():
     assert tr.pos_residual.max() < 1e-3 and tr.rot_residual.max() < 0.01
     _check_pose(tr.q, xz, pos_tol=1e-3, rot_tol=0.01)
     rew = RewardCfg()
-    rep = da.feasibility(tr, CFG, rew.gripper_distance_band, rew.gripper_min_height)
+    rep = feasibility(tr, CFG, rew.gripper_distance_band, rew.gripper_min_height)
     assert rep.feasible.all() and rep.safe.all()
     # The ratios are the finite differences the docstring promises.
     qd = torch.diff(tr.q, dim=1) * 120.0 / panda.limits().qd_max.repeat(2)
@@ -109,11 +111,11 @@ def test_feasibility_flags_unsafe_and_fast_motions():
     xz[1, :, 1] = 0.01  # absolute frame 1 cm over the table: below the minimum gripper height
     xz[2, 60:, 0] += 0.05  # a 5 cm step in one frame: 6 m/s
     tr = da.track(xz, CFG, scene=SCENE)
-    rep = da.feasibility(tr, CFG, (0.65, 0.75), 0.02)
+    rep = feasibility(tr, CFG, (0.65, 0.75), 0.02)
     assert rep.height_ok.tolist() == [True, False, True, True]
     assert rep.cart_speed_ratio[2] > 1.0 and not rep.limits_ok[2]
     assert rep.feasible[0] and rep.feasible[3]
-    narrow = da.feasibility(tr, CFG, (0.71, 0.75), 0.0)
+    narrow = feasibility(tr, CFG, (0.71, 0.75), 0.0)
     assert not narrow.distance_ok.any()
 
 
@@ -127,7 +129,7 @@ def test_limit_use_names_the_worst_arm_joint_and_sample():
     qdd[0, 5, 1] = 6.0  # env 0, arm 1 joint 2: 6 of 7.5 rad/s^2
     q[1, 30, 3] = -3.2  # env 1, arm 1 joint 4 below its -3.0718 bound
     vel[0, 40, 1] = torch.tensor([1.2, 0.0, 1.6], dtype=F64)  # 2 m/s at arm 2's TCP
-    use = da.limit_use(q, qd, qdd, jerk, vel, acc, panda.limits())
+    use = limit_use(q, qd, qdd, jerk, vel, acc, panda.limits())
     w = use["qd"]
     assert (int(w.sample[1]), int(w.arm[1]), int(w.joint[1])) == (17, 1, 4)
     assert float(w.value[1]) == -3.0 and float(w.ratio[1]) == pytest.approx(3.0 / 2.61)
@@ -141,7 +143,7 @@ def test_limit_use_names_the_worst_arm_joint_and_sample():
     w = use["cart_speed"]
     assert (int(w.sample[0]), int(w.arm[0]), int(w.joint[0])) == (40, 1, -1)
     assert float(w.value[0]) == pytest.approx(2.0) and float(w.ratio[0]) == pytest.approx(2.0 / 1.7)
-    fr3 = da.limit_use(q, qd, qdd, jerk, vel, acc, panda.limits(model="fr3"))
+    fr3 = limit_use(q, qd, qdd, jerk, vel, acc, panda.limits(model="fr3"))
     assert float(fr3["cart_speed"].ratio[0]) == pytest.approx(2.0 / 3.0)  # FR3: 3 m/s
     assert float(fr3["qd"].ratio[1]) == pytest.approx(3.0 / 5.26)
 
@@ -149,7 +151,7 @@ def test_limit_use_names_the_worst_arm_joint_and_sample():
 def test_feasibility_reports_the_worst_place_at_the_control_rate():
     """feasibility's ratios are limit_use's on backward differences; the FR3 table is a keyword away."""
     tr = da.track(_sweep(2, t=120), CFG, scene=SCENE)
-    rep = da.feasibility(tr, CFG, (0.65, 0.75), 0.02)
+    rep = feasibility(tr, CFG, (0.65, 0.75), 0.02)
     qd = torch.diff(tr.q, dim=1) * 120.0  # (E, T-1, 14)
     w = rep.worst["qd"]
     for i in range(2):
@@ -157,7 +159,7 @@ def test_feasibility_reports_the_worst_place_at_the_control_rate():
         assert float(qd[i, k, 7 * a + j]) == pytest.approx(float(w.value[i]))
         assert float(w.ratio[i]) == pytest.approx(float(rep.qd_ratio[i]))
     assert torch.equal(rep.q_excess, -rep.worst["q"].margin)
-    fr3 = da.feasibility(tr, CFG, (0.65, 0.75), 0.02, model="fr3")
+    fr3 = feasibility(tr, CFG, (0.65, 0.75), 0.02, model="fr3")
     assert torch.allclose(fr3.cart_speed_ratio * 3.0, rep.cart_speed_ratio * 1.7)
 
 
@@ -170,7 +172,7 @@ def test_joint_limits_hold_for_unreachable_targets():
     q2 = tr.q.reshape(2, 90, 2, 7)
     lim = panda.limits()
     assert torch.all((q2 >= lim.q_min) & (q2 <= lim.q_max))
-    rep = da.feasibility(tr, CFG, (0.65, 0.75), 0.02)
+    rep = feasibility(tr, CFG, (0.65, 0.75), 0.02)
     assert not rep.residual_ok.any() and rep.max_pos_residual.min() > 0.05
 
 

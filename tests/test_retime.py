@@ -13,6 +13,7 @@ from clothfling.motion.dmp import placement_trajectory
 from clothfling.presets import env_preset
 from clothfling.robot import dual_arm as da
 from clothfling.robot import panda
+from clothfling.robot.feasibility import feasibility
 from clothfling.task import limits as lim
 
 torch.set_num_threads(1)
@@ -36,7 +37,7 @@ def both():
 
     def check(tr):
         rc = CFG.reward
-        return da.feasibility(tr, robot, rc.gripper_distance_band, rc.gripper_min_height, dt=dt)
+        return feasibility(tr, robot, rc.gripper_distance_band, rc.gripper_min_height, dt=dt)
 
     tab = panda.limits(dtype=getattr(torch, robot.dtype))
     qd, qdd = tab.qd_max.repeat(2), tab.qdd_max.repeat(2)

@@ -95,7 +95,7 @@ class EnvCfg:
     """Settling time after release [s]."""
     limits: LimitsMode = "time-scale"
     """Panda joint limits in the loop (``task.limits``). time-scale: every placement is checked with
-    ``robot.dual_arm.feasibility`` (joint position, velocity, acceleration at the control rate) and an
+    ``robot.feasibility`` (joint position, velocity, acceleration at the control rate) and an
     infeasible one is slowed down where it is too fast until it passes; the path is kept, each env's
     episode grows by its added time (3.0 s commanded: median 4.4-4.6 s, longest 5.8-7.7 s on 512 random
     actions; a batch runs as long as its longest env, ~1.6x the frames for 8 envs). off: the paper's

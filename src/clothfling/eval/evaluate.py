@@ -36,7 +36,7 @@ LIMIT_RATIOS: tuple[str, ...] = (
     "max_pos_residual",
     "max_rot_residual",
 )
-"""``robot.dual_arm.Feasibility`` fields reported per cloth, as ``limit_<name>`` of what ran."""
+"""``robot.feasibility.Feasibility`` fields reported per cloth, as ``limit_<name>`` of what ran."""
 
 
 def heldout_lengths(cfg: TrainCfg, ev: EvalCfg) -> torch.Tensor:

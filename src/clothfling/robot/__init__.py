@@ -1,15 +1,8 @@
-"""Robot layer: Panda kinematics (``panda``) and the dual-arm absolute/relative IK (``dual_arm``)."""
+"""Robot layer: Panda kinematics and tables (``panda``), the dual-arm absolute/relative IK (``dual_arm``),
+the limit checker (``limits``) and the feasibility of a tracked placement (``feasibility``)."""
 
-from clothfling.robot.dual_arm import (
-    Feasibility,
-    Scene,
-    Tracking,
-    absolute_relative,
-    feasibility,
-    make_scene,
-    start_posture,
-    track,
-)
+from clothfling.robot.dual_arm import Scene, Tracking, absolute_relative, make_scene, start_posture, track
+from clothfling.robot.feasibility import Feasibility, feasibility
 from clothfling.robot.panda import jacobian, limits, tcp_pose
 
 __all__ = [

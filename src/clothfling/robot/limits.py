@@ -1,6 +1,6 @@
 """The one limit checker: the worst use of each Panda or FR3 limit along a trajectory, and where.
 
-``robot.dual_arm.feasibility`` feeds it 120 Hz finite differences of a tracked placement (the env's
+``robot.feasibility`` feeds it 120 Hz finite differences of a tracked placement (the env's
 check); ``clothfling.export`` feeds it the analytic derivatives of the 1 kHz spline (the robot files).
 Both get the same ratios, margins, arms, joints and sample indices.
 """

@@ -12,7 +12,8 @@ from clothfling.config import ClothCfg, EnvCfg
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.motion.probing import probe_trajectory, sample_frames
 from clothfling.robot import panda
-from clothfling.robot.dual_arm import Feasibility, Tracking, feasibility, make_scene, start_posture, track
+from clothfling.robot.dual_arm import Tracking, make_scene, start_posture, track
+from clothfling.robot.feasibility import Feasibility, feasibility
 from clothfling.sim import make_cloth
 from clothfling.sim.base import collapse_padding, grid_triangles
 from clothfling.task import coverage as cov
@@ -86,7 +87,7 @@ class FlingEnv(VecEnv):
     settle ``SETTLE_HANG_S`` -> snapshot (the episode start) -> probe (scripted 3 s motion, 8 samples) ->
     build the 92-dim observation -> restore the snapshot.
     ``step(actions)``: check actions -> DMP placement trajectory (E, T+1, 2) -> dual-arm IK -> limits
-    (``cfg.limits``: "time-scale" checks every placement with ``robot.dual_arm.feasibility`` and slows the
+    (``cfg.limits``: "time-scale" checks every placement with ``robot.feasibility`` and slows the
     infeasible ones down where they are too fast, ``task.limits``, so env e's motion lasts J_e >= T frames;
     "off" runs the paper's commanded motion) -> restore the start snapshot -> J_e frames with the grasped
     corners on the TCPs -> release env e at its own frame and settle ``settle_s`` -> terminal state of env
@@ -141,7 +142,7 @@ class FlingEnv(VecEnv):
         return tr
 
     def _check(self, tr: Tracking) -> Feasibility:
-        """``robot.dual_arm.feasibility`` of a tracking with this env's safety rules and control rate."""
+        """``robot.feasibility`` of a tracking with this env's safety rules and control rate."""
         rc = self.cfg.reward
         return feasibility(
             tr, self.cfg.robot, rc.gripper_distance_band, rc.gripper_min_height, dt=self._frame_dt

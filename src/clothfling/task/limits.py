@@ -14,7 +14,7 @@ fast segments are slowed: the geometric path is unchanged, holds stay holds, and
 within the limits is not touched at all. The warped path's joint path is the base tracking's re-timed
 along the same warp (``warp_joints``: the IK of the same geometric path at other times; ``retrack=True``
 re-runs the IK instead, ~2x the time-scaling cost for 0.1-0.2 mm lower residuals, tests/test_retime.py),
-and checked with ``robot.dual_arm.feasibility``; where it still fails, the factors are raised where the path
+and checked with ``robot.feasibility``; where it still fails, the factors are raised where the path
 needs it (``local_refine``) and, in the last pass, uniformly by the excess the check reports.
 """
 
@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from clothfling.robot.dual_arm import Feasibility, Tracking, residuals
+from clothfling.robot.dual_arm import Tracking, residuals
+from clothfling.robot.feasibility import Feasibility
 
 __all__ = [
     "HOLD_FRAMES",
@@ -193,7 +194,7 @@ class Scaled:
 TrackFn = Callable[[torch.Tensor, torch.Tensor], Tracking]
 """(path (E', J+1, 2) [m], env index (E',)) -> the dual-arm IK of those envs."""
 CheckFn = Callable[[Tracking], Feasibility]
-"""``robot.dual_arm.feasibility`` with the env's safety rules and control rate."""
+"""``robot.feasibility`` with the env's safety rules and control rate."""
 
 
 def untouched(xz: torch.Tensor, track: TrackFn, check: CheckFn) -> Scaled:

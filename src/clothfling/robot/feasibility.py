@@ -1,0 +1,86 @@
+"""Can two Pandas run a tracked placement? Joint and Cartesian limits at the control rate, and safety.
+
+``feasibility`` takes a ``dual_arm.track`` result and checks it against a model's tables
+(``panda.limits``: "panda" or "fr3") through the one limit checker ``robot.limits.limit_use``, which
+the 1 kHz export uses too, and against the paper's safety monitor (gripper distance band, height).
+Every tensor is batched over envs ``E``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from clothfling.config import RobotCfg
+from clothfling.robot import panda
+from clothfling.robot.dual_arm import Tracking
+from clothfling.robot.limits import LIMIT_KINDS, Worst, limit_use
+
+
+@dataclass
+class Feasibility:
+    """Per-env (E,) checks of a tracked trajectory; ratios are max |value| / limit (<= 1 is fine)."""
+
+    q_excess: torch.Tensor  # (E,) [rad] worst excursion beyond the position limits (<= 0 is fine)
+    qd_ratio: torch.Tensor  # (E,) joint velocity / limit
+    qdd_ratio: torch.Tensor  # (E,) joint acceleration / limit
+    jerk_ratio: torch.Tensor  # (E,) joint jerk / limit
+    cart_speed_ratio: torch.Tensor  # (E,) TCP speed / limit (Panda 1.7 m/s)
+    cart_acc_ratio: torch.Tensor  # (E,) TCP acceleration / limit (Panda 13 m/s^2)
+    max_pos_residual: torch.Tensor  # (E,) [m]
+    max_rot_residual: torch.Tensor  # (E,) [rad]
+    distance_ok: torch.Tensor  # (E,) bool: TCP distance inside the band at every step
+    height_ok: torch.Tensor  # (E,) bool: both TCPs at or above the minimum height at every step
+    limits_ok: torch.Tensor  # (E,) bool: q, qd, qdd, jerk and Cartesian limits all met
+    residual_ok: torch.Tensor  # (E,) bool: tracking residuals within RobotCfg tolerances
+    worst: dict[str, Worst] = field(default_factory=dict)
+    """Where each limit is used the most (``limit_use``; sample k of an order-n difference is frame k + n)."""
+
+    @property
+    def safe(self) -> torch.Tensor:
+        """(E,) bool: the paper's per-step safety monitor (distance band and height)."""
+        return self.distance_ok & self.height_ok
+
+    @property
+    def feasible(self) -> torch.Tensor:
+        """(E,) bool: executable on the real robots as tracked (limits, residuals and safety)."""
+        return self.limits_ok & self.residual_ok & self.safe
+
+
+def feasibility(
+    tr: Tracking,
+    cfg: RobotCfg,
+    distance_band: tuple[float, float],
+    min_height: float,
+    dt: float = 1.0 / 120.0,
+    model: str = "panda",
+) -> Feasibility:
+    """Check a ``track`` result against ``model``'s limits ("panda" or "fr3") and the safety rules.
+
+    Derivatives are backward finite differences at the control rate ``dt`` [s] inside the trajectory
+    (the state before step 0 is not included). ``distance_band`` [m] and ``min_height`` [m] come from
+    RewardCfg (gripper_distance_band, gripper_min_height).
+    """
+    lim = panda.limits(tr.q.device, tr.q.dtype, model)
+    qd, qdd, jerk = (torch.diff(tr.q, n=n, dim=1) / dt**n for n in (1, 2, 3))  # (E, T - n, 14)
+    vel, acc = (torch.diff(tr.tcp_w, n=n, dim=1) / dt**n for n in (1, 2))  # (E, T - n, 2, 3)
+    worst = limit_use(tr.q, qd, qdd, jerk, vel, acc, lim)
+    ratios = {f"{k}_ratio": worst[k].ratio for k in LIMIT_KINDS[1:]}
+    excess = -worst["q"].margin  # (E,) [rad]
+    limits_ok = excess <= 1e-9
+    for v in ratios.values():
+        limits_ok = limits_ok & (v <= 1.0)
+    dist = (tr.tcp_w[:, :, 1] - tr.tcp_w[:, :, 0]).norm(dim=-1)  # (E, T) [m]
+    max_pos, max_rot = tr.pos_residual.amax(1), tr.rot_residual.amax(1)
+    return Feasibility(
+        q_excess=excess,
+        **ratios,
+        max_pos_residual=max_pos,
+        max_rot_residual=max_rot,
+        distance_ok=((dist >= distance_band[0]) & (dist <= distance_band[1])).all(1),
+        height_ok=(tr.tcp_w[..., 2] >= min_height).flatten(1).all(1),
+        limits_ok=limits_ok,
+        residual_ok=(max_pos <= cfg.max_pos_residual) & (max_rot <= cfg.max_rot_residual),
+        worst=worst,
+    )
