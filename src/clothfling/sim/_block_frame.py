@@ -17,7 +17,7 @@ import warp as wp
 from clothfling.sim import _block_kernels as B
 from clothfling.sim._block_kernels import block_sync
 from clothfling.sim._constraints import LAM_ACC, LAM_FRESH, LAM_NONE
-from clothfling.sim.contact import _barycentric, _tri_vertices, project_pair
+from clothfling.sim.contact import _tri_vertices, contact_side, project_pair
 
 wp.set_module_options({"enable_backward": False})
 
@@ -201,20 +201,13 @@ def _scan_particle(grid: wp.uint64, x: wp.array(dtype=wp.vec3), base: int, k: in
         near = wp.abs(rj - r) <= 2 and wp.abs(cj - c) <= 2
         if rj < rows - 1 and cj < cols - 1 and not near:
             for t in range(2):
-                tri = _tri_vertices(base, cols, lj, t)
-                a = x[tri[0]]
-                nrm = wp.cross(x[tri[1]] - a, x[tri[2]] - a)
-                n_len = wp.length(nrm)
-                if n_len > 1.0e-12:
-                    h = wp.dot(p - a, nrm / n_len)
-                    bary = _barycentric(p, a, x[tri[1]], x[tri[2]])
-                    inside = bary[0] > -0.1 and bary[1] > -0.1 and bary[2] > -0.1
-                    if wp.abs(h) < reach and inside:
-                        if write != 0 and m < room:
-                            pair_p[slot + m] = k
-                            pair_tri[slot + m] = _tri_vertices(0, cols, lj, t)
-                            pair_side[slot + m] = wp.where(h >= 0.0, 1.0, -1.0)
-                        m += 1
+                side = contact_side(x, p, _tri_vertices(base, cols, lj, t), reach)
+                if side != 0.0:
+                    if write != 0 and m < room:
+                        pair_p[slot + m] = k
+                        pair_tri[slot + m] = _tri_vertices(0, cols, lj, t)
+                        pair_side[slot + m] = side
+                    m += 1
     return m
 
 

@@ -55,6 +55,23 @@ def _barycentric(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> wp.vec3:
     return wp.vec3(1.0 - v - w, v, w)
 
 
+@wp.func
+def contact_side(x: wp.array(dtype=wp.vec3), p: wp.vec3, tri: wp.vec3i, reach: float) -> float:
+    """The side (+1 / -1) of triangle ``tri`` (global indices) that ``p`` lies on, if within ``reach`` of
+    its plane and inside it (10 % slack); 0 if it is no contact candidate. Shared by both pair searches."""
+    side = 0.0
+    a = x[tri[0]]
+    nrm = wp.cross(x[tri[1]] - a, x[tri[2]] - a)
+    n_len = wp.length(nrm)
+    if n_len > 1.0e-12:
+        h = wp.dot(p - a, nrm / n_len)
+        bary = _barycentric(p, a, x[tri[1]], x[tri[2]])
+        inside = bary[0] > -0.1 and bary[1] > -0.1 and bary[2] > -0.1
+        if wp.abs(h) < reach and inside:
+            side = wp.where(h >= 0.0, 1.0, -1.0)
+    return side
+
+
 @wp.kernel
 def centres_kernel(
     x: wp.array(dtype=wp.vec3),
@@ -118,22 +135,16 @@ def candidates_kernel(
             if rj < rows - 1 and cj < cols - 1 and not near:
                 for t in range(2):
                     tri = _tri_vertices(base, cols, lj, t)
-                    a = x[tri[0]]
-                    nrm = wp.cross(x[tri[1]] - a, x[tri[2]] - a)
-                    n_len = wp.length(nrm)
-                    if n_len > 1.0e-12:
-                        h = wp.dot(p - a, nrm / n_len)
-                        bary = _barycentric(p, a, x[tri[1]], x[tri[2]])
-                        inside = bary[0] > -0.1 and bary[1] > -0.1 and bary[2] > -0.1
-                        if wp.abs(h) < reach and inside:
-                            if m < cap:
-                                slot = e * cap + m
-                                pair_p[slot] = base + k
-                                pair_tri[slot] = tri
-                                pair_side[slot] = wp.where(h >= 0.0, 1.0, -1.0)
-                                m += 1
-                            else:
-                                lost += 1
+                    side = contact_side(x, p, tri, reach)
+                    if side != 0.0:
+                        if m < cap:
+                            slot = e * cap + m
+                            pair_p[slot] = base + k
+                            pair_tri[slot] = tri
+                            pair_side[slot] = side
+                            m += 1
+                        else:
+                            lost += 1
     count[e] = m
     overflow[e] = lost
 
