@@ -35,7 +35,7 @@ from typing import Any
 
 import warp as wp
 
-from clothfling.sim._constraints import LAM_ACC, LAM_NONE, LAM_SLOTS
+from clothfling.sim._constraints import LAM_SLOTS, _project
 from clothfling.sim._kernels import aero_vertex_force
 
 wp.set_module_options({"enable_backward": False})
@@ -43,31 +43,6 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.func_native("WP_TILE_SYNC();")
 def block_sync(): ...  # block barrier: __syncthreads on CUDA, a fiber switch (or nothing) on the CPU
-
-
-@wp.func
-def _project(xs: Any, ws: Any, lam: Any, slot: int, i: int, j: int, rest: float, alpha_t: float, mode: int):
-    """``_constraints._project`` (global indices)."""
-    wi = ws[i]
-    wj = ws[j]
-    wsum = wi + wj
-    xi = xs[i]
-    xj = xs[j]
-    d = xi - xj
-    length = wp.length(d)
-    lam0 = wp.float32(0.0)
-    if mode == LAM_ACC:
-        lam0 = lam[slot]
-    d_lam = wp.float32(0.0)
-    if wsum > 0.0 and length > 1.0e-9:
-        den = wsum + alpha_t
-        num = (rest - length) - alpha_t * lam0
-        d_lam = num / den
-        corr = (num / (den * length)) * d
-        xs[i] = xi + wi * corr
-        xs[j] = xj - wj * corr
-    if mode != LAM_NONE:
-        lam[slot] = lam0 + d_lam
 
 
 @wp.func

@@ -6,6 +6,8 @@ layout and the XPBD-proper multiplier scheme.
 
 from __future__ import annotations
 
+from typing import Any
+
 import warp as wp
 
 # forward only: no adjoints to compile (halves the first-use compile time)
@@ -26,9 +28,9 @@ LAM_NONE = wp.constant(2)
 
 @wp.func
 def _project(
-    x: wp.array(dtype=wp.vec3),
-    w: wp.array(dtype=float),
-    lam: wp.array(dtype=float),
+    x: Any,
+    w: Any,
+    lam: Any,
     slot: int,
     i: int,
     j: int,
@@ -39,7 +41,8 @@ def _project(
     """One XPBD distance-constraint projection; ``lam[slot]`` accumulates its multiplier (``mode``).
 
     d_lambda = (-C - alpha_t * lambda) / (w_i + w_j + alpha_t). Each array element is loaded once into
-    a register (Warp cannot assume x[i] and x[j] do not alias).
+    a register (Warp cannot assume x[i] and x[j] do not alias). Generic in the array types (``Any``), so
+    the block-per-env kernels (``_block_kernels``) share it.
     """
     wi = w[i]
     wj = w[j]
@@ -48,10 +51,10 @@ def _project(
     xj = x[j]
     d = xi - xj
     length = wp.length(d)
-    lam0 = 0.0
+    lam0 = wp.float32(0.0)
     if mode == LAM_ACC:
         lam0 = lam[slot]
-    d_lam = 0.0
+    d_lam = wp.float32(0.0)
     if wsum > 0.0 and length > 1.0e-9:
         den = wsum + alpha_t
         num = (rest - length) - alpha_t * lam0
