@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from clothfling.bench.difficulty import NEAR, cem_update, search_basis
+from clothfling.bench.difficulty import NEAR, cem_update, near_lengths, search_basis
 from clothfling.bench.scenes import SUITE_LENGTHS
 from clothfling.config import EnvCfg, SimCfg
 from clothfling.task.env import FlingEnv
@@ -112,12 +112,6 @@ def _rescore(cfg: EnvCfg, raw: torch.Tensor, basis: torch.Tensor, lengths: torch
     return ep.reshape(w, j, 3).mean(1)
 
 
-def _near(length: float, lo: float, hi: float) -> torch.Tensor:
-    """(J,) [m] the length moved by each ``NEAR`` step toward the range's middle."""
-    sign = 1.0 if length < 0.5 * (lo + hi) else -1.0
-    return torch.tensor([length + sign * n for n in NEAR], dtype=torch.float64)
-
-
 def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dict:
     """The search envelope and its re-scored version for one length; samples (N, D), episodes (N, 3)."""
     cov, cx, usable = episodes.unbind(1)
@@ -129,7 +123,9 @@ def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dic
     out["winners"] = []
     if not winners:
         return out
-    near = _near(length, cfg.cloth.length_min, cfg.cloth.length_max)
+    near = near_lengths(
+        torch.tensor([length], dtype=torch.float64), (cfg.cloth.length_min, cfg.cloth.length_max)
+    )
     fresh = _rescore(cfg, samples[winners], basis, near.expand(len(winners), -1))  # (W, 3)
     re_best, re_idx = envelope(fresh[:, 0], fresh[:, 1], fresh[:, 2] >= 1.0, bins)
     out["rescored"] = [None if i < 0 else float(b) for b, i in zip(re_best, re_idx, strict=True)]

@@ -335,10 +335,9 @@ def summary(results: dict) -> str:
 
 
 def run(opts: BenchOpts, json_path: str | None = None) -> dict:
-    """Run the chosen sections, write JSON atomically if asked, print a summary; return the results."""
-    import warp as wp
+    """Run the chosen sections, write JSON atomically if asked, print a summary; return the results.
 
-    wp.config.quiet = True
+    Warp's start-up output is the CLI's to silence (``cli.errors.quiet_libraries``, ``--verbose``)."""
     opts = opts.resolved()
     # the defaults every section starts from, so a JSON says which solver settings it measured
     results: dict = {"defaults": {"sim": asdict(opts.sim("xpbd")), "cloth": asdict(ClothCfg())}}
