@@ -1,6 +1,6 @@
 """The one ``clothfling`` command. Each subcommand is a small function; heavy imports stay inside.
 
-``run`` holds config, train, eval, bench and reproduce; ``robot`` holds play, plot-motion, export,
+``run`` holds config, train, eval, bench, reproduce and report; ``robot`` holds play, plot-motion, export,
 export-policy and replay; ``errors`` turns bad input into one line on stderr and exit code 2.
 """
 
@@ -12,7 +12,7 @@ import tyro
 
 from clothfling.cli import errors as errs
 from clothfling.cli.robot import export, export_policy, play, plot_motion, replay
-from clothfling.cli.run import bench, config, evaluate, reproduce, train
+from clothfling.cli.run import bench, config, evaluate, report, reproduce, train
 from clothfling.config import ConfigError
 from clothfling.rl.checkpoint import CheckpointError
 
@@ -21,6 +21,7 @@ SUBCOMMANDS = {
     "train": train,
     "eval": evaluate,
     "reproduce": reproduce,
+    "report": report,
     "play": play,
     "plot-motion": plot_motion,
     "bench": bench,

@@ -1,4 +1,4 @@
-"""The run subcommands: config, train, eval, bench, reproduce. Heavy imports stay inside each."""
+"""The run subcommands: config, train, eval, bench, reproduce, report. Heavy imports stay inside each."""
 
 from __future__ import annotations
 
@@ -186,7 +186,7 @@ def reproduce(
     preset: PresetName = "quick",
     methods: tuple[MethodName, ...] = ("full", "static-start", "single-length"),
     out: Path = Path("results/reproduce"),
-    seed: int = 0,
+    seeds: tuple[int, ...] = (0,),
     device: str = "cpu",
     cloths: int = 500,
     iterations: int | None = None,
@@ -195,15 +195,45 @@ def reproduce(
 ) -> None:
     """Train each method, evaluate all on the same unseen cloths, write REPORT.md with Tables I-II, Figs. 2-4.
 
+    --seeds 0 1 2 trains every method once per seed (run folders <out>/<method>-s<seed>); the tables then
+    give mean ± std over all cloths of all seeds, the s.e. over seeds, and full's gaps to the ablations.
     Re-running the same command resumes: finished runs and evaluations are reused, partial runs resumed.
     """
     from clothfling.eval.reproduce import reproduce as run_reproduce
 
     if not methods:
         raise ConfigError("--methods is empty; choose one or more of full, static-start, single-length")
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds {' '.join(map(str, seeds))}: give one or more distinct seeds")
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; pass a folder for the report")
     ev = EvalCfg(n_cloths=cloths, batch_envs=max(1, min(cloths, 100)))
-    cfg = _resolved(preset, methods[0], device=device, iterations=iterations, seed=seed)
-    path = run_reproduce(cfg, methods, out, ev, video=not no_video, progress=not no_progress)
+    cfg = _resolved(preset, methods[0], device=device, iterations=iterations, seed=seeds[0])
+    path = run_reproduce(cfg, methods, out, ev, seeds=seeds, video=not no_video, progress=not no_progress)
+    print(f"clothfling: report written to {path}")
+
+
+def report(
+    runs: Annotated[tuple[Path, ...], tyro.conf.Positional],
+    cloths: int = 500,
+    seed: int = 1_000_003,
+    out: Path = Path("results/report"),
+    batch_envs: int = 100,
+    no_video: bool = False,
+) -> None:
+    """REPORT.md and results.json (as reproduce writes them) from run folders trained before.
+
+    Each RUN folder (config.json + model_<it>.pt, e.g. policies/full policies/full-s1) is grouped by its
+    config's method and seed, evaluated on --cloths unseen cloths of eval seed --seed (its eval.json is
+    reused when it holds the latest checkpoint on the same cloths) and reported with the multi-seed tables.
+    """
+    from clothfling.eval.reproduce import group_runs, write_report
+
+    if not runs:
+        raise ConfigError("no run folders given; pass one or more RUN_DIR (config.json + model_<it>.pt)")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; pass a folder for the report")
+    ev = EvalCfg(n_cloths=cloths, seed=seed, batch_envs=batch_envs)
+    _setup_torch("cpu")
+    path = write_report(out, group_runs(list(runs)), ev, video=not no_video)
     print(f"clothfling: report written to {path}")

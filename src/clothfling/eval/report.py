@@ -37,14 +37,32 @@ def _pm(stats: dict, scale: float = 1.0, digits: int = 3) -> str:
     return f"{stats['mean'] * scale:.{digits}f} ± {stats['std'] * scale:.{digits}f}"
 
 
+def _se(res: dict, key: str, scale: float = 1.0, digits: int = 3) -> str:
+    """`` [s.e.]`` over seeds of ``key`` (a ``seeds.seed_means`` key) for a pooled entry; '' for one eval."""
+    if "over_seeds" not in res:
+        return ""
+    se = res["over_seeds"][key]["se"]
+    return " [n/a]" if se is None else f" [{se * scale:.{digits}f}]"
+
+
 def table_i(results: dict[str, dict]) -> str:
-    """Table I: raw and weighted reward terms per method, and the paper's row."""
+    """Table I: raw and weighted reward terms and r_T per method, and the paper's row.
+
+    ``results`` are eval JSONs or pooled results.json entries (``seeds.pool``); the latter add the
+    s.e. over seeds in brackets.
+    """
     head = (
-        "| Method | " + " | ".join(f"r_{k} raw | r_{k} weighted" for k in TERMS) + " | paper (as printed) |"
+        "| Method | "
+        + " | ".join(f"r_{k} raw | r_{k} weighted" for k in TERMS)
+        + " | r_T | paper (as printed) |"
     )
-    lines = [head, "|" + "---|" * (2 * len(TERMS) + 2)]
+    lines = [head, "|" + "---|" * (2 * len(TERMS) + 3)]
     for method, res in results.items():
-        cells = [f"{_pm(res['rewards'][k]['raw'])} | {_pm(res['rewards'][k]['weighted'])}" for k in TERMS]
+        rw = res["rewards"]
+        cells = [
+            f"{_pm(rw[k][kind])}{_se(res, f'{k}_{kind}')}" for k in TERMS for kind in ("raw", "weighted")
+        ]
+        cells.append(f"{_pm(rw['total']['raw'])}{_se(res, 'total')}")
         paper = PAPER_TABLE_I.get(method)
         ref = ", ".join(f"{k} {m:g}±{s:g}" for k, (m, s) in paper.items()) if paper else "–"
         lines.append(f"| {method} | " + " | ".join(cells) + f" | {ref} |")
@@ -52,20 +70,26 @@ def table_i(results: dict[str, dict]) -> str:
 
 
 def table_ii(results: dict[str, dict]) -> str:
-    """Table II: height-aware and projected coverage, share above 80 %, and the paper's row."""
+    """Table II: height-aware and projected coverage, share above 80 %, and the paper's row.
+
+    As ``table_i``, pooled entries add the s.e. over seeds in brackets.
+    """
     lines = [
         "| Method | coverage height-aware [%] | > 80 % [%] | coverage projected [%] | > 80 % [%] "
         "| flipped [%] | overlap | paper coverage [%] | paper > 80 % [%] |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for method, res in results.items():
-        ha, pr = res["coverage"]["height_aware"], res["coverage"]["projected"]
+        cov = [
+            f"{_pm(res['coverage'][v], 100, 2)}{_se(res, f'coverage_{v}', 100, 2)} | "
+            f"{res['coverage'][v]['frac_above_80'] * 100:.2f}{_se(res, f'above_80_{v}', 100, 2)}"
+            for v in ("height_aware", "projected")
+        ]
         d = res["diagnostics"]
         paper = PAPER_TABLE_II.get(method)
         ref = f"{paper[0]:g} ± {paper[1]:g} | {paper[2]:g}" if paper else "– | –"
         lines.append(
-            f"| {method} | {_pm(ha, 100, 2)} | {ha['frac_above_80'] * 100:.2f} | {_pm(pr, 100, 2)} | "
-            f"{pr['frac_above_80'] * 100:.2f} | {_pm(d['flipped'], 100, 1)} | {_pm(d['overlap'], 1, 2)} "
+            f"| {method} | {' | '.join(cov)} | {_pm(d['flipped'], 100, 1)} | {_pm(d['overlap'], 1, 2)} "
             f"| {ref} |"
         )
     return "\n".join(lines)

@@ -1,7 +1,10 @@
-"""``clothfling reproduce``: train the three methods, evaluate them on the same cloths, write REPORT.md.
+"""``clothfling reproduce`` and ``clothfling report``: train (or take) runs of each method and seed,
+evaluate them on the same cloths, and write REPORT.md and results.json.
 
-Everything is restartable: a method whose run already reached its last iteration is not retrained, a
-partial run is resumed from its last checkpoint, and every result file is written atomically.
+Everything is restartable: a run that already reached its last iteration is not retrained, a partial
+run is resumed from its last checkpoint, an eval.json made from a run's latest checkpoint on the same
+cloths is reused, and every result file is written atomically. ``report`` is the same minus training,
+for run folders trained elsewhere (the shipped ``policies/<method>[-s<seed>]``).
 """
 
 from __future__ import annotations
@@ -13,14 +16,21 @@ from pathlib import Path
 import torch
 
 from clothfling.atomic import atomic_write_text
-from clothfling.config import EvalCfg, TrainCfg
+from clothfling.config import ConfigError, EvalCfg, TrainCfg
 from clothfling.eval.evaluate import evaluate, run_policy, write_results
 from clothfling.eval.report import length_table, table_i, table_ii
-from clothfling.rl.checkpoint import checkpoints
+from clothfling.eval.seeds import comparisons, pool
+from clothfling.eval.tables import comparison_table, ordering_lines, per_seed_table, seeds_caption
+from clothfling.rl.checkpoint import checkpoints, load_config, resolve_checkpoint
 from clothfling.rl.train import train
 
 FIG_LENGTHS = (0.45, 0.53, 0.62, 0.70)  # four cloths for Fig. 4 and the video, shortest to longest
 RECORD_EVERY = 4  # frames: 120 Hz / 4 = 30 fps
+METHOD_ORDER = ("full", "static-start", "single-length")
+EVAL_NAME = "eval.json"
+
+Runs = dict[str, dict[int, Path]]
+"""Run folders by method, then training seed."""
 
 
 def train_or_resume(cfg: TrainCfg, run_dir: Path, progress: bool) -> None:
@@ -31,24 +41,80 @@ def train_or_resume(cfg: TrainCfg, run_dir: Path, progress: bool) -> None:
     train(cfg, run_dir, resume=run_dir.is_dir() and (run_dir / "config.json").is_file(), progress=progress)
 
 
+def with_seed(cfg: TrainCfg, seed: int) -> TrainCfg:
+    """``cfg`` trained from ``seed``: torch and the env's training cloths, as ``clothfling train --seed``."""
+    return dataclasses.replace(cfg, seed=seed, env=dataclasses.replace(cfg.env, seed=seed))
+
+
+def cfg_for(cfg: TrainCfg, method: str) -> TrainCfg:
+    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, method=method))
+
+
+def eval_or_reuse(run_dir: Path, ev: EvalCfg) -> dict:
+    """``run_dir``'s eval.json when it holds the run's latest checkpoint on ``ev``'s cloths, else a new one.
+
+    Matched on the checkpoint's file name (not its path, so a moved or cloned folder still matches), the
+    number of cloths and the eval seed; anything else (a stale, partial or unreadable file) is redone.
+    The file sits beside the checkpoints, where ``checkpoints`` and ``load_config`` never look.
+    """
+    path = run_dir / EVAL_NAME
+    latest = resolve_checkpoint(run_dir)[1]
+    try:
+        saved = json.loads(path.read_text()) if path.is_file() else None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        saved = None
+    if (
+        isinstance(saved, dict)
+        and (saved.get("n_cloths"), saved.get("seed")) == (ev.n_cloths, ev.seed)
+        and Path(str(saved.get("checkpoint"))).name == latest.name
+        and "per_cloth" in saved
+    ):
+        return saved
+    result = evaluate(run_dir, ev)
+    write_results(result, path)
+    return result
+
+
+def group_runs(run_dirs: list[Path]) -> Runs:
+    """Run folders by their config's method and training seed, methods in the paper's order."""
+    runs: Runs = {}
+    for run_dir in run_dirs:
+        cfg = load_config(run_dir)
+        by_seed = runs.setdefault(cfg.env.method, {})
+        if cfg.seed in by_seed:
+            raise ConfigError(
+                f"{by_seed[cfg.seed]} and {run_dir} are both {cfg.env.method} seed {cfg.seed}; pass one"
+            )
+        by_seed[cfg.seed] = run_dir
+    order = sorted(runs, key=lambda m: METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER))
+    return {m: dict(sorted(runs[m].items())) for m in order}
+
+
 def record_rollout(cfg: TrainCfg, run_dir: Path):
     """A recorded deterministic episode of the trained policy on the ``FIG_LENGTHS`` cloths."""
     lengths = torch.tensor(FIG_LENGTHS, dtype=torch.float64)
     return run_policy(cfg, lengths, checkpoints(run_dir)[-1][1], RECORD_EVERY)
 
 
-def write_figures(
-    out: Path, runs: dict[str, Path], results: dict[str, dict], cfg: TrainCfg, video: bool
-) -> list[str]:
-    """Figs. 2-4, coverage vs length and (optionally) a video; returns Markdown lines that show them."""
+def write_figures(out: Path, runs: dict[str, Path], pooled: dict[str, dict], video: bool) -> list[str]:
+    """Figs. 2-4, coverage vs length and (optionally) a video; returns Markdown lines that show them.
+
+    ``runs``: one run folder per method (its first seed); Fig. 2 skips a folder without metrics.csv.
+    ``pooled``: per method, ``per_cloth`` rows of every seed.
+    """
     from clothfling.eval import figures
     from clothfling.eval.video import render_rollout
 
-    figures.fig2_learning_curves({m: r / "metrics.csv" for m, r in runs.items()}, out / "fig2_learning.png")
-    figures.coverage_vs_length(results, out / "coverage_vs_length.png")
-    lines = ["![Fig. 2](fig2_learning.png)", "![coverage vs length](coverage_vs_length.png)"]
+    curves = {m: r / "metrics.csv" for m, r in runs.items() if (r / "metrics.csv").is_file()}
+    lines = []
+    if curves:
+        figures.fig2_learning_curves(curves, out / "fig2_learning.png")
+        lines.append("![Fig. 2](fig2_learning.png)")
+    figures.coverage_vs_length(pooled, out / "coverage_vs_length.png")
+    lines.append("![coverage vs length](coverage_vs_length.png)")
     method = "full" if "full" in runs else next(iter(runs))
-    env = record_rollout(cfg_for(cfg, method), runs[method])
+    cfg = load_config(runs[method])
+    env = record_rollout(cfg, runs[method])
     tris = env.triangles
     kw = {"triangles": tris, "robot_cfg": cfg.env.robot}
     figures.fig3_rollout(env.recording, 0, out / "fig3_rollout.png", **kw)
@@ -62,7 +128,7 @@ def write_figures(
         **kw,
     )
     lines += [
-        f"Fig. 3 and 4 use the `{method}` policy.",
+        f"Fig. 2 shows each method's first training seed; Fig. 3 and 4 use `{runs[method]}`.",
         "![Fig. 3](fig3_rollout.png)",
         "![Fig. 4](fig4_envs.png)",
     ]
@@ -72,8 +138,66 @@ def write_figures(
     return lines
 
 
-def cfg_for(cfg: TrainCfg, method: str) -> TrainCfg:
-    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, method=method))
+def _runs_lines(runs: Runs, ev: EvalCfg) -> str:
+    """Which runs the report is made of: each method's training budget, seeds and folders."""
+    lines = []
+    for method, by_seed in runs.items():
+        cfg = load_config(next(iter(by_seed.values())))
+        folders = ", ".join(f"`{d}`" for d in by_seed.values())
+        lines.append(
+            f"- {method}: {cfg.iterations} PPO iterations x {cfg.env.num_envs} envs x "
+            f"{cfg.ppo.num_steps_per_env} steps, training seeds {', '.join(map(str, by_seed))} ({folders})"
+        )
+    same = "the same for every method and seed"
+    return "\n".join(lines) + f"\n\nEvaluated on {ev.n_cloths} unseen cloths (eval seed {ev.seed}), {same}."
+
+
+def write_report(out: Path, runs: Runs, ev: EvalCfg, *, video: bool = True) -> Path:
+    """Evaluate (or reuse) every run, write results.json and REPORT.md in ``out``; returns REPORT.md.
+
+    results.json maps each method to ``seeds.pool`` of its seeds; ``full`` also holds ``versus``,
+    its differences from every other method (``seeds.comparisons``).
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    evals = {m: {s: eval_or_reuse(d, ev) for s, d in by_seed.items()} for m, by_seed in runs.items()}
+    results = {m: pool(e) for m, e in evals.items()}
+    versus = comparisons(evals)
+    if versus:
+        results["full"]["versus"] = versus
+    atomic_write_text(out / "results.json", json.dumps(results, indent=2))
+    rows = {m: {"per_cloth": [r for ev_ in e.values() for r in ev_["per_cloth"]]} for m, e in evals.items()}
+    report = [
+        f"# clothfling reproduction: {', '.join(runs)}",
+        _runs_lines(runs, ev),
+        "## Table I — rewards on unseen cloths",
+        seeds_caption(results),
+        table_i(results),
+        "The paper's Table I values cannot all be raw Eq. 12-15 terms (r_height = 1/(1+h) <= 1 is printed "
+        "as 7.69), so compare trends between methods, not absolute values.",
+        "## Table II — coverage on unseen cloths",
+        table_ii(results),
+        "## Per training seed",
+        per_seed_table(results),
+    ]
+    if versus:
+        report += [
+            "## full against the ablations",
+            "Differences of means on the same cloths. Over seeds: mean ± s.e. of the per-seed differences "
+            "(paired by seed); per cloth: mean ± s.e. of the per-cloth differences on one seed. "
+            "The paper's gaps: r_T from its Table I terms summed, coverage [%] from Table II, corner-x "
+            "as printed in Table I; only their signs are compared.",
+            comparison_table(versus),
+            *ordering_lines(versus),
+        ]
+    report += [
+        "## Coverage vs cloth length (all seeds pooled)",
+        *[f"### {m}\n\n{length_table(r)}" for m, r in rows.items()],
+        "## Figures",
+        *write_figures(out, {m: next(iter(d.values())) for m, d in runs.items()}, rows, video),
+    ]
+    path = out / "REPORT.md"
+    atomic_write_text(path, "\n\n".join(report) + "\n")
+    return path
 
 
 def reproduce(
@@ -82,43 +206,17 @@ def reproduce(
     out: Path,
     ev: EvalCfg,
     *,
+    seeds: tuple[int, ...] | None = None,
     video: bool = True,
     progress: bool = True,
 ) -> Path:
-    """Train, evaluate and report every method in ``methods``; returns the path of REPORT.md."""
-    out.mkdir(parents=True, exist_ok=True)
-    runs = {m: out / f"{m}-s{cfg.seed}" for m in methods}
-    results: dict[str, dict] = {}
-    for method, run_dir in runs.items():
-        train_or_resume(cfg_for(cfg, method), run_dir, progress)
-        result_path = run_dir / "eval.json"
-        saved = json.loads(result_path.read_text()) if result_path.is_file() else None
-        if saved is not None and saved["n_cloths"] == ev.n_cloths:
-            results[method] = saved
-        else:
-            results[method] = evaluate(run_dir, ev)
-            write_results(results[method], result_path)
-    atomic_write_text(
-        out / "results.json",
-        json.dumps(
-            {m: {k: v for k, v in r.items() if k != "per_cloth"} for m, r in results.items()}, indent=2
-        ),
-    )
-    report = [
-        f"# clothfling reproduction: {', '.join(methods)}",
-        f"{cfg.iterations} PPO iterations x {cfg.env.num_envs} envs x {cfg.ppo.num_steps_per_env} steps, "
-        f"seed {cfg.seed}; evaluated on {ev.n_cloths} unseen cloths (seed {ev.seed}), same for all.",
-        "## Table I — rewards on unseen cloths (ours: mean ± std; the paper's as printed)",
-        table_i(results),
-        "The paper's Table I values cannot all be raw Eq. 12-15 terms (r_height = 1/(1+h) <= 1 is printed "
-        "as 7.69), so compare trends between methods, not absolute values.",
-        "## Table II — coverage on unseen cloths",
-        table_ii(results),
-        "## Coverage vs cloth length",
-        *[f"### {m}\n\n{length_table(r)}" for m, r in results.items()],
-        "## Figures",
-        *write_figures(out, runs, results, cfg, video),
-    ]
-    path = out / "REPORT.md"
-    atomic_write_text(path, "\n\n".join(report) + "\n")
-    return path
+    """Train every method in ``methods`` for each seed (default: ``cfg.seed`` alone) as run folders
+    ``{method}-s{seed}`` in ``out``, then ``write_report``; returns the path of REPORT.md."""
+    runs: Runs = {}
+    for method in methods:
+        for seed in (cfg.seed,) if seeds is None else seeds:
+            run_dir = out / f"{method}-s{seed}"
+            seeded = cfg if seeds is None else with_seed(cfg, seed)
+            train_or_resume(cfg_for(seeded, method), run_dir, progress)
+            runs.setdefault(method, {})[seed] = run_dir
+    return write_report(out, runs, ev, video=video)
