@@ -196,6 +196,9 @@ def frame_block(
                 tables[4][b],
                 tables[5][b],
                 tables[6][b],
+                tables[7][b],
+                tables[8][b],
+                tables[9][b],
             )
             stamp = (np.int64(search[2]) * LANES + lan) * 2  # even, unique per (frame, lane)
             m, dropped = find_pairs(

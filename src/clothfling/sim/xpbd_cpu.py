@@ -74,6 +74,9 @@ class XpbdCpuCloth(XpbdCloth):
             np.zeros((b, cells), np.int32),  # (B, 32^3) first entry of a bucket in ``order``
             np.zeros((b, cells), np.int32),  # (B, 32^3) entries in a bucket
             np.zeros((b, 2, n, 16), f32),  # (B, 2, N, 16) per-triangle terms of the candidate tests
+            np.zeros((b, 3, n), np.int64),  # (B, 3, N) virtual cell of each centre
+            np.zeros((b, 2, 3), np.int64),  # (B, 2, 3) lowest, highest queried cell per axis
+            np.zeros((b, n, 32), f32),  # (B, N, 32) triangle terms and vertex i00 per sorted cell
         )
 
     def _state_views(self) -> tuple:
