@@ -1,4 +1,8 @@
-"""1 kHz trajectory export: the spline through the samples, rest at both ends, derivatives, limit report."""
+"""1 kHz trajectory export: the spline along the samples, rest at both ends, derivatives, limit report.
+
+The bounded quintic's own properties (derivative bound, error at the samples, the acceleration step the
+interpolating quintic overshoots) are in tests/test_export_spline.py.
+"""
 
 import json
 import math
@@ -13,7 +17,14 @@ from clothfling.export.replay import approach, load_joints, replay
 from clothfling.export.report import violations
 from clothfling.export.run import _entry
 from clothfling.export.spline import REST_S, resample, rest_frames, with_rest
-from clothfling.export.trajectory import episode_samples, export_episode, moving_part, probe_joints, scene_for
+from clothfling.export.trajectory import (
+    TCP_TOL,
+    episode_samples,
+    export_episode,
+    moving_part,
+    probe_joints,
+    scene_for,
+)
 from clothfling.presets import train_preset
 from clothfling.rl.train import train
 from clothfling.robot import panda
@@ -32,16 +43,20 @@ def _wave(amplitude: np.ndarray, hz: float, seconds: float) -> np.ndarray:
     return READY + amplitude * (1 - np.cos(2 * math.pi * hz * t))[:, None] / 2
 
 
-def test_spline_passes_through_the_samples_on_their_own_clock():
+@pytest.mark.parametrize("beta", [None, 0.0, 1.0])
+def test_spline_keeps_the_samples_clock_and_rests(beta):
+    """Every spline (interpolating: None; bounded: 0, 1) on the samples' 120 Hz clock, at rest at the ends."""
     rng = np.random.default_rng(0)
     q = with_rest(READY + 0.05 * np.cumsum(rng.standard_normal((200, 14)), 0) * DT, 30, 30)  # (260, 14)
-    tr = resample(q, DT)
-    np.testing.assert_allclose(tr.spline(tr.knot_t), tr.knot_q, atol=1e-12)  # exact at each sample time
+    tr = resample(q, DT, beta=beta)
+    if beta is None:
+        np.testing.assert_allclose(tr.spline(tr.knot_t), tr.knot_q, atol=1e-12)  # exact at each sample time
     np.testing.assert_allclose(tr.knot_t, np.arange(len(tr.knot_q)) * DT, atol=1e-12)  # 120 Hz kept
     np.testing.assert_allclose(tr.knot_q[: len(q)], q)  # the samples, in order, then end padding only
     assert np.all(tr.knot_q[len(q) :] == q[-1])
     np.testing.assert_allclose(np.diff(tr.t), 1e-3, atol=1e-12)  # the 1 kHz grid, last sample = last knot
     assert tr.t[-1] == tr.knot_t[-1] and round(tr.t[-1] * 1000) == len(tr.t) - 1
+    np.testing.assert_allclose(tr.q[[0, -1]], tr.knot_q[[0, -1]], atol=1e-12)  # from and to the samples
     for d in (tr.dq, tr.ddq):  # commands start and end at rest
         assert np.abs(d[[0, -1]]).max() < 1e-9
 
@@ -53,7 +68,7 @@ def test_derivatives_match_finite_differences():
     5th derivative piecewise constant, so it holds for q, dq and ddq); 1 % and 1e-9 cover rounding.
     """
     amp = np.linspace(0.05, 0.3, 14)
-    tr = resample(with_rest(_wave(amp, 1.5, 2.0), 30, 30), DT)
+    tr = resample(with_rest(_wave(amp, 1.5, 2.0), 30, 30), DT)  # the bounded quintic, as exported
     h = np.diff(tr.t).mean()
     third = [tr.jerk, tr.spline(tr.t, 4), tr.spline(tr.t, 5)]  # f^(3) of q, dq, ddq
     for f, df, f3 in zip((tr.q, tr.dq, tr.ddq), (tr.dq, tr.ddq, tr.jerk), third, strict=True):
@@ -64,14 +79,15 @@ def test_derivatives_match_finite_differences():
 
 
 def test_probe_episode_tracks_the_tcp_and_rests():
-    """The real probe at 1 kHz: TCP exact at the samples, < 0.5 mm from them in between, rest at the ends."""
+    """The real probe at 1 kHz: TCP within 0.5 mm of the samples at and between them, rest at the ends."""
     q0 = start_posture(torch.tensor([CFG.robot.home_xz]), CFG.robot)[0]  # (14,)
     probe = probe_joints(CFG, q0).double().numpy()  # (361, 14)
     samples = episode_samples(None, probe, DT)
     n = rest_frames(REST_S, DT)
     assert len(samples) == len(probe) + 2 * n and np.all(samples[:n] == probe[0])
     ex = export_episode(samples, DT, SCENE)
-    assert ex.knot_tcp_error < 1e-9 and ex.between_tcp_dev < 5e-4
+    assert ex.traj.prefilter == 0.0  # the bounded spline meets the TCP tolerance (0.11 mm here)
+    assert ex.knot_tcp_error < TCP_TOL and ex.between_tcp_dev < TCP_TOL
     assert ex.tcp.shape == (len(ex.traj.t), 2, 3)
     assert np.abs(ex.traj.dq[: int(0.2 * 1000)]).max() < 1e-3  # the rest before the probe is a rest
     entry = _entry(ex, 0.6, 0.9)
@@ -89,7 +105,8 @@ def test_too_fast_trajectory_is_refused_naming_arm_joint_and_time():
     lines = violations(entry["limits"], "panda", "cloth_007")
     qd = entry["limits"]["panda"]["qd"]
     assert (qd["arm"], qd["joint"], qd["ok"]) == (2, 3, False)
-    assert qd["value"] == pytest.approx(1.2 * math.pi * 1.25, rel=1e-3)  # peak of the wave's speed
+    x = math.pi * 1.25 * DT  # the bounded quintic damps a sine of f by sinc(pi f h)^6 (-0.1 % here)
+    assert qd["value"] == pytest.approx(1.2 * math.pi * 1.25 * (math.sin(x) / x) ** 6, rel=1e-4)
     assert qd["t_s"] == pytest.approx(30 * DT + 0.2, abs=2e-3)  # the wave's steepest point
     assert qd["margin"] == pytest.approx(2.175 - qd["value"])
     line = next(x for x in lines if " qd " in x)

@@ -74,6 +74,7 @@ def _entry(ex: Exported, length: float, coverage: float) -> dict:
         "coverage_height_aware": coverage,
         "duration_s": float(tr.t[-1]),
         "samples_1khz": len(tr.t),
+        "spline_prefilter": tr.prefilter,
         "knot_tcp_error_m": ex.knot_tcp_error,
         "between_knots_tcp_dev_m": ex.between_tcp_dev,
         "end_speed_rad_s": [float(np.abs(tr.dq[0]).max()), float(np.abs(tr.dq[-1]).max())],
