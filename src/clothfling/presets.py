@@ -1,6 +1,7 @@
 """Named presets: values of the config dataclasses, never copies of code.
 
-``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop (<= 20 min of training), ``paper`` is the
+``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop (<= 20 min of training), ``fling`` is
+``quick`` with the DMP box widened forward (the recipe issue 15 measured, docs/recipe.md), ``paper`` is the
 paper's setup (Section V-A: 64 envs x 16 steps, 8 epochs x 8 mini-batches, 16,000 iterations).
 The baselines are the same presets with ``EnvCfg.method`` switched.
 """
@@ -11,7 +12,12 @@ from dataclasses import replace
 
 from clothfling.config import METHODS, ConfigError, EnvCfg, PpoCfg, SimCfg, TrainCfg, check_choice
 
-PRESETS: tuple[str, ...] = ("ci", "quick", "paper")
+PRESETS: tuple[str, ...] = ("ci", "quick", "fling", "paper")
+
+FLING_X_RANGE = (-0.20, 0.55)
+"""The ``fling`` preset's DMP box in x [m] (world): starts and goals up to 0.55 m ahead of the bases
+(``quick``: 0.35), within the arms' reach below z ~0.6 m. Measured (docs/recipe.md): the one lever of
+those tried that moved the cloth farther out at full coverage in 3,200 episodes."""
 
 
 def env_preset(name: str) -> EnvCfg:
@@ -44,6 +50,9 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
             iterations=100,
             save_every=10,
         )
+    elif name == "fling":
+        quick = train_preset("quick")
+        cfg = replace(quick, env=replace(quick.env, dmp=replace(quick.env.dmp, x_range=FLING_X_RANGE)))
     elif name == "paper":
         cfg = TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
     else:

@@ -1,0 +1,130 @@
+"""One row of the training-recipe ablation (issue 15 item 2): train a variant of ``quick``, evaluate it.
+
+    python scripts/recipe_ablation.py VARIANT [--iterations N] [--cloths 100] [--runs runs/recipe]
+    python scripts/recipe_ablation.py --table          # the Markdown table of every finished row
+
+Each variant changes one lever of the ``quick`` preset (or stacks levers on a named parent), never the
+reward, the limits or the metrics. The run folder ``runs/recipe/VARIANT`` resumes if it was killed; the
+row (eval summary on the same unseen cloths as every other row) is written atomically to
+``docs/data/recipe/VARIANT.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+from clothfling.atomic import atomic_write_text
+from clothfling.config import EvalCfg, TrainCfg
+from clothfling.eval.evaluate import evaluate
+from clothfling.presets import FLING_X_RANGE, train_preset
+from clothfling.rl.train import train
+
+ROWS = Path("docs/data/recipe")
+
+
+def _dmp(cfg: TrainCfg, **kw) -> TrainCfg:
+    return replace(cfg, env=replace(cfg.env, dmp=replace(cfg.env.dmp, **kw)))
+
+
+def _ppo(cfg: TrainCfg, **kw) -> TrainCfg:
+    return replace(cfg, ppo=replace(cfg.ppo, **kw))
+
+
+def _neutral(cfg: TrainCfg) -> TrainCfg:
+    """Zero action = box centre for start and goal (zero weights, mid tau): no motion is preferred."""
+    (x0, x1), (z0, z1) = cfg.env.dmp.x_range, cfg.env.dmp.z_range
+    centre = ((x0 + x1) / 2, (z0 + z1) / 2)
+    return _dmp(cfg, y0_zero=centre, g_zero=centre)
+
+
+VARIANTS = {
+    "quick": ("", "the quick preset as it is", lambda c: c),
+    "neutral": ("quick", "neutral zero action (box centre for start and goal)", _neutral),
+    "std1": ("quick", "initial action std 1.0 (0.5)", lambda c: _ppo(c, init_std=1.0)),
+    "neutral-std1": ("neutral", "neutral zero action + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
+    "adaptive-kl": (
+        "quick",
+        "the paper's adaptive-KL schedule (desired KL 0.01, lr 5e-4 start)",
+        lambda c: _ppo(c, schedule="adaptive", learning_rate=5e-4),
+    ),
+    "wide-box": (
+        "quick",
+        "DMP box x in [-0.20, 0.55] (0.35): goals past the old front edge",
+        lambda c: _dmp(c, x_range=FLING_X_RANGE),
+    ),
+}
+
+
+def variant_cfg(name: str) -> TrainCfg:
+    """The TrainCfg of ``name``: its parent's with its one change applied."""
+    if name not in VARIANTS:
+        raise SystemExit(f"variant = {name!r} is not allowed; choose one of {', '.join(VARIANTS)}")
+    parent, _, change = VARIANTS[name]
+    return change(variant_cfg(parent) if parent else train_preset("quick"))
+
+
+def run_row(name: str, iterations: int | None, cloths: int, runs: Path) -> dict:
+    """Train (or resume) the variant, evaluate its last checkpoint, write and return its row."""
+    cfg = variant_cfg(name)
+    if iterations is not None:
+        cfg = replace(cfg, iterations=iterations)
+    out = runs / name
+    done = sorted(out.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+    if not done or int(done[-1].stem.split("_")[1]) + 1 < cfg.iterations:
+        train(cfg, out, resume=out.exists(), progress=False)
+    ev = evaluate(out, EvalCfg(n_cloths=cloths))
+    ev.pop("per_cloth")
+    row = {
+        "variant": name,
+        "change": VARIANTS[name][1],
+        "episodes": cfg.iterations * cfg.env.num_envs * cfg.ppo.num_steps_per_env,
+        "eval": ev,
+    }
+    ROWS.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(ROWS / f"{name}.json", json.dumps(row, indent=2))
+    return row
+
+
+def row_line(r: dict) -> str:
+    """One Markdown table line of a row."""
+    e = r["eval"]
+    cov, d, rt = e["coverage"]["height_aware"], e["diagnostics"], e["rewards"]["total"]["raw"]["mean"]
+    return (
+        f"| {r['variant']} | {r['change']} | {r['episodes']} | {rt:.2f} | {100 * cov['mean']:.1f} | "
+        f"{e['rewards']['corner_x']['raw']['mean']:.3f} | {100 * d['fling_frac']:.0f} | "
+        f"{d['peak_tcp_speed']['mean']:.2f} |"
+    )
+
+
+def table() -> str:
+    """The Markdown table of every finished row."""
+    head = [
+        "| variant | change | episodes | r_T | coverage [%] | corner-x [m] | fling [%] | peak TCP [m/s] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    return "\n".join(head + [row_line(json.loads(p.read_text())) for p in sorted(ROWS.glob("*.json"))])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("variant", nargs="?")
+    p.add_argument("--iterations", type=int, default=None)
+    p.add_argument("--cloths", type=int, default=100)
+    p.add_argument("--runs", type=Path, default=Path("runs/recipe"))
+    p.add_argument("--table", action="store_true")
+    a = p.parse_args()
+    if a.table:
+        print(table())
+        return
+    torch.set_num_threads(1)
+    row = run_row(a.variant, a.iterations, a.cloths, a.runs)
+    print(row_line(row))
+
+
+if __name__ == "__main__":
+    main()
