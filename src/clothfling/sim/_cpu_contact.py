@@ -1,10 +1,12 @@
-"""numba self-contact of the CPU cloth path: ``sim.contact``'s pair search and projection, per env.
+"""numba pair search of the CPU cloth path: ``contact.candidates_kernel``, per env, once per frame.
 
-The pair search reproduces ``candidates_kernel`` exactly, candidate order included (the projection is
+It reproduces the Warp kernel exactly, candidate order included (the projection, ``_cpu_push``, is
 Gauss-Seidel, so the order of the pairs changes the result): Warp's 32^3 hash grid of cell centres,
-each cell's points in ascending index, the query visiting cells x fastest, then y, then z. Each block
-keeps one dense 32^3 table of cell ranges, stamped per search instead of cleared (clearing it costs
-more than the search). Pairs differ per env, so these loops run one env (lane) at a time.
+each cell's points in ascending index, the query visiting cells x fastest, then y, then z. Where the
+queried box fits in 32 cells per axis (always, short of a blown-up cloth) a dense table over that box
+gives the same buckets (``find_pairs``); otherwise it walks Warp's table (``find_pairs_hashed``, its
+32^3 ranges stamped per search instead of cleared). Pairs differ per env, so these loops run one env
+(lane) at a time.
 """
 
 from __future__ import annotations
@@ -12,15 +14,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from clothfling.sim._cpu_kernels import EPS_AREA, F0, F1, JIT, fmin
+from clothfling.sim._cpu_kernels import EPS_AREA, F0, F1, JIT
 
 GRID_DIM = 32
 """Hash-grid cells per axis, as ``XpbdCloth``'s ``wp.HashGrid(32, 32, 32)``."""
 INT_MAX = 2147483647
 INSIDE_SEARCH = np.float32(-0.1)
-INSIDE_PUSH = np.float32(-0.05)
 BARY_EPS = np.float32(1.0e-20)
-FLOOR_EPS = np.float32(1.0e-4)
 QUARTER, EDGE_MIN2 = np.float32(0.25), np.float32(1.0e-6)
 BOUND_SLACK, BOUND_REACH = np.float32(1.01), np.float32(1.35)
 """``reach_bound``'s conditioning limits (den >= d00 d11 / 4, edges >= 1 mm) and slack factors."""
@@ -51,25 +51,6 @@ def cell_hash(cx, cy, cz):
 def query_end(start, end):
     """Warp's ``hash_grid_query_end``: visit each physical cell of an axis at most once."""
     return start + (GRID_DIM - 1) if end - start >= GRID_DIM else end
-
-
-@njit(inline="always", **JIT)
-def barycentric(p0, p1, p2, a0, a1, a2, b0, b1, b2, c0, c1, c2):
-    """``contact._barycentric`` of p on triangle abc; (-1, -1, -1) for a degenerate triangle."""
-    v00, v01, v02 = b0 - a0, b1 - a1, b2 - a2
-    v10, v11, v12 = c0 - a0, c1 - a1, c2 - a2
-    v20, v21, v22 = p0 - a0, p1 - a1, p2 - a2
-    d00 = v00 * v00 + v01 * v01 + v02 * v02
-    d01 = v00 * v10 + v01 * v11 + v02 * v12
-    d11 = v10 * v10 + v11 * v11 + v12 * v12
-    d20 = v20 * v00 + v21 * v01 + v22 * v02
-    d21 = v20 * v10 + v21 * v11 + v22 * v12
-    den = d00 * d11 - d01 * d01
-    if den < BARY_EPS:
-        return -F1, -F1, -F1
-    v = (d11 * d20 - d01 * d21) / den
-    w = (d00 * d21 - d01 * d20) / den
-    return F1 - v - w, v, w
 
 
 @njit(inline="always", **JIT)
@@ -357,93 +338,3 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
                         else:
                             lost += 1
     return m, lost
-
-
-@njit(inline="always", **JIT)
-def ground_weight(w, z, push_z, floor):
-    """``contact._ground_weight``: 0 if the push drives a grounded particle down."""
-    return F0 if (z <= floor and push_z < F0) else w
-
-
-@njit(inline="always", **JIT)
-def slide_of(x, xp, v, dt, a, lan, ip, tri, bary):
-    """Axis ``a`` of the substep's slide of particle ``ip`` against its contact point on ``tri``."""
-    d = x[a, ip, lan] - (xp[a, ip, lan] - dt * v[a, ip, lan])
-    for j in range(3):
-        k = tri[j]
-        d = d - bary[j] * (x[a, k, lan] - (xp[a, k, lan] - dt * v[a, k, lan]))
-    return d
-
-
-@njit(**JIT)
-def layer_friction(x, w, xp, v, dt, lan, ip, tri, bary, n, limit):
-    """``contact._layer_friction`` in lane ``lan``: cancel the relative slide up to ``limit`` [m]."""
-    d0 = slide_of(x, xp, v, dt, 0, lan, ip, tri, bary)
-    d1 = slide_of(x, xp, v, dt, 1, lan, ip, tri, bary)
-    d2 = slide_of(x, xp, v, dt, 2, lan, ip, tri, bary)
-    dn = d0 * n[0] + d1 * n[1] + d2 * n[2]
-    t0, t1, t2 = d0 - dn * n[0], d1 - dn * n[1], d2 - dn * n[2]
-    slide = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    wi = w[ip, lan]
-    w0, w1, w2 = w[tri[0], lan], w[tri[1], lan], w[tri[2], lan]
-    denom = wi + bary[0] * bary[0] * w0 + bary[1] * bary[1] * w1 + bary[2] * bary[2] * w2
-    if slide > EPS_AREA and denom > F0:
-        s = -fmin(F1, limit / slide) / denom
-        c0, c1, c2 = s * t0, s * t1, s * t2
-        x[0, ip, lan] = x[0, ip, lan] + wi * c0
-        x[1, ip, lan] = x[1, ip, lan] + wi * c1
-        x[2, ip, lan] = x[2, ip, lan] + wi * c2
-        for j in range(3):
-            k = tri[j]
-            wb = w[k, lan] * bary[j]
-            x[0, k, lan] = x[0, k, lan] - wb * c0
-            x[1, k, lan] = x[1, k, lan] - wb * c1
-            x[2, k, lan] = x[2, k, lan] - wb * c2
-
-
-@njit(**JIT)
-def project_pairs(x, w, xp, v, lan, base, count, pp, ptri, pside, thickness, dt, mu):
-    """``contact.project_pairs`` for lane ``lan``: keep each particle >= thickness on its side.
-
-    x, xp, v (3, N, LANES); w (N, LANES); pp (cap,), ptri (cap, 3) ids ``base`` + local, pside (cap,).
-    """
-    floor = thickness + FLOOR_EPS
-    bary = np.empty(3, np.float32)
-    n = np.empty(3, np.float32)
-    tri = np.empty(3, np.int64)
-    for m in range(count):
-        ip = pp[m] - base
-        tri[0], tri[1], tri[2] = ptri[m, 0] - base, ptri[m, 1] - base, ptri[m, 2] - base
-        p = (x[0, ip, lan], x[1, ip, lan], x[2, ip, lan])
-        a = (x[0, tri[0], lan], x[1, tri[0], lan], x[2, tri[0], lan])
-        b = (x[0, tri[1], lan], x[1, tri[1], lan], x[2, tri[1], lan])
-        c = (x[0, tri[2], lan], x[1, tri[2], lan], x[2, tri[2], lan])
-        e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-        g0, g1, g2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-        n0, n1, n2 = e1 * g2 - e2 * g1, e2 * g0 - e0 * g2, e0 * g1 - e1 * g0
-        n_len = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-        if not n_len > EPS_AREA:
-            continue
-        s = pside[m] / n_len
-        n[0], n[1], n[2] = s * n0, s * n1, s * n2
-        gap = ((p[0] - a[0]) * n[0] + (p[1] - a[1]) * n[1] + (p[2] - a[2]) * n[2]) - thickness
-        bary[0], bary[1], bary[2] = barycentric(
-            p[0], p[1], p[2], a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2]
-        )
-        inside = bary[0] > INSIDE_PUSH and bary[1] > INSIDE_PUSH and bary[2] > INSIDE_PUSH
-        if not (gap < F0 and inside):
-            continue
-        wp_ = ground_weight(w[ip, lan], p[2], n[2], floor)
-        wa = ground_weight(w[tri[0], lan], a[2], -n[2], floor)
-        wb = ground_weight(w[tri[1], lan], b[2], -n[2], floor)
-        wc = ground_weight(w[tri[2], lan], c[2], -n[2], floor)
-        denom = wp_ + bary[0] * bary[0] * wa + bary[1] * bary[1] * wb + bary[2] * bary[2] * wc
-        if denom > F0:
-            sc = -gap / denom
-            for k in range(3):
-                x[k, ip, lan] = p[k] + (sc * wp_) * n[k]
-                x[k, tri[0], lan] = a[k] - (sc * wa * bary[0]) * n[k]
-                x[k, tri[1], lan] = b[k] - (sc * wb * bary[1]) * n[k]
-                x[k, tri[2], lan] = c[k] - (sc * wc * bary[2]) * n[k]
-        if mu > F0:
-            layer_friction(x, w, xp, v, dt, lan, ip, tri, bary, n, -gap * mu)

@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from clothfling.sim._cpu_contact import find_pairs, project_pairs
+from clothfling.sim._cpu_contact import find_pairs
 from clothfling.sim._cpu_kernels import F0, F1, JIT, LANES, aero, constraints
+from clothfling.sim._cpu_push import project_pairs
 from clothfling.sim._cpu_simd import ground_simd, predict_simd
 
 P_COLS, P_N_MAX, P_SUBSTEPS, P_ITERATIONS, P_AERO_EVERY = 0, 1, 2, 3, 7
