@@ -57,7 +57,7 @@ VARIANTS = {
         "DMP box x in [-0.20, 0.55] (0.35): goals past the old front edge",
         lambda c: _dmp(c, x_range=FLING_X_RANGE),
     ),
-    "long": ("wide-box", "fling, 3x the episodes", lambda c: replace(c, iterations=300)),
+    "long": ("wide-box", "fling, 2x the episodes", lambda c: replace(c, iterations=200)),
     "fling-std1": ("wide-box", "fling preset + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
 }
 
