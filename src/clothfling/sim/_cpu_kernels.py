@@ -31,6 +31,9 @@ P_ITERATIONS, P_PASSES, P_BEND_ONCE, P_RIGID = 3, 4, 5, 6
 P_A_STRETCH, P_A_SHEAR, P_A_BEND = 11, 12, 13
 """Indices into the parameter tuple (``XpbdCloth._kernel_params``'s order)."""
 
+WAVE, SKEW = 4, 2
+"""``structural``'s wavefront: rows in flight, and the lag of each row behind the one above (columns)."""
+
 __all__ = ["EPS_AREA", "F0", "F1", "JIT", "LANES", "aero", "constraints", "fmin"]
 
 
@@ -73,14 +76,26 @@ def colour_shear(x, w, lam, rows_max, cols, pr, pc, geo, alpha_t, mode, rows):
 @njit(**JIT)
 def structural(x, w, lam, rows_max, cols, geo, a_stretch, mode, rows):
     """The row-major structural sweep, right then lower edge of every particle: it carries the tension
-    down from the grasped edge within one sweep (``_constraints.constraints_env``)."""
-    for r in range(rows_max):
-        for c in range(cols):
-            i = r * cols + c
-            if c + 1 < cols:
-                project_simd(x, w, lam, geo, rows, 0, i, i + 1, 0, a_stretch, mode, r)
-            if r + 1 < rows_max:
-                project_simd(x, w, lam, geo, rows, 1, i, i + cols, 1, a_stretch, mode, r + 1)
+    down from the grasped edge within one sweep (``_constraints.constraints_env``).
+
+    Each projection waits for the previous one's result (they share a particle), so row-major order
+    is one long chain of sqrt and divisions, latency-bound. Emitted as a wavefront instead: ``WAVE``
+    rows at a time, each row ``SKEW`` columns behind the one above, so that their chains overlap.
+    Particle (r, c)'s edges share particles only with those of (r, c +- 1), (r - 1, c) and
+    (r - 1, c + 1), and all of these keep their row-major order, so the result is bitwise the same.
+    """
+    for r0 in range(0, rows_max, WAVE):
+        r1 = min(r0 + WAVE, rows_max)
+        for t in range(cols + SKEW * (r1 - r0 - 1)):
+            for r in range(r0, r1):
+                c = t - SKEW * (r - r0)
+                if c < 0 or c >= cols:
+                    continue
+                i = r * cols + c
+                if c + 1 < cols:
+                    project_simd(x, w, lam, geo, rows, 0, i, i + 1, 0, a_stretch, mode, r)
+                if r + 1 < rows_max:
+                    project_simd(x, w, lam, geo, rows, 1, i, i + cols, 1, a_stretch, mode, r + 1)
 
 
 @njit(**JIT)
