@@ -6,37 +6,46 @@ import torch
 
 from clothfling.config import ClothCfg, SimCfg
 from clothfling.sim.base import ClothBackend, ClothState, collapse_padding, grid_triangles
-from clothfling.sim.materials import MATERIALS, MaterialRanges, material
+from clothfling.sim.materials import MATERIALS, EnvMaterials, MaterialRanges, draw_materials, material
 
 
-def make_cloth(cloth: ClothCfg, sim: SimCfg, lengths: torch.Tensor, grasp_w: torch.Tensor) -> ClothBackend:
-    """Build the backend named by ``sim.backend`` for lengths (E,) [m] hanging from grasp_w (E, 2, 3) [m].
+def make_cloth(
+    cloth: ClothCfg,
+    sim: SimCfg,
+    lengths: torch.Tensor,
+    grasp_w: torch.Tensor,
+    materials: EnvMaterials | None = None,
+) -> ClothBackend:
+    """Build the backend named by ``sim.backend`` for lengths (E,) [m] hanging from grasp_w (E, 2, 3) [m],
+    with per-env ``materials`` (default: every env ``cloth``'s material).
 
     Heavy imports stay inside the branches, so importing ``clothfling.sim`` loads no kernels.
     """
     if sim.backend == "vbd":
         from clothfling.sim.vbd import VbdCloth
 
-        return VbdCloth(cloth, sim, lengths, grasp_w)
+        return VbdCloth(cloth, sim, lengths, grasp_w, materials)
     if sim.xpbd_kernel == "block":  # the block-per-env Warp kernel, chosen explicitly on any device
         from clothfling.sim.cloth_block import BlockXpbdCloth
 
-        return BlockXpbdCloth(cloth, sim, lengths, grasp_w)
+        return BlockXpbdCloth(cloth, sim, lengths, grasp_w, materials)
     if sim.device == "cpu" and sim.cpu_impl == "numba":  # the vectorised CPU path (sim.xpbd_cpu)
         from clothfling.sim.xpbd_cpu import XpbdCpuCloth
 
-        return XpbdCpuCloth(cloth, sim, lengths, grasp_w)
+        return XpbdCpuCloth(cloth, sim, lengths, grasp_w, materials)
     from clothfling.sim.cloth import XpbdCloth
 
-    return XpbdCloth(cloth, sim, lengths, grasp_w)
+    return XpbdCloth(cloth, sim, lengths, grasp_w, materials)
 
 
 __all__ = [
     "MATERIALS",
     "ClothBackend",
     "ClothState",
+    "EnvMaterials",
     "MaterialRanges",
     "collapse_padding",
+    "draw_materials",
     "grid_triangles",
     "make_cloth",
     "material",

@@ -49,6 +49,7 @@ def frame_kernel(block_dim: int, copy: int = 0):
         grasp_to: wp.array(dtype=wp.vec3),  # (E*2,) [m] set to this frame's target
         held: wp.array(dtype=int),  # (E*2,)
         flags: wp.array(dtype=int),  # (E,)
+        mat: wp.array(dtype=wp.vec4),  # (E,) a_shear, a_bend, decay, mu (materials.KERNEL_FIELDS)
         pair_p: wp.array(dtype=int),  # (E*cap,) local particle
         pair_tri: wp.array(dtype=wp.vec3i),  # (E*cap,) local triangle
         pair_side: wp.array(dtype=float),  # (E*cap,)
@@ -67,14 +68,10 @@ def frame_kernel(block_dim: int, copy: int = 0):
         aero_every: int,
         dt: float,
         gravity: float,
-        decay: float,
         a_stretch: float,
-        a_shear: float,
-        a_bend: float,
         k_drag: float,
         k_lift: float,
         thickness: float,
-        mu: float,
         mu_self: float,
         max_speed: float,
         max_stretch: float,
@@ -91,6 +88,11 @@ def frame_kernel(block_dim: int, copy: int = 0):
         n = rows * cols
         dx = rest[e][0]
         dy = rest[e][1]
+        m = mat[e]
+        a_shear = m[0]
+        a_bend = m[1]
+        decay = m[2]
+        mu = m[3]
         bad_s = wp.tile_zeros(shape=BD, dtype=int, storage="shared")  # (block_dim,) written uniformly
         g = wp.vec3(0.0, 0.0, gravity)
         from0 = grasp_from[2 * e]

@@ -18,8 +18,8 @@ from clothfling.sim._cpu_push import project_pairs
 from clothfling.sim._cpu_simd import ground_simd, predict_simd
 
 P_COLS, P_N_MAX, P_SUBSTEPS, P_ITERATIONS, P_AERO_EVERY = 0, 1, 2, 3, 7
-P_DT, P_GRAVITY, P_DECAY, P_DRAG, P_LIFT, P_THICK, P_MU, P_MU_SELF = 8, 9, 10, 14, 15, 16, 17, 18
-P_MAX_SPEED, P_MAX_STRETCH = 19, 20
+P_DT, P_GRAVITY, P_DRAG, P_LIFT, P_THICK, P_MU_SELF = 8, 9, 11, 12, 13, 14
+P_MAX_SPEED, P_MAX_STRETCH = 15, 16
 """Indices into the parameter tuple: ``XpbdCloth._kernel_params``'s order, then the guard's limits."""
 
 
@@ -53,8 +53,9 @@ def ground_and_velocity(x, v, xp, w, n_all, dt, thickness, mu, rows, cols):
 
 
 @njit(**JIT)
-def substeps(s, p, b, rows_max, rows, geo, gf, gt, held, pairs, count):
-    """All substeps of block b's frame. s: its scratch (x, v, xp, f, w, lam); pairs as ``frame_blocks``'."""
+def substeps(s, p, b, rows_max, rows, geo, gf, gt, held, mt, pairs, count):
+    """All substeps of block b's frame. s: its scratch (x, v, xp, f, w, lam); mt (4, L) its lanes'
+    kernel materials (a_shear, a_bend, decay, mu); pairs as ``frame_blocks``'."""
     x, v, xp, f, w, lam = s
     pp, ptri, pside = pairs
     n_env, n_max = count.shape[0], p[P_N_MAX]
@@ -65,10 +66,10 @@ def substeps(s, p, b, rows_max, rows, geo, gf, gt, held, pairs, count):
     for sub in range(n_sub):
         if (p[P_DRAG] > F0 or p[P_LIFT] > F0) and sub % p[P_AERO_EVERY] == 0:
             aero(x, v, f, rows_max, cols, p[P_DRAG], p[P_LIFT], rows)
-        predict(x, v, xp, f, w, n_all, dt, p[P_GRAVITY], p[P_DECAY], rows, cols)
+        predict(x, v, xp, f, w, n_all, dt, p[P_GRAVITY], mt[2], rows, cols)
         kinematic(x, v, xp, gf, gt, held, np.float32(sub + 1) / np.float32(n_sub), frame_t, cols)
         for it in range(p[P_ITERATIONS]):
-            constraints(x, w, lam, rows_max, cols, geo, p, it, rows)
+            constraints(x, w, lam, rows_max, cols, geo, p, it, rows, mt)
             for lan in range(LANES):
                 e = min(b * LANES + lan, n_env - 1)
                 if b * LANES + lan < n_env and rows[lan] > 0 and count[e] > 0:
@@ -87,18 +88,18 @@ def substeps(s, p, b, rows_max, rows, geo, gf, gt, held, pairs, count):
                         dt,
                         p[P_MU_SELF],
                     )
-        ground_and_velocity(x, v, xp, w, n_all, dt, thickness, p[P_MU], rows, cols)
+        ground_and_velocity(x, v, xp, w, n_all, dt, thickness, mt[3], rows, cols)
 
 
 @njit(**JIT)
-def load_block(b, x, v, w, rows, rest, g_from, g_to, held, flags, s, lane):
+def load_block(b, x, v, w, rows, rest, g_from, g_to, held, flags, mat, s, lane):
     """Copy envs b * LANES .. into block scratch s; padding lanes and flagged envs get rows 0.
 
-    x, v (E, n_max, 3); w (E, n_max); lane: (rows (L,), geo (5, L), gf, gt (2, 3, L), held (2, L)).
-    Returns the block's largest row count.
+    x, v (E, n_max, 3); w (E, n_max); mat (E, 4); lane: (rows (L,), geo (5, L), gf, gt (2, 3, L),
+    held (2, L), mat (4, L)). Returns the block's largest row count.
     """
     xb, vb, _, _, wb, _ = s
-    rb, geo, gf, gt, hb = lane
+    rb, geo, gf, gt, hb, mb = lane
     n_env, n_max = x.shape[0], x.shape[1]
     rows_max = 0
     for lan in range(LANES):
@@ -115,6 +116,8 @@ def load_block(b, x, v, w, rows, rest, g_from, g_to, held, flags, s, lane):
         geo[0, lan], geo[1, lan] = dx, dy
         geo[2, lan], geo[3, lan] = np.float32(2.0) * dx, np.float32(2.0) * dy
         geo[4, lan] = np.sqrt(dx * dx + dy * dy)
+        for j in range(4):
+            mb[j, lan] = mat[e, j] if real else F0
         for k in range(2):
             hb[k, lan] = held[e, k] if real else 0
             for a in range(3):
@@ -175,15 +178,16 @@ def guard(x, v, rows, dx, dy, flag, cols, max_speed, max_stretch):
 
 @njit(**JIT)
 def frame_block(
-    b, x, v, w, rows, rest, g_from, g_to, held, flags, pairs, count, lost, scratch, lanes, tables, p, search
-):
+    b, x, v, w, rows, rest, g_from, g_to, held, flags, mat, pairs, count, lost, scratch, lanes, tables, p,
+    search,
+):  # fmt: skip
     """Block b's frame: load its envs, find their contact pairs, run the substeps, store, guard."""
     cols = p[P_COLS]
     n_env, n_max = x.shape[0], x.shape[1]
     s = (scratch[0][b], scratch[1][b], scratch[2][b], scratch[3][b], scratch[4][b], scratch[5][b])
-    lane = (lanes[0][b], lanes[1][b], lanes[2][b], lanes[3][b], lanes[4][b])
+    lane = (lanes[0][b], lanes[1][b], lanes[2][b], lanes[3][b], lanes[4][b], lanes[5][b])
     guard_envs(b, x, v, rows, rest, flags, p)  # the incoming state (``XpbdCloth.guard``)
-    rows_max = load_block(b, x, v, w, rows, rest, g_from, g_to, held, flags, s, lane)
+    rows_max = load_block(b, x, v, w, rows, rest, g_from, g_to, held, flags, mat, s, lane)
     for lan in range(LANES):
         e = b * LANES + lan
         if e < n_env:
@@ -220,7 +224,7 @@ def frame_block(
             )
             count[e], lost[e] = m, dropped
     if rows_max > 0:
-        substeps(s, p, b, rows_max, lane[0], lane[1], lane[2], lane[3], lane[4], pairs, count)
+        substeps(s, p, b, rows_max, lane[0], lane[1], lane[2], lane[3], lane[4], lane[5], pairs, count)
     store_block(b, x, v, g_from, s, lane, rows_max, cols)
     guard_envs(b, x, v, rows, rest, flags, p)
 
@@ -257,6 +261,7 @@ def frame_blocks(
     g_to,
     held,
     flags,
+    mat,
     pairs,
     count,
     lost,
@@ -269,11 +274,11 @@ def frame_blocks(
     """Advance blocks b0 .. b1 - 1 one control frame and guard them (``frame_kernel`` + ``guard_kernel``).
 
     x, v (E, n_max, 3) [m], [m/s]; w (E, n_max) [1/kg]; rows (E,); rest (E, 2) [m]; g_from, g_to
-    (E, 2, 3) [m]; held (E, 2); flags (E,). pairs: (pp (E, cap), ptri (E, cap, 3), pside (E, cap)),
-    as Warp's; count, lost (E,) pairs kept / dropped; scratch, lanes, tables: per-block arrays (see
-    ``xpbd_cpu``); p: ``_kernel_params`` + guard limits; search: (reach [m], 1 / cell [1/m], frame
-    number), reach < 0 without self-contact. Blocks share no memory and the GIL is released, so
-    threads may run disjoint block ranges at once.
+    (E, 2, 3) [m]; held (E, 2); flags (E,); mat (E, 4) kernel materials (``materials.KERNEL_FIELDS``).
+    pairs: (pp (E, cap), ptri (E, cap, 3), pside (E, cap)), as Warp's; count, lost (E,) pairs kept /
+    dropped; scratch, lanes, tables: per-block arrays (see ``xpbd_cpu``); p: ``_kernel_params`` +
+    guard limits; search: (reach [m], 1 / cell [1/m], frame number), reach < 0 without self-contact.
+    Blocks share no memory and the GIL is released, so threads may run disjoint block ranges at once.
     """
     for b in range(b0, b1):
         frame_block(
@@ -287,6 +292,7 @@ def frame_blocks(
             g_to,
             held,
             flags,
+            mat,
             pairs,
             count,
             lost,

@@ -28,7 +28,7 @@ LAM_ACC, LAM_FRESH, LAM_NONE = 0, 1, 2
 """Multiplier modes, as ``_constraints.LAM_*``: accumulate, start from 0, keep none."""
 
 P_ITERATIONS, P_PASSES, P_BEND_ONCE, P_RIGID = 3, 4, 5, 6
-P_A_STRETCH, P_A_SHEAR, P_A_BEND = 11, 12, 13
+P_A_STRETCH = 10
 """Indices into the parameter tuple (``XpbdCloth._kernel_params``'s order)."""
 
 WAVE, SKEW = 4, 2
@@ -99,14 +99,15 @@ def structural(x, w, lam, rows_max, cols, geo, a_stretch, mode, rows):
 
 
 @njit(**JIT)
-def constraints(x, w, lam, rows_max, cols, geo, p, sweep, rows):
+def constraints(x, w, lam, rows_max, cols, geo, p, sweep, rows, mat):
     """Gauss-Seidel sweep ``sweep`` of a substep, in ``_kernels._constraints_env``'s order.
 
     x (3, N, L) [m]; w (N, L) [1/kg]; lam (6, N, L); geo (5, L) [m]: dx, dy, 2 dx, 2 dy, diagonal;
-    rows (L,) rows per lane (0: skip the lane); p: the parameter tuple of ``_cpu_frame``.
+    rows (L,) rows per lane (0: skip the lane); p: the parameter tuple of ``_cpu_frame``; mat (4, L)
+    each lane's kernel material (``materials.KERNEL_FIELDS``: shear and bend alpha-tilde first).
     """
     stretch_passes, bend_once, stretch_rigid = p[P_PASSES], p[P_BEND_ONCE], p[P_RIGID]
-    a_stretch, a_shear, a_bend = p[P_A_STRETCH], p[P_A_SHEAR], p[P_A_BEND]
+    a_stretch, a_shear, a_bend = p[P_A_STRETCH], mat[0], mat[1]
     mode = LAM_FRESH if sweep == 0 else LAM_ACC
     if sweep == 0 or bend_once == 0:
         b_mode = LAM_NONE if bend_once != 0 else mode

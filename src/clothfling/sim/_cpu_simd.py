@@ -41,7 +41,10 @@ class _Vec:
         return self.c.cast(self.b, self.args[k], self.tys[k], types.int64)
 
     def f32(self, k: int) -> ir.Value:
-        """Scalar argument k splatted to a float vector."""
+        """Argument k as a float vector: a scalar splatted, or a (LANES,) float32 array loaded (a
+        per-env value, e.g. a lane's material)."""
+        if isinstance(self.tys[k], types.Array):
+            return self.load(self.ptr(k))
         return self.splat(self.c.cast(self.b, self.args[k], self.tys[k], types.float32), _VF)
 
     def splat(self, value: ir.Value, vty: ir.VectorType) -> ir.Value:

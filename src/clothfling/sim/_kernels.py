@@ -127,6 +127,7 @@ def frame_kernel(
     grasp_to: wp.array(dtype=wp.vec3),
     held: wp.array(dtype=int),
     flags: wp.array(dtype=int),
+    mat: wp.array(dtype=wp.vec4),
     pair_p: wp.array(dtype=int),
     pair_tri: wp.array(dtype=wp.vec3i),
     pair_side: wp.array(dtype=float),
@@ -143,19 +144,17 @@ def frame_kernel(
     aero_every: int,
     dt: float,
     gravity: float,
-    decay: float,
     a_stretch: float,
-    a_shear: float,
-    a_bend: float,
     k_drag: float,
     k_lift: float,
     thickness: float,
-    mu: float,
     mu_self: float,
 ):
     """Advance env ``tid`` by one control frame of ``substeps`` small XPBD steps.
 
-    Compliances ``a_*`` arrive already divided by dt^2 (alpha-tilde). Flagged envs are frozen.
+    Compliances ``a_*`` arrive already divided by dt^2 (alpha-tilde). ``mat`` (E,) holds each env's
+    shear and bend alpha-tilde, velocity decay and ground friction (``materials.KERNEL_FIELDS``), so
+    envs of one batch may differ in material without a recompile. Flagged envs are frozen.
     ``env0`` offsets the thread index, so disjoint env ranges can run in parallel CPU threads.
     """
     e = env0 + wp.tid()
@@ -166,6 +165,11 @@ def frame_kernel(
     n = rows * cols
     dx = rest[e][0]
     dy = rest[e][1]
+    m = mat[e]
+    a_shear = m[0]
+    a_bend = m[1]
+    decay = m[2]
+    mu = m[3]
     g = wp.vec3(0.0, 0.0, gravity)
     c0 = base
     for s in range(substeps):

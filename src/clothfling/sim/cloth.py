@@ -9,7 +9,6 @@ so the total mass is exactly ``density * W * L``. State lives in flat Warp array
 
 from __future__ import annotations
 
-import math
 from concurrent.futures import ThreadPoolExecutor
 
 import torch
@@ -19,6 +18,7 @@ from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import _kernels as K
 from clothfling.sim import contact
 from clothfling.sim.base import ClothState
+from clothfling.sim.materials import EnvMaterials, kernel_table
 
 
 def rows_for_length(length: float, spacing: float) -> int:
@@ -36,12 +36,15 @@ XPBD answers a later sweep's residual with gain (w_i + w_j) / (w_i + w_j + alpha
 the first sweep already meets its own equation (cotton's 1 m/N bend at 16 substeps: >= 112)."""
 
 
-def xpbd_shortcuts(a_stretch: float, a_bend: float, w_min: float, w_max: float) -> tuple[int, int]:
+def xpbd_shortcuts(a_stretch: float, a_bend, w_min: float, w_max) -> tuple[int, int]:
     """(bend_once, stretch_rigid) flags for alpha-tildes ``a_*`` and free inverse masses in [w_min, w_max].
 
-    A pair's w_i + w_j lies in [w_min, 2 w_max] (one end may be held, w = 0).
+    A pair's w_i + w_j lies in [w_min, 2 w_max] (one end may be held, w = 0). ``a_bend`` and ``w_max``
+    may be per env (E,): the flags are batch-wide, so bending runs once only if every env is soft.
     """
-    return int(a_bend >= SOFT * 2.0 * w_max), int(a_stretch <= NEAR_RIGID * w_min)
+    a_bend = torch.as_tensor(a_bend, dtype=torch.float64)
+    w_max = torch.as_tensor(w_max, dtype=torch.float64)
+    return int(bool((a_bend >= SOFT * 2.0 * w_max).all())), int(a_stretch <= NEAR_RIGID * w_min)
 
 
 def _voronoi_weights(rows: int, cols: int) -> torch.Tensor:
@@ -78,8 +81,16 @@ class XpbdCloth:
     ones documented in ``base.py``.
     """
 
-    def __init__(self, cloth: ClothCfg, sim: SimCfg, lengths: torch.Tensor, grasp_w: torch.Tensor):
-        """lengths (E,) [m] in [cloth.length_min, cloth.length_max]; grasp_w (E, 2, 3) [m] world."""
+    def __init__(
+        self,
+        cloth: ClothCfg,
+        sim: SimCfg,
+        lengths: torch.Tensor,
+        grasp_w: torch.Tensor,
+        materials: EnvMaterials | None = None,
+    ):
+        """lengths (E,) [m] in [cloth.length_min, cloth.length_max]; grasp_w (E, 2, 3) [m] world;
+        materials per env (default: ``cloth``'s material in every env)."""
         wp.init()
         self.cloth, self.sim = cloth, sim
         self.device = sim.device
@@ -104,11 +115,13 @@ class XpbdCloth:
         self._g_to = wp.zeros(2 * e, **zeros3)  # (E*2,) [m] grasp target of the frame
         self._held = wp.zeros(2 * e, dtype=int, device=self._wp_device)  # (E*2,)
         self._flags = wp.zeros(e, dtype=int, device=self._wp_device)  # (E,)
+        self._mat = wp.zeros(e, dtype=wp.vec4, device=self._wp_device)  # (E,) materials.KERNEL_FIELDS
+        self.materials = EnvMaterials.fixed(cloth, e)  # (E,) per field, float64 CPU
         self._inv_mass = torch.zeros(e, self.n_max, device=self.device)  # (E, n_max) [1/kg], free
         self._alloc_contact()
         self._t = {
             name: wp.to_torch(getattr(self, f"_{name}"))
-            for name in ("x", "v", "w", "rows", "rest", "g_from", "g_to", "held", "flags")
+            for name in ("x", "v", "w", "rows", "rest", "g_from", "g_to", "held", "flags", "mat")
         }
         self._t["x3"] = self._t["x"].view(e, self.n_max, 3)
         self._t["v3"] = self._t["v"].view(e, self.n_max, 3)
@@ -117,7 +130,7 @@ class XpbdCloth:
         self._t["held2"] = self._t["held"].view(e, 2)
         self._ranges, self._pool = self._thread_ranges(sim.cpu_threads)
         all_envs = torch.ones(e, dtype=torch.bool, device=self.device)
-        self.reshape(all_envs, lengths, grasp_w)
+        self.reshape(all_envs, lengths, grasp_w, materials)
 
     # ---- construction -------------------------------------------------------------------------
 
@@ -161,14 +174,18 @@ class XpbdCloth:
         return wp.to_torch(self._pair_count), wp.to_torch(self._pair_overflow)
 
     def _kernel_params(self) -> tuple:
-        """Scalar kernel arguments; compliances become alpha-tilde = alpha / dt_sub^2."""
+        """Scalar kernel arguments; compliances become alpha-tilde = alpha / dt_sub^2. Also writes the
+        per-env kernel materials (``materials.kernel_table``) and the batch's shortcuts."""
         c, s = self.cloth, self.sim
         dt = s.frame_dt / s.substeps
-        a_stretch, a_bend = c.stretch_compliance / dt**2, c.bend_compliance / dt**2
+        table, a_bend = kernel_table(self.materials, dt)  # (E, 4) float32, (E,) float64
+        self._t["mat"].copy_(table.to(self.device))
+        a_stretch = c.stretch_compliance / dt**2
         self.shortcuts = (0, 0)  # (bend_once, stretch_rigid) of this batch
         if s.xpbd_shortcuts:
-            w = self._inv_mass[self._inv_mass > 0]  # free inverse masses of all envs
-            self.shortcuts = xpbd_shortcuts(a_stretch, a_bend, float(w.min()), float(w.max()))
+            inv = self._inv_mass.cpu()  # (E, n_max) [1/kg]
+            w_min = float(inv[inv > 0].min())  # free inverse masses of all envs
+            self.shortcuts = xpbd_shortcuts(a_stretch, a_bend, w_min, inv.amax(1))
         return (
             self.cols,
             self.n_max,
@@ -179,14 +196,10 @@ class XpbdCloth:
             s.aero_every,
             dt,
             s.gravity,
-            math.exp(-c.damping * dt),
             a_stretch,
-            c.shear_compliance / dt**2,
-            a_bend,
             0.5 * c.air_density * c.drag,
             0.5 * c.air_density * c.lift,
             c.thickness,
-            c.friction,
             c.self_friction,
         )
 
@@ -208,13 +221,23 @@ class XpbdCloth:
         if not bool(((lengths >= lo - 1e-9) & (lengths <= hi + 1e-9)).all()):
             raise ConfigError(f"lengths = {lengths.tolist()} out of range; allowed [{lo:g}, {hi:g}] m")
 
-    def reshape(self, env_mask: torch.Tensor, lengths: torch.Tensor, grasp_w: torch.Tensor) -> None:
-        """Rebuild envs in ``env_mask`` (E,) as cloths of ``lengths`` (E,) [m] hanging from grasp_w.
+    def reshape(
+        self,
+        env_mask: torch.Tensor,
+        lengths: torch.Tensor,
+        grasp_w: torch.Tensor,
+        materials: EnvMaterials | None = None,
+    ) -> None:
+        """Rebuild envs in ``env_mask`` (E,) as cloths of ``lengths`` (E,) [m] hanging from grasp_w,
+        of ``materials`` (default: their current ones).
 
         The cloth hangs straight down from the grasped edge (row 0 between the two grasp points),
         at rest length and zero velocity; both corners are held. Off-mask envs are untouched.
         """
         self._check_lengths(lengths)
+        if materials is not None:
+            materials.check(self.cloth, self.num_envs)
+            self.materials = self.materials.where(env_mask, materials)
         if grasp_w.shape != (self.num_envs, 2, 3):
             raise ConfigError(f"grasp_w must have shape ({self.num_envs}, 2, 3), got {tuple(grasp_w.shape)}")
         dev = self.device
@@ -238,7 +261,7 @@ class XpbdCloth:
             pos[..., 2] -= drop
             x[e].zero_()
             x[e, : r * c] = pos.reshape(-1, 3)
-            m = self.cloth.areal_density * dx * dy * _voronoi_weights(r, c)
+            m = float(self.materials.areal_density[e]) * dx * dy * _voronoi_weights(r, c)
             inv[e].zero_()
             inv[e, : r * c] = (1.0 / m).reshape(-1).to(dev, torch.float32)
             rows_t[e] = r
@@ -304,7 +327,7 @@ class XpbdCloth:
         """Advance one control frame; held corners move linearly to ``grasp_w`` (E, 2, 3) [m]."""
         self._t["g_to3"].copy_(grasp_w)
         K_args = [self._x, self._v, self._x_prev, self._f, self._w, self._lam, self._rows, self._rest]
-        K_args += [self._g_from, self._g_to, self._held, self._flags]
+        K_args += [self._g_from, self._g_to, self._held, self._flags, self._mat]
         K_args += [self._pair_p, self._pair_tri, self._pair_side, self._pair_count, self._pair_cap]
         self.guard()  # the incoming state: written from outside (a view, a restore) since the last frame
         if self._grid is not None:

@@ -24,6 +24,7 @@ from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import _block_frame as BF
 from clothfling.sim import _block_kernels as BK
 from clothfling.sim.cloth import XpbdCloth
+from clothfling.sim.materials import EnvMaterials
 
 CUDA_BLOCK_DIM = 64
 """Lanes per env block on CUDA: about one lane per constraint of the busiest colours at 21 x 21
@@ -39,10 +40,11 @@ class BlockXpbdCloth(XpbdCloth):
         sim: SimCfg,
         lengths: torch.Tensor,
         grasp_w: torch.Tensor,
+        materials: EnvMaterials | None = None,
         block_dim: int | None = None,
     ):
         """As ``XpbdCloth``; ``block_dim`` lanes per env (CUDA; default CUDA_BLOCK_DIM, 1 on the CPU)."""
-        super().__init__(cloth, sim, lengths, grasp_w)
+        super().__init__(cloth, sim, lengths, grasp_w, materials)
         cpu = self._wp_device.is_cpu
         self.block_dim = block_dim or (1 if cpu else CUDA_BLOCK_DIM)
         top = 1 if cpu and not wp.config.enable_cpu_blocks else 1024  # Warp runs one CPU lane by default
@@ -86,6 +88,7 @@ class BlockXpbdCloth(XpbdCloth):
         """Head (before env0) and tail (after) arguments of the frame kernel."""
         head = [self._x, self._v, self._x_prev, self._w, self._lam, self._f, self._f_tri, self._rows]
         head += [self._rest, targets, n_frames, frame, self._g_from, self._g_to, self._held, self._flags]
+        head += [self._mat]
         head += [self._pair_p, self._pair_tri, self._pair_side, self._pair_order, self._pair_cstart]
         head += [self._pair_ncol, self._pair_cap]
         return head, [*self._params, self.sim.max_speed, self.sim.max_stretch]

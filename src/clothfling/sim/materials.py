@@ -1,4 +1,4 @@
-"""Named cloth materials as ``ClothCfg`` values, and ranges for randomising them.
+"""Named cloth materials as ``ClothCfg`` values, and per-env materials drawn from ``MaterialRanges``.
 
 Mapping from the paper's Isaac Sim (PhysX PBD particle cloth) settings
 ----------------------------------------------------------------------
@@ -34,11 +34,13 @@ Friction: cloth on a table is ~0.3-0.6, so cotton uses 0.5 (not the 0.8+ of many
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+import math
+from dataclasses import dataclass, replace
 
 import torch
 
 from clothfling.config import ClothCfg, ConfigError, check_range
+from clothfling.config.material import MATERIAL_FIELDS, MaterialRanges
 
 
 def physx_to_compliance(stiffness: float) -> float:
@@ -95,37 +97,80 @@ def material(name: str, **overrides) -> ClothCfg:
     return replace(MATERIALS[name], **overrides)
 
 
-@dataclass(frozen=True)
-class MaterialRanges:
-    """Uniform randomisation ranges (lo, hi) of material fields; log-uniform for compliances."""
+@dataclass
+class EnvMaterials:
+    """Per-env material fields (``config.material.MATERIAL_FIELDS``), float64 on the CPU.
 
-    areal_density: tuple[float, float] = (0.1, 0.45)
-    """[kg/m^2]: silk-to-towel span around cotton."""
-    shear_compliance: tuple[float, float] = (2e-3, 1e-2)
-    """[m/N], log-uniform."""
-    bend_compliance: tuple[float, float] = (0.2, 5.0)
-    """[m/N], log-uniform."""
-    damping: tuple[float, float] = (0.1, 0.4)
-    """[1/s]."""
-    friction: tuple[float, float] = (0.3, 0.6)
-    """Coulomb coefficient against the table."""
+    The cloth backends take one of these at construction and ``reshape``; they turn it into their
+    per-env kernel arrays (masses, alpha-tildes, decay, friction), so no kernel recompiles per material.
+    """
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            lo, hi = getattr(self, f.name)
-            check_range(f"material_ranges.{f.name}[0]", lo, 0.0, None)
-            check_range(f"material_ranges.{f.name}[1]", hi, lo, None)
-            ClothCfg(**{f.name: lo})  # both ends must be valid ClothCfg values
-            ClothCfg(**{f.name: hi})
+    areal_density: torch.Tensor  # (E,) [kg/m^2]
+    shear_compliance: torch.Tensor  # (E,) [m/N]
+    bend_compliance: torch.Tensor  # (E,) [m/N]
+    damping: torch.Tensor  # (E,) [1/s]
+    friction: torch.Tensor  # (E,) Coulomb coefficient against the ground
 
-    def sample(self, base: ClothCfg, generator: torch.Generator) -> ClothCfg:
-        """One material drawn from the ranges, other fields from ``base``."""
-        out = {}
-        for f in fields(self):
-            lo, hi = getattr(self, f.name)
-            u = float(torch.rand((), generator=generator))
-            if f.name.endswith("compliance") and lo > 0:
-                out[f.name] = lo * (hi / lo) ** u
-            else:
-                out[f.name] = lo + (hi - lo) * u
-        return replace(base, **out)
+    @classmethod
+    def fixed(cls, cloth: ClothCfg, n: int) -> EnvMaterials:
+        """``n`` envs all of ``cloth``'s material."""
+        full = {k: torch.full((n,), float(getattr(cloth, k)), dtype=torch.float64) for k in MATERIAL_FIELDS}
+        return cls(**full)
+
+    def __len__(self) -> int:
+        return int(self.areal_density.shape[0])
+
+    def where(self, mask: torch.Tensor, other: EnvMaterials) -> EnvMaterials:
+        """``other``'s material in the envs where ``mask`` (E,) is True, this one's elsewhere."""
+        m = mask.detach().bool().cpu()
+        out = {k: torch.where(m, getattr(other, k), getattr(self, k)) for k in MATERIAL_FIELDS}
+        return EnvMaterials(**out)
+
+    def of(self, base: ClothCfg, e: int) -> ClothCfg:
+        """``base`` with env ``e``'s material fields (validated by ``ClothCfg``)."""
+        return replace(base, **{k: float(getattr(self, k)[e]) for k in MATERIAL_FIELDS})
+
+    def table(self) -> torch.Tensor:
+        """(E, 5) float64, columns in ``MATERIAL_FIELDS`` order."""
+        return torch.stack([getattr(self, k) for k in MATERIAL_FIELDS], 1)
+
+    def check(self, base: ClothCfg, n: int) -> None:
+        """Raise ``ConfigError`` unless there are ``n`` envs and every value is a valid ``ClothCfg`` one."""
+        for k in MATERIAL_FIELDS:
+            shape = tuple(getattr(self, k).shape)
+            if shape != (n,):
+                raise ConfigError(f"materials.{k} must have shape ({n},), got {shape}")
+        lo = EnvMaterials(**{k: getattr(self, k).min().reshape(1) for k in MATERIAL_FIELDS})
+        hi = EnvMaterials(**{k: getattr(self, k).max().reshape(1) for k in MATERIAL_FIELDS})
+        lo.of(base, 0)
+        hi.of(base, 0)
+
+
+def draw_materials(ranges: MaterialRanges, n: int, generator: torch.Generator) -> EnvMaterials:
+    """``n`` materials drawn independently per field from ``ranges`` (log-uniform compliances)."""
+    u = torch.rand(n, len(MATERIAL_FIELDS), generator=generator, dtype=torch.float64)  # (n, 5)
+    out = {}
+    for j, k in enumerate(MATERIAL_FIELDS):
+        lo, hi = getattr(ranges, k)
+        out[k] = lo * (hi / lo) ** u[:, j] if k.endswith("compliance") else lo + (hi - lo) * u[:, j]
+    return EnvMaterials(**out)
+
+
+KERNEL_FIELDS: tuple[str, ...] = ("a_shear", "a_bend", "decay", "mu")
+"""Columns of the per-env kernel material array: alpha-tilde of shear and bend (compliance / dt^2 of a
+substep), the substep's velocity decay exp(-damping dt) and the ground friction."""
+
+
+def kernel_table(mats: EnvMaterials, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(E, 4) float32 kernel materials (``KERNEL_FIELDS``) for substep ``dt`` [s], and the (E,) float64
+    bend alpha-tildes (for ``cloth.xpbd_shortcuts``).
+
+    Computed per env in Python floats, then rounded once to float32: the same values a scalar kernel
+    argument of the same material had, so a fixed material steps bitwise as before.
+    """
+    shear, bend = mats.shear_compliance.tolist(), mats.bend_compliance.tolist()
+    damping, mu = mats.damping.tolist(), mats.friction.tolist()
+    per_env = zip(shear, bend, damping, mu, strict=True)
+    rows = [[s / dt**2, b / dt**2, math.exp(-d * dt), m] for s, b, d, m in per_env]
+    a_bend = torch.tensor([b / dt**2 for b in bend], dtype=torch.float64)
+    return torch.tensor(rows, dtype=torch.float32), a_bend

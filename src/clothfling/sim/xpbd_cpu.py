@@ -23,6 +23,7 @@ from clothfling.sim._cpu_contact import GRID_DIM
 from clothfling.sim._cpu_frame import frame_blocks
 from clothfling.sim._cpu_kernels import LANES
 from clothfling.sim.cloth import XpbdCloth
+from clothfling.sim.materials import EnvMaterials
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
@@ -33,13 +34,20 @@ def _np(t: torch.Tensor) -> np.ndarray:
 class XpbdCpuCloth(XpbdCloth):
     """E grid cloths stepped on the CPU's vector units and cores; see ``XpbdCloth`` for the layout."""
 
-    def __init__(self, cloth: ClothCfg, sim: SimCfg, lengths: torch.Tensor, grasp_w: torch.Tensor):
-        """lengths (E,) [m]; grasp_w (E, 2, 3) [m] world. CPU only."""
+    def __init__(
+        self,
+        cloth: ClothCfg,
+        sim: SimCfg,
+        lengths: torch.Tensor,
+        grasp_w: torch.Tensor,
+        materials: EnvMaterials | None = None,
+    ):
+        """lengths (E,) [m]; grasp_w (E, 2, 3) [m] world; materials as ``XpbdCloth``'s. CPU only."""
         if sim.device != "cpu":
             raise ConfigError(
                 f"sim.device = {sim.device!r} is not allowed with sim.cpu_impl = 'numba'; use cpu"
             )
-        super().__init__(cloth, sim, lengths, grasp_w)
+        super().__init__(cloth, sim, lengths, grasp_w, materials)
         self._frames = 0
         self._alloc_blocks()
         self._views = self._state_views()
@@ -64,6 +72,7 @@ class XpbdCpuCloth(XpbdCloth):
             np.zeros((b, 2, 3, lanes), f32),  # (B, 2, 3, L) [m] grasp at frame start
             np.zeros((b, 2, 3, lanes), f32),  # (B, 2, 3, L) [m] grasp target
             np.zeros((b, 2, lanes), np.int64),  # (B, 2, L) held corners
+            np.zeros((b, 4, lanes), f32),  # (B, 4, L) kernel materials (materials.KERNEL_FIELDS)
         )
         cells = GRID_DIM**3
         self._tables = (
@@ -89,7 +98,7 @@ class XpbdCpuCloth(XpbdCloth):
         )
         count, lost = (_np(wp.to_torch(a)) for a in (self._pair_count, self._pair_overflow))
         state = [t["x3"], t["v3"], t["w"].view(e, self.n_max), t["rows"], t["rest"]]
-        state += [t["g_from3"], t["g_to3"], t["held2"], t["flags"]]
+        state += [t["g_from3"], t["g_to3"], t["held2"], t["flags"], t["mat"].view(e, 4)]
         return (*(_np(a) for a in state), pairs, count, lost)
 
     def _search(self) -> tuple[float, float, int]:
