@@ -21,6 +21,7 @@ from clothfling.bench import scenes
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
 from clothfling.sim.cloth import XpbdCloth, flat_positions
+from clothfling.sim.materials import SILK, TOWEL, EnvMaterials
 from clothfling.sim.xpbd_cpu import XpbdCpuCloth
 
 G = 9.81
@@ -236,3 +237,18 @@ def test_physics_suite_on_the_cpu_path(physics_test, monkeypatch):
 def test_terminal_velocity_on_the_cpu_path(name, monkeypatch):
     monkeypatch.setattr(test_fidelity, "XpbdCloth", XpbdCpuCloth)
     test_fidelity.test_terminal_velocity_of_a_flat_sheet(name)
+
+
+def test_two_materials_in_one_batch_match_warp():
+    # silk and towel alternating in one 17-env batch (two blocks, padding lanes), air and self-contact on:
+    # per-env density, compliances, damping and friction reach both paths' kernels as the same float32s
+    lengths = torch.linspace(0.45, 0.7, 17)
+    mats = EnvMaterials.fixed(SILK, 17).where(torch.arange(17) % 2 == 1, EnvMaterials.fixed(TOWEL, 17))
+    cpu = XpbdCpuCloth(ClothCfg(), SIM, lengths, swing(0, 17), mats)
+    ref = XpbdCloth(ClothCfg(), WARP, lengths, swing(0, 17), mats)
+    for k in range(40):
+        cpu.step(swing(k, 17))
+        ref.step(swing(k, 17))
+    assert_same(cpu, ref)
+    silk, towel = cpu.masses()[0].sum(), cpu.masses()[1].sum()
+    assert float(towel / silk) == pytest.approx(0.45 * float(lengths[1]) / (0.06 * 0.45), rel=1e-5)

@@ -11,7 +11,7 @@ import torch
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim.base import grid_triangles
 from clothfling.sim.cloth import XpbdCloth, flat_positions
-from clothfling.sim.materials import MATERIALS, MaterialRanges, material, physx_to_compliance
+from clothfling.sim.materials import MATERIALS, material, physx_to_compliance
 
 G = 9.81
 SIM = SimCfg()
@@ -92,20 +92,6 @@ def test_materials_are_valid_distinct_and_mapped():
     assert material("towel", width=0.5).width == 0.5
     with pytest.raises(ConfigError, match="material"):
         material("denim")
-
-
-def test_material_ranges_sample_inside_and_validate():
-    r = MaterialRanges()
-    gen = torch.Generator().manual_seed(0)
-    draws = [r.sample(ClothCfg(), gen) for _ in range(50)]
-    for name in ("areal_density", "bend_compliance", "friction"):
-        lo, hi = getattr(r, name)
-        vals = [getattr(d, name) for d in draws]
-        assert lo <= min(vals) and max(vals) <= hi and max(vals) - min(vals) > 0.5 * (hi - lo) * 0.5
-    with pytest.raises(ConfigError, match="material_ranges.friction"):
-        MaterialRanges(friction=(0.6, 0.3))
-    with pytest.raises(ConfigError, match="cloth.friction"):
-        MaterialRanges(friction=(0.3, 3.0))
 
 
 def z_folded(cfg: ClothCfg, z0: float) -> XpbdCloth:

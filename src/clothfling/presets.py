@@ -3,6 +3,9 @@
 ``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop (<= 20 min of training), ``fling`` is
 ``quick`` with the DMP box widened forward (the recipe issue 15 measured, docs/recipe.md), ``paper`` is the
 paper's setup (Section V-A: 64 envs x 16 steps, 8 epochs x 8 mini-batches, 16,000 iterations).
+``variety`` is ``quick`` on cloths of randomised materials (``config.material``), redrawn with new lengths
+every ``resample_every`` episodes (``probe_mode = "resample"``), so training meets many materials, not
+``num_envs`` of them (docs/materials.md).
 The baselines are the same presets with ``EnvCfg.method`` switched.
 """
 
@@ -10,14 +13,25 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from clothfling.config import METHODS, ConfigError, EnvCfg, PpoCfg, SimCfg, TrainCfg, check_choice
+from clothfling.config import (
+    METHODS,
+    ConfigError,
+    EnvCfg,
+    MaterialCfg,
+    PpoCfg,
+    SimCfg,
+    TrainCfg,
+    check_choice,
+)
 
-PRESETS: tuple[str, ...] = ("ci", "quick", "fling", "paper")
+PRESETS: tuple[str, ...] = ("ci", "quick", "fling", "paper", "variety")
 
 FLING_X_RANGE = (-0.20, 0.55)
 """The ``fling`` preset's DMP box in x [m] (world): starts and goals up to 0.55 m ahead of the bases
 (``quick``: 0.35), within the arms' reach below z ~0.6 m. Measured (docs/recipe.md): the one lever of
 those tried that moved the cloth farther out at full coverage in 3,200 episodes."""
+VARIETY_RESAMPLE_EVERY = 10
+"""Episodes between redraws in ``variety``: 100 iterations x 1 step see 10 draws of 32 cloths."""
 
 
 def env_preset(name: str) -> EnvCfg:
@@ -53,6 +67,15 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
     elif name == "fling":
         quick = train_preset("quick")
         cfg = replace(quick, env=replace(quick.env, dmp=replace(quick.env.dmp, x_range=FLING_X_RANGE)))
+    elif name == "variety":
+        quick = train_preset("quick")
+        env = replace(
+            quick.env,
+            probe_mode="resample",
+            resample_every=VARIETY_RESAMPLE_EVERY,
+            material=MaterialCfg(mode="random"),
+        )
+        cfg = replace(quick, env=env)
     elif name == "paper":
         cfg = TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
     else:

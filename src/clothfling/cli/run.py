@@ -12,7 +12,7 @@ import tyro
 from clothfling.cli import errors as errs
 from clothfling.config import ConfigError, EvalCfg
 
-PresetName = Literal["ci", "quick", "fling", "paper"]
+PresetName = Literal["ci", "quick", "fling", "paper", "variety"]
 MethodName = Literal["full", "static-start", "single-length"]
 
 

@@ -3,17 +3,20 @@
 Each dataclass checks itself in ``__post_init__`` so that a bad value fails where it is made (the CLI,
 a preset, a test), with the field name and the allowed range, instead of deep inside a kernel.
 Presets (``clothfling.presets``) are values of these classes, not copies of code. One module per
-concern: ``sim`` (cloth, integrator), ``motion`` (robot, DMP, probing), ``task`` (rewards, coverage,
-env) and ``run`` (PPO, training, evaluation); everything is importable from here.
+concern: ``sim`` (cloth, integrator), ``material`` (per-env materials), ``motion`` (robot, DMP,
+probing), ``task`` (rewards, coverage, env) and ``run`` (PPO, training, evaluation); everything is
+importable from here.
 """
 
 from clothfling.config.checks import ConfigError, check_choice, check_device, check_range
+from clothfling.config.material import MATERIAL_FIELDS, MaterialCfg, MaterialRanges
 from clothfling.config.motion import DmpCfg, ProbeCfg, RobotCfg
 from clothfling.config.run import EvalCfg, PpoCfg, TrainCfg
 from clothfling.config.sim import ClothCfg, SimCfg
 from clothfling.config.task import METHODS, CoverageCfg, EnvCfg, Method, RewardCfg
 
 __all__ = [
+    "MATERIAL_FIELDS",
     "METHODS",
     "ClothCfg",
     "ConfigError",
@@ -21,6 +24,8 @@ __all__ = [
     "DmpCfg",
     "EnvCfg",
     "EvalCfg",
+    "MaterialCfg",
+    "MaterialRanges",
     "Method",
     "PpoCfg",
     "ProbeCfg",

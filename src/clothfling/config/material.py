@@ -52,7 +52,8 @@ class MaterialRanges:
             check_range(f"material_ranges.{name}[0]", getattr(self, name)[0], 0.0, None, lo_open=True)
 
 
-MaterialMode = Literal["fixed", "random"]
+MaterialMode = Literal["fixed", "random", "single"]
+MATERIAL_MODES: tuple[str, ...] = ("fixed", "random", "single")
 
 
 @dataclass(frozen=True)
@@ -61,10 +62,12 @@ class MaterialCfg:
 
     mode: MaterialMode = "fixed"
     """fixed: every env has ``EnvCfg.cloth``'s material (cotton by default; a named one through
-    ``sim.materials.material``), the paper's setup; random: each env draws its own from ``ranges``
-    (seeded by ``EnvCfg.seed``) at construction and at every probe resample."""
+    ``sim.materials.material``), in training and evaluation: the paper's setup. random: each env
+    draws its own from ``ranges`` (seeded by ``EnvCfg.seed``) at construction and at every probe
+    resample; the eval cloths draw theirs from ``EvalCfg.seed``. single: trains on ``cloth``'s material
+    but is evaluated on random ones, the single-material ablation (the analogue of single-length)."""
     ranges: MaterialRanges = field(default_factory=MaterialRanges)
     """Ranges of ``mode = "random"``."""
 
     def __post_init__(self) -> None:
-        check_choice("env.material.mode", self.mode, ("fixed", "random"))
+        check_choice("env.material.mode", self.mode, MATERIAL_MODES)

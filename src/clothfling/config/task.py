@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from clothfling.config.checks import check_choice, check_range
+from clothfling.config.material import MaterialCfg
 from clothfling.config.motion import DmpCfg, ProbeCfg, RobotCfg
 from clothfling.config.sim import ClothCfg, SimCfg
 
@@ -74,6 +75,7 @@ Method = Literal["full", "static-start", "single-length"]
 METHODS: tuple[str, ...] = ("full", "static-start", "single-length")
 LimitsMode = Literal["time-scale", "off"]
 LIMITS_MODES: tuple[str, ...] = ("time-scale", "off")
+Observation = Literal["probe", "oracle"]
 
 
 @dataclass(frozen=True)
@@ -103,7 +105,13 @@ class EnvCfg:
     action and 512 of 512 random actions (std 0.5 and 1) break the limits (zero action: velocity 2.9x,
     acceleration 7.6x), so a rejection penalty would give every early action the same reward."""
     seed: int = 0
-    """Seed for cloth lengths and everything random in the env."""
+    """Seed for cloth lengths, materials and everything random in the env."""
+    observation: Observation = "probe"
+    """probe: the paper's 92-dim observation; oracle: the same plus the true length and material of
+    each env (6 more dims, ``task.observations.oracle_features``), the bound on what probing could
+    give (issue 19's ablation)."""
+    material: MaterialCfg = field(default_factory=MaterialCfg)
+    """Per-env materials: fixed (``cloth``'s, the paper) or randomised (``config.material``)."""
     cloth: ClothCfg = field(default_factory=ClothCfg)
     sim: SimCfg = field(default_factory=SimCfg)
     robot: RobotCfg = field(default_factory=RobotCfg)
@@ -121,3 +129,4 @@ class EnvCfg:
         check_range("env.settle_s", self.settle_s, 0.0, 10.0)
         check_choice("env.limits", self.limits, LIMITS_MODES)
         check_range("env.seed", self.seed, 0, 2**31 - 1)
+        check_choice("env.observation", self.observation, ("probe", "oracle"))

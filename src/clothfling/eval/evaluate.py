@@ -3,6 +3,8 @@
 The held-out lengths come from ``EvalCfg.seed`` (>= 1,000,000, disjoint from training seeds) and are the
 same for every method, as in the paper ("cloth lengths were randomly selected but were the same for each
 method"). Every cloth is probed exactly as in training; static-start policies see zeroed probing parts.
+Materials likewise (``heldout_materials``): the run's fixed material, or one draw per cloth from the
+eval seed, the same for every method trained on the same ranges.
 """
 
 from __future__ import annotations
@@ -14,13 +16,14 @@ from pathlib import Path
 import torch
 
 from clothfling.atomic import atomic_write_text
-from clothfling.config import EvalCfg, TrainCfg
+from clothfling.config import MATERIAL_FIELDS, EvalCfg, TrainCfg
 from clothfling.rl.checkpoint import (
     load_checkpoint,
     load_config,
     load_weights,
     resolve_checkpoint,
 )
+from clothfling.sim.materials import EnvMaterials, draw_materials
 from clothfling.task.rewards import TERMS
 
 COVERAGE_THRESHOLD = 0.8
@@ -46,6 +49,20 @@ def heldout_lengths(cfg: TrainCfg, ev: EvalCfg) -> torch.Tensor:
     return uniform_lengths(cfg.env.cloth, ev.n_cloths, torch.Generator().manual_seed(ev.seed))
 
 
+def heldout_materials(cfg: TrainCfg, ev: EvalCfg) -> EnvMaterials:
+    """(n_cloths,) unseen materials: the run's fixed one, or drawn from its ranges with the eval seed
+    right after ``heldout_lengths``' draws (modes random and single), so every method trained on the same
+    ranges meets the same (length, material) cloths."""
+    from clothfling.task.env import uniform_lengths
+
+    env = cfg.env
+    if env.material.mode == "fixed":
+        return EnvMaterials.fixed(env.cloth, ev.n_cloths)
+    gen = torch.Generator().manual_seed(ev.seed)
+    uniform_lengths(env.cloth, ev.n_cloths, gen)  # the lengths' draws come first
+    return draw_materials(env.material.ranges, ev.n_cloths, gen)
+
+
 def load_policy(env, cfg: TrainCfg, checkpoint: Path | None):
     """The deterministic actor (with its observation normaliser) from ``checkpoint``, or untrained."""
     from clothfling.rl.train import make_runner
@@ -58,11 +75,19 @@ def load_policy(env, cfg: TrainCfg, checkpoint: Path | None):
     return runner.get_inference_policy(str(env.device))
 
 
-def run_policy(cfg: TrainCfg, lengths: torch.Tensor, checkpoint: Path | None, record_every: int = 0):
-    """A FlingEnv on ``lengths`` (E,) [m] after one deterministic episode (recorded every k frames if > 0)."""
+def run_policy(
+    cfg: TrainCfg,
+    lengths: torch.Tensor,
+    checkpoint: Path | None,
+    record_every: int = 0,
+    materials: EnvMaterials | None = None,
+):
+    """A FlingEnv on ``lengths`` (E,) [m] and ``materials`` (default: the env's own draw) after one
+    deterministic episode (recorded every k frames if > 0)."""
     from clothfling.task.env import FlingEnv
 
-    env = FlingEnv(dataclasses.replace(cfg.env, num_envs=len(lengths), probe_mode="once"), lengths=lengths)
+    env_cfg = dataclasses.replace(cfg.env, num_envs=len(lengths), probe_mode="once")
+    env = FlingEnv(env_cfg, lengths=lengths, materials=materials)
     policy = load_policy(env, cfg, checkpoint)
     env.record_every = record_every
     with torch.inference_mode():
@@ -71,15 +96,25 @@ def run_policy(cfg: TrainCfg, lengths: torch.Tensor, checkpoint: Path | None, re
 
 
 def rollout_cloths(
-    cfg: TrainCfg, lengths: torch.Tensor, checkpoint: Path | None, batch_envs: int
+    cfg: TrainCfg,
+    lengths: torch.Tensor,
+    checkpoint: Path | None,
+    batch_envs: int,
+    materials: EnvMaterials | None = None,
 ) -> list[dict]:
-    """Run the deterministic policy once on every cloth; one dict of results per cloth."""
+    """Run the deterministic policy once on every cloth of ``lengths`` (N,) [m] and ``materials`` (N,)
+    (default: the run's cloth material); one dict of results per cloth."""
+    if materials is None:
+        materials = EnvMaterials.fixed(cfg.env.cloth, len(lengths))
     rows: list[dict] = []
-    for chunk in torch.split(lengths, batch_envs):
-        r = run_policy(cfg, chunk, checkpoint).last
+    for start in range(0, len(lengths), batch_envs):
+        chunk = lengths[start : start + batch_envs]
+        mats = EnvMaterials(**{k: getattr(materials, k)[start : start + batch_envs] for k in MATERIAL_FIELDS})
+        r = run_policy(cfg, chunk, checkpoint, materials=mats).last
         for i, length in enumerate(chunk.tolist()):
             row = {
                 "length": length,
+                **{k: float(getattr(mats, k)[i]) for k in MATERIAL_FIELDS},
                 "coverage_height_aware": float(r.coverage_height_aware[i]),
                 "coverage_projected": float(r.coverage_projected[i]),
                 "flipped": float(r.flipped[i]),
@@ -187,7 +222,8 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
     cfg = load_config(run_dir)
     if checkpoint is not None:
         load_checkpoint(checkpoint, "cpu", expect=cfg)  # a bad file fails here, before any simulation
-    rows = rollout_cloths(cfg, heldout_lengths(cfg, ev), checkpoint, ev.batch_envs)
+    mats = heldout_materials(cfg, ev)
+    rows = rollout_cloths(cfg, heldout_lengths(cfg, ev), checkpoint, ev.batch_envs, mats)
     return summarise(
         rows,
         method=cfg.env.method,

@@ -27,6 +27,9 @@ _CKPT = re.compile(r"^model_(\d+)\.pt$")
 CONFIG_NAME = "config.json"
 NEEDED_KEYS = ("actor_state_dict", "critic_state_dict", "optimizer_state_dict", "iter")
 RESUMABLE = ("iterations",)
+ADDED_FIELDS = ("env.observation", "env.material")
+"""Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
+observation, the fixed cloth material): an older config without them loads with the defaults."""
 """TrainCfg fields a resume may change (extending a run); every other field must match the checkpoint's."""
 
 
@@ -104,7 +107,9 @@ def _build(cls: type, data: dict, prefix: str = "") -> Any:
         raise ConfigError(
             f"unknown field {prefix}{unknown[0]}; allowed fields of {cls.__name__}: {', '.join(names)}"
         )
-    missing = [f for f in dataclasses.fields(cls) if f.name not in data]
+    missing = [
+        f for f in dataclasses.fields(cls) if f.name not in data and prefix + f.name not in ADDED_FIELDS
+    ]
     if missing:
         f = missing[0]
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
@@ -113,7 +118,7 @@ def _build(cls: type, data: dict, prefix: str = "") -> Any:
             f"field {prefix}{f.name} is missing; a run's config lists every field "
             f"(from an older clothfling? its default is {shown!r})"
         )
-    kwargs = {n: _coerce(f"{prefix}{n}", data[n], hints[n]) for n in names}
+    kwargs = {n: _coerce(f"{prefix}{n}", data[n], hints[n]) for n in names if n in data}
     return cls(**kwargs)
 
 

@@ -21,6 +21,11 @@ grid build are in ``sim.vbd_model``; further:
   penalties of stiffness ``sim.vbd_contact_ke``; friction is mu times the penalty force, so the
   penalty must be stiff enough to resolve it (measured in ``SimCfg.vbd_contact_ke``).
 
+Materials per env (``sim.materials.EnvMaterials``): each world's masses, springs (or membrane and
+bending) and velocity damping are its own env's. Ground friction cannot differ between worlds: the
+ground plane is one shape shared by all worlds, so every env uses ``cloth.friction`` whatever its
+``materials.friction`` says (the XPBD backends do take it per env).
+
 Aerodynamics: Newton has per-triangle drag/lift (``tri_drag``/``tri_lift``) only in
 ``SolverSemiImplicit``; ``SolverVBD`` ignores them. We therefore apply the XPBD backend's drag/lift
 model (same formula and coefficients from ``ClothCfg``) as an explicit external force through
@@ -38,6 +43,7 @@ import warp as wp
 from clothfling.config import ClothCfg, ConfigError, SimCfg, check_range
 from clothfling.sim._kernels import aero_vertex_force
 from clothfling.sim.base import ClothState, grid_triangles
+from clothfling.sim.materials import EnvMaterials
 from clothfling.sim.vbd_model import (
     add_springs,
     cloth_rotation,
@@ -75,11 +81,11 @@ def _pin_corners(
 
 
 @wp.kernel
-def _damp(qd: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), factor: float):
-    """Uniform velocity damping of active particles: v <- v * exp(-damping dt)."""
+def _damp(qd: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), factor: wp.array(dtype=float)):
+    """Velocity damping of active particles: v <- v * factor, exp(-damping dt) of the particle's env."""
     i = wp.tid()
     if flags[i] & 1:
-        qd[i] = qd[i] * factor
+        qd[i] = qd[i] * factor[i]
 
 
 @wp.kernel
@@ -116,6 +122,7 @@ class VbdCloth:
         sim: SimCfg,
         lengths: torch.Tensor,  # (E,) [m]
         grasp_w: torch.Tensor,  # (E, 2, 3) [m] world
+        materials: EnvMaterials | None = None,  # (E,) per field; default: cloth's in every env
         *,
         substeps: int | None = None,
         iterations: int | None = None,
@@ -138,6 +145,10 @@ class VbdCloth:
         self.rows = rows.to(self.device)  # (E,) int64
         self.n_max = self.cols * self.rows_max
         self.lengths = lengths.detach().double().cpu().clone()  # (E,) [m]
+        self.materials = EnvMaterials.fixed(cloth, self.num_envs)
+        if materials is not None:
+            materials.check(cloth, self.num_envs)
+            self.materials = materials
         pairs, edge_row = structural_edges(self.rows_max, self.cols)
         self._edge_pairs = pairs.to(self.device)  # (K, 2)
         self._edge_row = edge_row.to(self.device)  # (K,)
@@ -156,11 +167,12 @@ class VbdCloth:
         builder = newton.ModelBuilder(gravity=(0.0, 0.0, self.sim.gravity))
         ground = newton.ModelBuilder.ShapeConfig(mu=cloth.friction, ke=self.contact_ke, kd=CONTACT_KD)
         builder.add_ground_plane(cfg=ground)
-        tri_ke, tri_ka, edge_ke = membrane_params(cloth, self.material)
         cell_x = cloth.width / (self.cols - 1)
         g = grasp_w.numpy()  # (E, 2, 3)
         for e in range(e_count):
             rows = int(self.rows[e])
+            mat_e = self.materials.of(cloth, e)  # env e's material
+            tri_ke, tri_ka, edge_ke = membrane_params(mat_e, self.material)
             cell_y = float(self.lengths[e]) / (rows - 1)
             builder.begin_world()
             start = len(builder.particle_q)
@@ -182,10 +194,10 @@ class VbdCloth:
                 edge_kd=0.0,
                 particle_radius=cloth.thickness,
             )
-            masses = lumped_masses(rows, self.cols, cell_x, cell_y, cloth.areal_density)
+            masses = lumped_masses(rows, self.cols, cell_x, cell_y, mat_e.areal_density)
             builder.particle_mass[start : start + masses.size] = masses.tolist()
             if self.material == "springs":
-                add_springs(builder, start, rows, self.cols, cloth)
+                add_springs(builder, start, rows, self.cols, mat_e)
             pad = (g[e, 0] + np.array([0.0, 0.0, PAD_LIFT])).tolist()
             for _ in range(self.n_max - rows * self.cols):
                 builder.add_particle(wp.vec3(*pad), wp.vec3(0.0, 0.0, 0.0), 0.0, cloth.thickness, flags=0)
@@ -217,6 +229,9 @@ class VbdCloth:
         self._grasp = grasp_w.float().to(self.device).clone()  # (E, 2, 3) [m] world
         base = torch.arange(e_count, dtype=torch.int32).unsqueeze(1) * self.n_max
         pin = base + torch.tensor([0, self.cols - 1], dtype=torch.int32)  # (E, 2) global
+        dt = self.sim.frame_dt / self.substeps
+        decay = [math.exp(-d * dt) for d in self.materials.damping.tolist()]  # (E,) per substep
+        self._decay = wp.array(np.repeat(np.array(decay, np.float32), self.n_max), device=wp_device)
         self._pin_idx = wp.array(pin.reshape(-1).numpy(), dtype=wp.int32, device=wp_device)
         self._pin_held = wp.zeros(2 * e_count, dtype=wp.int32, device=wp_device)
         self._p_from = wp.zeros(2 * e_count, dtype=wp.vec3, device=wp_device)
@@ -269,7 +284,6 @@ class VbdCloth:
         self._p_to.assign(wp.from_torch(target.reshape(-1, 3).contiguous(), dtype=wp.vec3))
         dt = self.sim.frame_dt / self.substeps
         cloth = self.cloth
-        damp = math.exp(-cloth.damping * dt)
         k_drag = 0.5 * cloth.air_density * cloth.drag
         k_lift = 0.5 * cloth.air_density * cloth.lift
         s_in, s_out = self._s0, self._s1
@@ -288,7 +302,7 @@ class VbdCloth:
             wp.launch(
                 _damp,
                 dim=self._model.particle_count,
-                inputs=[s_out.particle_qd, self._model.particle_flags, damp],
+                inputs=[s_out.particle_qd, self._model.particle_flags, self._decay],
             )
             self._pin(s_out, (s + 1) / self.substeps)
             s_in, s_out = s_out, s_in
@@ -372,12 +386,22 @@ class VbdCloth:
         world_mask = wp.from_torch(torch.cat([m, m.new_zeros(1)]).contiguous(), dtype=wp.bool)  # + global
         self._solver.reset(self._s0, world_mask=world_mask, flags=0)
 
-    def reshape(self, env_mask: torch.Tensor, lengths: torch.Tensor, grasp_w: torch.Tensor) -> None:
-        """Give the envs in ``env_mask`` (E,) new lengths (E,) [m], hanging at rest-free from ``grasp_w``.
+    def reshape(
+        self,
+        env_mask: torch.Tensor,
+        lengths: torch.Tensor,
+        grasp_w: torch.Tensor,
+        materials: EnvMaterials | None = None,
+    ) -> None:
+        """Give the envs in ``env_mask`` (E,) new lengths (E,) [m] and ``materials`` (default: their
+        current ones), hanging at rest-free from ``grasp_w``.
 
         Newton cannot resize a world in place, so the model is rebuilt; the other envs keep their state.
         """
         m = env_mask.detach().bool().cpu()  # (E,)
+        if materials is not None:
+            materials.check(self.cloth, self.num_envs)
+            self.materials = self.materials.where(m, materials)
         keep = self.snapshot()
         new_lengths = torch.where(m, lengths.detach().double().cpu(), self.lengths)  # (E,)
         _, rows, _ = grid_shape(self.cloth, new_lengths)

@@ -14,12 +14,12 @@ from clothfling.motion.probing import probe_trajectory, sample_frames
 from clothfling.robot import panda
 from clothfling.robot.dual_arm import Tracking, make_scene, start_posture, track
 from clothfling.robot.feasibility import Feasibility, feasibility
-from clothfling.sim import make_cloth
+from clothfling.sim import EnvMaterials, draw_materials, make_cloth
 from clothfling.sim.base import collapse_padding, grid_triangles
 from clothfling.task import coverage as cov
 from clothfling.task import limits as lim
 from clothfling.task import rewards as rew
-from clothfling.task.observations import build_observation
+from clothfling.task.observations import build_observation, oracle_features
 
 NUM_ACTIONS = 55
 SETTLE_HANG_S = 1.5  # the hanging cloth comes to rest from its straight build (measured: KE < 1e-4 J)
@@ -40,6 +40,14 @@ def draw_lengths(cfg: EnvCfg, n: int, generator: torch.Generator) -> torch.Tenso
     if cfg.method == "single-length":
         return torch.full((n,), cfg.cloth.length_max, dtype=torch.float64)
     return uniform_lengths(cfg.cloth, n, generator)
+
+
+def env_materials(cfg: EnvCfg, n: int, generator: torch.Generator) -> EnvMaterials:
+    """(n,) training materials: ``cfg.cloth``'s in every env (fixed, single; draws nothing, so the
+    generator's stream is the paper setup's), or drawn from ``cfg.material.ranges`` (random)."""
+    if cfg.material.mode != "random":
+        return EnvMaterials.fixed(cfg.cloth, n)
+    return draw_materials(cfg.material.ranges, n, generator)
 
 
 @dataclass
@@ -83,9 +91,10 @@ class FlingEnv(VecEnv):
     """Dynamic bimanual cloth placement (paper Sections IV-D to IV-G).
 
     Hook order.
-    Construction: draw lengths (seeded) -> start posture by IK -> build cloths hanging from the TCPs ->
-    settle ``SETTLE_HANG_S`` -> snapshot (the episode start) -> probe (scripted 3 s motion, 8 samples) ->
-    build the 92-dim observation -> restore the snapshot.
+    Construction: draw lengths, then materials (seeded, ``cfg.material``) -> start posture by IK ->
+    build cloths hanging from the TCPs -> settle ``SETTLE_HANG_S`` -> snapshot (the episode start) ->
+    probe (scripted 3 s motion, 8 samples) -> build the 92-dim observation (+ the oracle's 6) ->
+    restore the snapshot.
     ``step(actions)``: check actions -> DMP placement trajectory (E, T+1, 2) -> dual-arm IK -> limits
     (``cfg.limits``: "time-scale" checks every placement with ``robot.feasibility`` and slows the
     infeasible ones down where they are too fast, ``task.limits``, so env e's motion lasts J_e >= T frames;
@@ -93,7 +102,8 @@ class FlingEnv(VecEnv):
     corners on the TCPs -> release env e at its own frame and settle ``settle_s`` -> terminal state of env
     e at its own end frame -> rewards, safety penalty, coverage, fling flag, diagnostics -> divergence
     handling (reward ``-divergence_penalty``; the next restore resets the env) -> probe_mode
-    ``resample``: every ``resample_every`` episodes all envs get new lengths, settle and re-probe.
+    ``resample``: every ``resample_every`` episodes all envs get new lengths and materials, settle and
+    re-probe.
     Limits: time-scaling, not a rejection penalty, because the zero action and 512 of 512 random actions
     break the Panda's joint velocity (2.9x for the zero action) and acceleration (7.6x) limits as
     commanded: rejecting them would give PPO one reward for every action it starts from, while slowing
@@ -102,7 +112,10 @@ class FlingEnv(VecEnv):
     A = r_T - V(s0) (Eq. 9). The runner never calls ``reset``; the env restores itself in ``step``.
     """
 
-    def __init__(self, cfg: EnvCfg, lengths: torch.Tensor | None = None):
+    def __init__(
+        self, cfg: EnvCfg, lengths: torch.Tensor | None = None, materials: EnvMaterials | None = None
+    ):
+        """``lengths`` (E,) [m] and ``materials`` (E,) override the seeded draws (the eval cloths)."""
         self.cfg = cfg
         self.num_envs = cfg.num_envs
         self.num_actions = NUM_ACTIONS
@@ -117,13 +130,16 @@ class FlingEnv(VecEnv):
         if lengths.shape != (self.num_envs,):
             raise ValueError(f"lengths has shape {tuple(lengths.shape)}; expected ({self.num_envs},)")
         self.lengths = lengths.to(torch.float64)
+        self.materials = (
+            env_materials(cfg, self.num_envs, self._generator) if materials is None else materials
+        )
         home = torch.tensor(cfg.robot.home_xz, dtype=torch.float32, device=self.device)
         self._start_xz = home.expand(self.num_envs, 2).contiguous()  # (E, 2) [m] world
         self._scene = make_scene(cfg.robot, self.device)
         self.q0 = start_posture(self._start_xz, cfg.robot, self._scene)  # (E, 14) [rad]
         tcp0_w = self._track(self._start_xz.unsqueeze(1)).tcp_w[:, 0]  # (E, 2, 3) [m]
         self._tcp0_w = tcp0_w.to(torch.float32)
-        self.cloth = make_cloth(cfg.cloth, cfg.sim, self.lengths, tcp0_w)
+        self.cloth = make_cloth(cfg.cloth, cfg.sim, self.lengths, tcp0_w, self.materials)
         self.triangles = grid_triangles(  # (F, 3) shared by all envs (padding collapsed)
             self.cloth.n_max // self.cloth.cols, self.cloth.cols, self.device
         )
@@ -231,13 +247,16 @@ class FlingEnv(VecEnv):
         ok = ~self.cloth.diverged()
         corners_w = torch.where(ok[:, None, None, None], corners_w, torch.zeros_like(corners_w))
         self.probe_diverged = int((~ok).sum())
-        return build_observation(
+        obs = build_observation(
             self.q0,
             torch.zeros_like(self.q0),
             abs_xz,
             corners_w,
             zero_probe=self.cfg.method == "static-start",
         )
+        if self.cfg.observation == "oracle":
+            obs = torch.cat([obs, oracle_features(self.lengths, self.materials).to(obs.device)], 1)
+        return obs
 
     # -- VecEnv ---------------------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
@@ -261,7 +280,8 @@ class FlingEnv(VecEnv):
         self._episodes += 1
         if self.cfg.probe_mode == "resample" and self._episodes % self.cfg.resample_every == 0:
             self.lengths = draw_lengths(self.cfg, self.num_envs, self._generator)
-            self.cloth.reshape(everyone, self.lengths, self._tcp0_w)
+            self.materials = env_materials(self.cfg, self.num_envs, self._generator)
+            self.cloth.reshape(everyone, self.lengths, self._tcp0_w, self.materials)
             self._new_cloths()
         dones = torch.ones(self.num_envs, dtype=torch.long, device=self.device)
         return self.get_observations(), self.last.total, dones, {"log": self._log(self.last)}

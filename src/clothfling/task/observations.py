@@ -12,6 +12,8 @@ Index table (all world frame, SI units, no normalisation here: the policy's RSL-
 
 Sample-major means ``[x_0, z_0, x_1, z_1, ...]`` and ``[c2_0 (3), c3_0 (3), c2_1 (3), ...]``.
 ``static-start`` zeroes 28:92 (paper Section V: "all observations are set to zero").
+``EnvCfg.observation = "oracle"`` appends ``oracle_features`` at 92:98 (length [m], areal density
+[kg/m^2], log10 shear and bend compliance [log10 m/N], damping [1/s], friction): never zeroed.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import torch
 
 OBS_DIM = 92
+ORACLE_DIM = 6
 JOINT_POS = slice(0, 14)
 JOINT_VEL = slice(14, 28)
 PROBE_ABS = slice(28, 44)
@@ -41,3 +44,10 @@ def build_observation(
     if zero_probe:
         probe = torch.zeros_like(probe)
     return torch.cat([q, qd, probe], dim=1).to(torch.float32)
+
+
+def oracle_features(lengths: torch.Tensor, materials) -> torch.Tensor:
+    """(E, 6) float32: the true length (E,) [m] and material (``sim.materials.EnvMaterials``) per env."""
+    m = materials
+    cols = [lengths.cpu().double(), m.areal_density, m.shear_compliance.log10(), m.bend_compliance.log10()]
+    return torch.stack([*cols, m.damping, m.friction], 1).to(torch.float32)
