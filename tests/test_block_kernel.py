@@ -24,6 +24,7 @@ from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
 from clothfling.sim.cloth import XpbdCloth
 from clothfling.sim.cloth_block import BlockXpbdCloth
+from clothfling.sim.materials import SILK, TOWEL, EnvMaterials
 
 G = 9.81
 BLOCK = SimCfg(xpbd_kernel="block")
@@ -153,6 +154,24 @@ def test_restore_is_bitwise_and_two_threads_equal_one():
     for f in range(1, 25):
         b.step(targets[:, f])
     assert torch.equal(b.positions(), first)
+
+
+def test_two_materials_in_one_batch_equal_each_alone():
+    # silk and towel in one batch: each env steps with its own per-env material, as if it ran alone
+    lengths = torch.tensor([0.5, 0.6])
+    mats = EnvMaterials.fixed(SILK, 2).where(torch.tensor([False, True]), EnvMaterials.fixed(TOWEL, 2))
+    both = make_cloth(ClothCfg(), BLOCK, lengths, grasp(2), mats)
+    alone = [
+        make_cloth(ClothCfg(), BLOCK, lengths[e : e + 1], grasp(1), EnvMaterials.fixed(c, 1))
+        for e, c in enumerate((SILK, TOWEL))
+    ]
+    targets = _targets(2, 30, 0.7, BLOCK.frame_dt, "cpu")
+    for f in range(1, 30):
+        both.step(targets[:, f])
+        for e, c in enumerate(alone):
+            c.step(targets[e : e + 1, f])
+    for e, c in enumerate(alone):
+        assert torch.equal(both.positions()[e], c.positions()[0])
 
 
 def test_episode_graph_equals_per_frame_steps():

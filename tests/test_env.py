@@ -1,14 +1,27 @@
 """FlingEnv: the VecEnv contract, the observation, baselines, probe modes and divergence handling."""
 
 import dataclasses
+from dataclasses import replace
 
 import pytest
 import torch
 from rsl_rl.env import VecEnv
 
-from clothfling.presets import env_preset
-from clothfling.task.env import NUM_ACTIONS, FlingEnv, draw_lengths
-from clothfling.task.observations import JOINT_VEL, OBS_DIM, PROBE_ABS, PROBE_CORNERS
+from clothfling.config import ClothCfg, EvalCfg, MaterialCfg
+from clothfling.config.material import MATERIAL_MODES
+from clothfling.eval.evaluate import heldout_lengths, heldout_materials
+from clothfling.presets import env_preset, train_preset
+from clothfling.sim.materials import EnvMaterials
+from clothfling.task.env import NUM_ACTIONS, FlingEnv, draw_lengths, env_materials
+from clothfling.task.env_state import env_state, load_env_state
+from clothfling.task.observations import (
+    JOINT_VEL,
+    OBS_DIM,
+    ORACLE_DIM,
+    PROBE_ABS,
+    PROBE_CORNERS,
+    oracle_features,
+)
 
 torch.set_num_threads(1)
 
@@ -112,3 +125,57 @@ def test_divergence_gets_penalty_and_reset(env):
     assert float(extras["log"]["diverged/count"]) == 1.0
     _, again, _, _ = env.step(a)
     assert torch.equal(again, clean)
+
+
+def test_random_materials_are_seeded_resampled_and_reach_the_cloth():
+    cfg = _cfg(probe_mode="resample", resample_every=1, seed=4, material=MaterialCfg(mode="random"))
+    env = FlingEnv(cfg)
+    first = env.materials.table().clone()  # (E, 5)
+    assert torch.equal(first, env_materials(cfg, 2, seeded_after_lengths(cfg)).table())
+    assert not torch.equal(first[0], first[1])
+    env.step(torch.zeros(2, NUM_ACTIONS))
+    assert not torch.equal(env.materials.table(), first)  # redrawn with the lengths
+    assert torch.equal(env.cloth.materials.table(), env.materials.table())
+    state = env_state(env)
+    fresh = FlingEnv(cfg)
+    load_env_state(fresh, state)  # resume rebuilds the saved materials
+    assert torch.equal(fresh.cloth.materials.table(), env.materials.table())
+
+
+def seeded_after_lengths(cfg) -> torch.Generator:
+    """The env's generator after its length draws (materials come next)."""
+    gen = torch.Generator().manual_seed(cfg.seed)
+    draw_lengths(cfg, cfg.num_envs, gen)
+    return gen
+
+
+def test_fixed_materials_draw_nothing_and_single_evaluates_on_random_ones():
+    cfg = _cfg()
+    gen = seeded_after_lengths(cfg)
+    state = gen.get_state()
+    assert torch.equal(env_materials(cfg, 2, gen).table(), EnvMaterials.fixed(cfg.cloth, 2).table())
+    assert torch.equal(gen.get_state(), state)  # the paper setup's random stream is unchanged
+    ev = EvalCfg(n_cloths=5)
+    train = train_preset("ci")
+    runs = {m: replace(train, env=replace(train.env, material=MaterialCfg(mode=m))) for m in MATERIAL_MODES}
+    cotton = EnvMaterials.fixed(ClothCfg(), 5).table()
+    assert torch.equal(heldout_materials(runs["fixed"], ev).table(), cotton)
+    drawn = heldout_materials(runs["random"], ev)
+    assert torch.equal(heldout_materials(runs["single"], ev).table(), drawn.table())  # same eval cloths
+    static = replace(runs["random"], env=replace(runs["random"].env, method="static-start"))
+    assert torch.equal(heldout_materials(static, ev).table(), drawn.table())
+    assert torch.equal(heldout_lengths(runs["random"], ev), heldout_lengths(runs["fixed"], ev))
+
+
+def test_oracle_observation_appends_length_and_material():
+    env = FlingEnv(_cfg(observation="oracle", material=MaterialCfg(mode="random")))
+    obs = env.get_observations()["policy"]
+    assert obs.shape == (2, OBS_DIM + ORACLE_DIM)
+    assert torch.equal(obs[:, OBS_DIM:], oracle_features(env.lengths, env.materials))
+    assert torch.allclose(obs[:, OBS_DIM + 1].double(), env.materials.areal_density, rtol=1e-6)
+
+
+def test_variety_preset_resamples_random_materials():
+    cfg = env_preset("variety")
+    assert (cfg.material.mode, cfg.probe_mode) == ("random", "resample")
+    assert cfg.num_envs == env_preset("quick").num_envs

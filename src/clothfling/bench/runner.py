@@ -42,7 +42,7 @@ from clothfling.config import (
     check_device,
     check_range,
 )
-from clothfling.sim import make_cloth
+from clothfling.sim import EnvMaterials, make_cloth
 
 JUMP_TRANSIENT_S = 0.1
 """The 1 Hz sine starts with a 0.94 m/s velocity jump; ``max_stretch_pinned`` skips its first 0.1 s
@@ -155,14 +155,21 @@ def _height_stats(cloth, band: float) -> tuple[float, float]:
     return mean, flat
 
 
-def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | None = None) -> dict:
-    """The engine issue's scene: 0.7 m cloths swung ``swing_s``, released, settled ``settle_s``."""
+def swing_scene(
+    backend: str,
+    envs: int,
+    opts: BenchOpts,
+    cloth_cfg: ClothCfg | None = None,
+    materials: EnvMaterials | None = None,
+) -> dict:
+    """The engine issue's scene: 0.7 m cloths swung ``swing_s``, released, settled ``settle_s``; per-env
+    ``materials`` (default: ``cloth_cfg``'s in every env)."""
     cloth_cfg = cloth_cfg or ClothCfg()
     sim = opts.sim(backend)
     lengths = torch.full((envs,), cloth_cfg.length_max)
     grasp0 = grasp_from_mid(swing_mid(0.0, envs), cloth_cfg.width)
     t0 = time.perf_counter()
-    cloth = make_cloth(cloth_cfg, sim, lengths, grasp0.to(opts.device))
+    cloth = make_cloth(cloth_cfg, sim, lengths, grasp0.to(opts.device), materials)
     start = cloth.snapshot()
     cloth.step(grasp0.to(opts.device))  # loads/compiles every kernel
     _sync(opts.device)
@@ -201,6 +208,7 @@ def swing_scene(backend: str, envs: int, opts: BenchOpts, cloth_cfg: ClothCfg | 
         "final_mean_height": mean_h,
         "flat_fraction": flat,
         "diverged_envs": int(cloth.diverged().sum()),
+        "shortcuts": list(getattr(cloth, "shortcuts", ())),
     }
 
 
@@ -239,6 +247,7 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
     from clothfling.bench.difficulty import difficulty_section
     from clothfling.bench.frontier import frontier_section
     from clothfling.bench.landing import landing_section
+    from clothfling.bench.materials import materials_section, probe_material_section
     from clothfling.bench.task import env_section, motion_section
 
     return {
@@ -247,6 +256,8 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
         "difficulty": difficulty_section,
         "frontier": frontier_section,
         "landing": landing_section,
+        "materials": materials_section,
+        "probe_material": probe_material_section,
         **_gpu_sections(),
     }
 
@@ -273,6 +284,8 @@ def register(name: str, fn: Callable[[BenchOpts], dict]) -> None:
 
 def summary(results: dict) -> str:
     """A few human-readable lines."""
+    from clothfling.bench.materials import materials_summary
+
     lines = []
     cloth = results.get("cloth")
     if cloth:
@@ -324,6 +337,7 @@ def summary(results: dict) -> str:
         lines.append(
             f"frontier L = {per['length']:.3f} m, re-scored coverage at corner-x >= " + ", ".join(pts)
         )
+    lines += materials_summary(results)
     env = results.get("env")
     if env:
         lines.append(
