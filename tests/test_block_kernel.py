@@ -158,11 +158,13 @@ def test_restore_is_bitwise_and_two_threads_equal_one():
 
 def test_two_materials_in_one_batch_equal_each_alone():
     # silk and towel in one batch: each env steps with its own per-env material, as if it ran alone
+    # (shortcuts off: they are batch-wide, and towel's heavy particles keep stretch multipliers on)
     lengths = torch.tensor([0.5, 0.6])
     mats = EnvMaterials.fixed(SILK, 2).where(torch.tensor([False, True]), EnvMaterials.fixed(TOWEL, 2))
-    both = make_cloth(ClothCfg(), BLOCK, lengths, grasp(2), mats)
+    sim = replace(BLOCK, xpbd_shortcuts=False)
+    both = make_cloth(ClothCfg(), sim, lengths, grasp(2), mats)
     alone = [
-        make_cloth(ClothCfg(), BLOCK, lengths[e : e + 1], grasp(1), EnvMaterials.fixed(c, 1))
+        make_cloth(ClothCfg(), sim, lengths[e : e + 1], grasp(1), EnvMaterials.fixed(c, 1))
         for e, c in enumerate((SILK, TOWEL))
     ]
     targets = _targets(2, 30, 0.7, BLOCK.frame_dt, "cpu")
