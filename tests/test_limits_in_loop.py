@@ -1,13 +1,18 @@
-"""The Panda's joint limits in the loop (issue 15 item 3): time-scaling into them, and what it keeps."""
+"""The robot's joint limits in the loop (issue 15 item 3): time-scaling into them (Panda, or FR3 with
+``robot.model``), and what it keeps."""
 
 import dataclasses
+import json
 
 import pytest
 import torch
 
-from clothfling.config import ConfigError, EnvCfg
+from clothfling.cli.run import _resolved
+from clothfling.config import ConfigError, EnvCfg, RobotCfg
 from clothfling.motion.dmp import placement_trajectory
-from clothfling.presets import env_preset
+from clothfling.presets import env_preset, train_preset
+from clothfling.rl.checkpoint import config_json, parse_config
+from clothfling.robot import panda
 from clothfling.task import limits as lim
 from clothfling.task.env import FlingEnv
 from test_fling_metrics import dmp_action
@@ -106,3 +111,33 @@ def test_refinements_raise_where_needed():
     up = lim.refine_factors(s, torch.tensor([1.2]), torch.tensor([2.25]))  # velocity 1.2x, acceleration 1.5^2
     assert torch.allclose(up, torch.full((1, 3), 1.5 / lim.TARGET_RATIO, dtype=torch.float64))
     assert torch.equal(lim.refine_factors(s, torch.tensor([0.5]), torch.tensor([0.5])), s)
+
+
+def test_fr3_model_time_scales_into_the_fr3_tables(runs):
+    """robot.model = "fr3": the zero action, which the Panda-scaled env runs over the FR3's 10 rad/s^2,
+    is slowed until its joint path meets the FR3's velocity and acceleration tables at 120 Hz."""
+    actions, out = runs
+    cfg = dataclasses.replace(env_preset("ci"), num_envs=1)
+    cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, model="fr3"))
+    env = FlingEnv(cfg, lengths=LENGTHS[:1])
+    env.record_every = 1
+    env.step(actions[:1])
+    fr3, dt = panda.limits(dtype=torch.float64, model="fr3"), cfg.sim.frame_dt
+    as_panda = out["time-scale"].last
+    assert as_panda.executed.worst["qdd"].value[0].abs() > fr3.qdd_max[0]  # Panda-scaled: over the FR3's
+    q = env.recording.q[:, 0].double()  # (F, 14) [rad] every frame of the episode, as commanded
+    qd = (torch.diff(q, 1, dim=0) / dt).abs() / fr3.qd_max.repeat(2)
+    qdd = (torch.diff(q, 2, dim=0) / dt**2).abs() / fr3.qdd_max.repeat(2)
+    assert qd.max() <= 1.0 and qdd.max() <= 1.0  # against the table itself, not through the env's check
+    r = env.last
+    assert bool(lim.within_limits(r.executed).all()) and r.time_scale[0] > as_panda.time_scale[0]
+    assert torch.allclose(r.executed.qdd_ratio.double(), qdd.max(), rtol=1e-3)
+
+
+def test_robot_model_is_validated_and_old_configs_load_as_panda():
+    with pytest.raises(ConfigError, match=r"robot\.model"):
+        RobotCfg(model="ur5")
+    data = json.loads(config_json(train_preset("ci")))
+    del data["env"]["robot"]["model"]  # a run folder saved before the field existed
+    assert parse_config(json.dumps(data)).env.robot.model == "panda"
+    assert _resolved("ci", "full", robot="fr3").env.robot.model == "fr3"  # clothfling train --robot fr3

@@ -7,6 +7,7 @@ ships, with its mesh geometry stripped (kinematics, inertia, friction kept; join
 damping 1 as in Menagerie's FR3, without which joint 7 is unstable at the 1 ms step).
 """
 
+import dataclasses
 import json
 import os
 import socket
@@ -87,6 +88,19 @@ def servers(tmp_path_factory):
             p.wait(timeout=30)
 
 
+@pytest.fixture(scope="module")
+def fr3_run(tmp_path_factory):
+    """The ci preset trained for an FR3 (``robot.model = "fr3"``: the env time-scales into its tables)."""
+    from clothfling.presets import train_preset
+    from clothfling.rl.train import train
+
+    cfg = train_preset("ci")
+    robot = dataclasses.replace(cfg.env.robot, model="fr3")
+    run = tmp_path_factory.mktemp("fr3") / "run"
+    train(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, robot=robot)), run, progress=False)
+    return run
+
+
 def _exported(tmp, amplitude: float, hz: float) -> tuple:
     """A trajectory in export format: both arms' joint 4 and 7 swing from Q_READY, at rest at both ends."""
     t = np.arange(round(1.0 / hz / DT) + 1) * DT
@@ -128,15 +142,12 @@ def test_the_server_refuses_where_our_fr3_check_does(servers):
         assert abs(r.commands - r.approach - first) <= 3, (r.commands, r.approach, first)
 
 
-def test_a_trained_policy_trajectory_is_refused_where_its_report_says(servers, tmp_path):
-    """A ci policy's exported episode breaks the FR3's 10 rad/s^2 (its probe already does, on joint 7):
-    the server aborts each arm at the first sample its report gives as over the FR3 acceleration limit."""
-    from clothfling.presets import train_preset
-    from clothfling.rl.train import train
-
-    train(train_preset("ci"), tmp_path / "run", progress=False)
+def test_a_trained_policy_trajectory_is_refused_where_its_report_says(servers, fr3_run, tmp_path):
+    """The policy's episode with its probe breaks the FR3's 10 rad/s^2: the probe alone does, on arm 2
+    joint 7 at ~0.6 s (1.16x, whatever the policy), so the server aborts each arm at the first sample its
+    report gives as over the FR3 acceleration limit."""
     out = tmp_path / "traj"
-    argv = ["export", str(tmp_path / "run"), "--cloths", "1", "--out", str(out), "--robot", "fr3"]
+    argv = ["export", str(fr3_run), "--cloths", "1", "--out", str(out), "--robot", "fr3"]
     assert main([*argv, "--allow-violations"]) == 0
     limits = json.loads((out / "report.json").read_text())["cloths"][0]["limits"]["fr3"]
     assert not limits["qdd"]["ok"]
@@ -146,3 +157,22 @@ def test_a_trained_policy_trajectory_is_refused_where_its_report_says(servers, t
     for r in results:
         assert not r.finished and "joint_motion_generator" in r.message, r.message
     assert min(abs(r.commands - r.approach - first) for r in results) <= 3
+
+
+def test_a_policy_trained_for_the_fr3_runs_to_the_end_and_3x_is_refused(servers, fr3_run, tmp_path):
+    """Issue 16 item 3 with a trained policy: its placement (``--placement-only``: the probe is over the
+    FR3's acceleration, see above) exported for a cloth meets every FR3 limit in our report, runs to the
+    end on both servers, and 3x faster (qdd x 9) is refused by the servers' own limit check."""
+    out = tmp_path / "traj"
+    argv = ["export", str(fr3_run), "--cloths", "1", "--out", str(out), "--placement-only"]
+    assert main(argv) == 0  # no --allow-violations: the file is written only if FR3 ok
+    report = json.loads((out / "report.json").read_text())
+    assert report["robot_checked"] == report["robot_trained"] == "fr3" and report["placement_only"]
+    fr3 = report["cloths"][0]["limits"]["fr3"]
+    assert all(w["ok"] for w in fr3.values()), fr3
+    assert fr3["qdd"]["ratio"] * 9 > 1.0
+    for r in replay(out / "cloth_000.npz", HOSTS, 1.0):
+        assert r.finished, r.message
+        assert r.commands - r.approach == report["cloths"][0]["samples_1khz"]
+    for r in replay(out / "cloth_000.npz", HOSTS, 3.0):
+        assert not r.finished and "aborted by reflex" in r.message and "joint_motion_generator" in r.message

@@ -96,14 +96,15 @@ def export(
     seed: int = 1_000_003,
     placement_only: bool = False,
     allow_violations: bool = False,
-    robot: Literal["panda", "fr3"] = "panda",
+    robot: Literal["panda", "fr3"] | None = None,
     batch_envs: int = 10,
 ) -> None:
     """Export 1 kHz joint trajectories (NPZ + CSV) of a run's policy on unseen cloths, with report.json.
 
-    Each trajectory is checked against the Panda and FR3 limits; one that breaks --robot's is not written
-    and the command exits 1 naming arm, joint, time, limit and excess, unless --allow-violations (then
-    the files and cloth_<i>.violations.txt are written).
+    --placement-only leaves the probing motion out (rest, placement, rest). Each trajectory is checked
+    against the Panda and FR3 limits; one that breaks --robot's (default: the robot the run was trained
+    for, env.robot.model) is not written and the command exits 1 naming arm, joint, time, limit and
+    excess, unless --allow-violations (then the files and cloth_<i>.violations.txt are written).
     """
     from clothfling.export.run import export_trajectories
 

@@ -24,6 +24,7 @@ def _resolved(
     envs: int | None = None,
     iterations: int | None = None,
     seed: int | None = None,
+    robot: str | None = None,
 ):
     """The preset's TrainCfg with CLI overrides applied (each override re-validated by the dataclasses)."""
     from clothfling.presets import train_preset
@@ -36,6 +37,8 @@ def _resolved(
         env = dataclasses.replace(env, num_envs=envs)
     if seed is not None:
         env = dataclasses.replace(env, seed=seed)
+    if robot is not None:
+        env = dataclasses.replace(env, robot=dataclasses.replace(env.robot, model=robot))
     cfg = dataclasses.replace(cfg, env=env)
     if iterations is not None:
         cfg = dataclasses.replace(cfg, iterations=iterations)
@@ -70,8 +73,11 @@ def train(
     iterations: int | None = None,
     resume: Path | None = None,
     no_progress: bool = False,
+    robot: Literal["panda", "fr3"] | None = None,
 ) -> None:
     """Train PPO on FlingEnv. Writes checkpoints, config.json, metrics.csv and TensorBoard to --out.
+
+    --robot fr3 trains for an FR3: the env keeps placements inside its limit tables, not the Panda's.
 
     --resume RUN_DIR continues a killed run from its last checkpoint with its saved config (an existing
     --out is never overwritten). Default --out: runs/<preset>-<method>-s<seed>.
@@ -86,7 +92,9 @@ def train(
         if iterations is not None:
             cfg = dataclasses.replace(cfg, iterations=iterations)
     else:
-        cfg = _resolved(preset, method, device=device, envs=envs, iterations=iterations, seed=seed)
+        cfg = _resolved(
+            preset, method, device=device, envs=envs, iterations=iterations, seed=seed, robot=robot
+        )
         out = out or Path("runs") / f"{preset}-{method}-s{seed}"
     last = run_train(cfg, out, resume=resume is not None, progress=not no_progress)
     print(f"clothfling: trained {cfg.iterations} iterations; last checkpoint {last}")

@@ -11,7 +11,7 @@ from clothfling.config.checks import check_choice, check_range
 
 @dataclass(frozen=True)
 class RobotCfg:
-    """Two Pandas facing each other across the cloth, and the dual-arm IK (``clothfling.robot``).
+    """Two Pandas (or FR3s) facing each other across the cloth, and the dual-arm IK (``clothfling.robot``).
 
     Layout (world z = 0 is the table; the fling goes toward +x; the frame diagram is in
     ``clothfling.robot.dual_arm``): arm 1's base sits at (0, -base_y, base_z) with its x axis along
@@ -38,13 +38,17 @@ class RobotCfg:
     null_gain: float = 0.1
     """Null-space pull toward the start posture per iteration [1]."""
     joint_margin: float = 0.01
-    """IK clamps joints this far inside the Panda's position limits [rad]."""
+    """IK clamps joints this far inside the ``model``'s position limits [rad]."""
     max_pos_residual: float = 0.005
     """Feasibility: largest allowed TCP position tracking error [m]."""
     max_rot_residual: float = 0.05
     """Feasibility: largest allowed orientation tracking error [rad]."""
     dtype: Literal["float32", "float64"] = "float32"
     """Precision of the IK. float32 tracks to the same ~1e-4 m and is ~2-3x faster on CPU."""
+    model: Literal["panda", "fr3"] = "panda"
+    """Whose limit tables the env keeps to (``robot.panda.limits``): the IK's joint clamp, the time-scaling
+    and the feasibility check. Same kinematics; the FR3 allows less joint acceleration (10 rad/s^2 on
+    every joint), so a policy meant for an FR3 (franka-sim serves one) must be trained with "fr3"."""
 
     def __post_init__(self) -> None:
         check_range("robot.base_y", self.base_y, self.grip_separation / 2, 2.0, lo_open=True)
@@ -61,6 +65,7 @@ class RobotCfg:
         check_range("robot.max_pos_residual", self.max_pos_residual, 0.0, 1.0, lo_open=True)
         check_range("robot.max_rot_residual", self.max_rot_residual, 0.0, math.pi, lo_open=True)
         check_choice("robot.dtype", self.dtype, ("float32", "float64"))
+        check_choice("robot.model", self.model, ("panda", "fr3"))
 
 
 @dataclass(frozen=True)

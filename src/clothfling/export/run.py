@@ -106,13 +106,18 @@ def export_trajectories(
     *,
     placement_only: bool = False,
     allow_violations: bool = False,
-    robot: str = "panda",
+    robot: str | None = None,
 ) -> ExportResult:
-    """Run the policy of ``target`` (run folder or checkpoint) on ev.n_cloths unseen cloths; write files."""
-    if robot not in panda.MODELS:
-        raise ConfigError(f"--robot = {robot!r} is not allowed; choose one of {', '.join(panda.MODELS)}")
+    """Run the policy of ``target`` (run folder or checkpoint) on ev.n_cloths unseen cloths; write files.
+
+    ``robot`` is the table a robot file must meet; None takes the one the run was trained for
+    (``env.robot.model``), so a policy trained for an FR3 is held to the FR3's limits by default.
+    """
     run_dir, checkpoint = resolve_checkpoint(target)
     cfg = load_config(run_dir)
+    robot = cfg.env.robot.model if robot is None else robot
+    if robot not in panda.MODELS:
+        raise ConfigError(f"--robot = {robot!r} is not allowed; choose one of {', '.join(panda.MODELS)}")
     scene = scene_for(cfg.env)
     dt = cfg.env.sim.frame_dt
     cloths, lines, broken = [], [], []
@@ -136,6 +141,7 @@ def export_trajectories(
         "seed": ev.seed,
         "n_cloths": ev.n_cloths,
         "robot_checked": robot,
+        "robot_trained": cfg.env.robot.model,
         "placement_only": placement_only,
         "rate_hz": EXPORT_HZ,
         "sample_hz": round(1.0 / dt),

@@ -27,10 +27,11 @@ _CKPT = re.compile(r"^model_(\d+)\.pt$")
 CONFIG_NAME = "config.json"
 NEEDED_KEYS = ("actor_state_dict", "critic_state_dict", "optimizer_state_dict", "iter")
 RESUMABLE = ("iterations",)
-ADDED_FIELDS = ("env.observation", "env.material")
-"""Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
-observation, the fixed cloth material): an older config without them loads with the defaults."""
 """TrainCfg fields a resume may change (extending a run); every other field must match the checkpoint's."""
+ADDED_FIELDS = ("env.observation", "env.material", "env.robot.model")
+"""Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
+observation, the fixed cloth material, the Panda's limit tables): an older config without them loads
+with the defaults."""
 
 
 class CheckpointError(RuntimeError):

@@ -109,7 +109,7 @@ def make_scene(cfg: RobotCfg, device: str | torch.device = "cpu") -> Scene:
     tool = torch.stack([torch.eye(4, dtype=torch.float64), _homogeneous(_rot_z(math.pi), (0, 0, 0))])
     # Franka's TCP at the ready pose is diag(1, -1, -1) in its base: down, hand x along base x.
     rot_w = base_w[0, :3, :3] @ torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
-    lim = panda.limits(dtype=torch.float64)
+    lim = panda.limits(dtype=torch.float64, model=cfg.model)
     q_min = (lim.q_min + cfg.joint_margin).repeat(2)
     q_max = (lim.q_max - cfg.joint_margin).repeat(2)
     q_arm = _rest_arm(cfg)
@@ -133,7 +133,7 @@ def _rest_arm(cfg: RobotCfg) -> torch.Tensor:
         dtype=torch.float64,
     )
     rot = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
-    lim = panda.limits(dtype=torch.float64)
+    lim = panda.limits(dtype=torch.float64, model=cfg.model)
     for _ in range(200):
         tcp, jac = panda.pose_and_jacobian(q)
         err = torch.cat([target - tcp[:3, 3], so3_log(rot @ tcp[:3, :3].T)])

@@ -1,4 +1,5 @@
-"""Can two Pandas run a tracked placement? Joint and Cartesian limits at the control rate, and safety.
+"""Can two Pandas (or FR3s) run a tracked placement? Joint and Cartesian limits at the control rate,
+and safety.
 
 ``feasibility`` takes a ``dual_arm.track`` result and checks it against a model's tables
 (``panda.limits``: "panda" or "fr3") through the one limit checker ``robot.limits.limit_use``, which
@@ -54,15 +55,16 @@ def feasibility(
     distance_band: tuple[float, float],
     min_height: float,
     dt: float = 1.0 / 120.0,
-    model: str = "panda",
+    model: str | None = None,
 ) -> Feasibility:
-    """Check a ``track`` result against ``model``'s limits ("panda" or "fr3") and the safety rules.
+    """Check a ``track`` result against ``model``'s limits ("panda" or "fr3"; None: ``cfg.model``, the
+    robot the env is set up for) and the safety rules.
 
     Derivatives are backward finite differences at the control rate ``dt`` [s] inside the trajectory
     (the state before step 0 is not included). ``distance_band`` [m] and ``min_height`` [m] come from
     RewardCfg (gripper_distance_band, gripper_min_height).
     """
-    lim = panda.limits(tr.q.device, tr.q.dtype, model)
+    lim = panda.limits(tr.q.device, tr.q.dtype, cfg.model if model is None else model)
     qd, qdd, jerk = (torch.diff(tr.q, n=n, dim=1) / dt**n for n in (1, 2, 3))  # (E, T - n, 14)
     vel, acc = (torch.diff(tr.tcp_w, n=n, dim=1) / dt**n for n in (1, 2))  # (E, T - n, 2, 3)
     worst = limit_use(tr.q, qd, qdd, jerk, vel, acc, lim)

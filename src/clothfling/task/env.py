@@ -171,7 +171,7 @@ class FlingEnv(VecEnv):
         )  # (E, T+1, 2) [m], [m/s]
         if self.cfg.limits == "off":
             return lim.untouched(abs_xz, self._track, self._check)
-        tables = panda.limits(self.device, getattr(torch, self.cfg.robot.dtype))
+        tables = panda.limits(self.device, getattr(torch, self.cfg.robot.dtype), self.cfg.robot.model)
         qd, qdd = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
         return lim.time_scale(abs_xz, vel, self._track, self._check, self._frame_dt, qd, qdd)
 

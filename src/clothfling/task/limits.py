@@ -1,4 +1,4 @@
-"""Time-scaling placements into the Panda's joint limits (issue 15 item 3).
+"""Time-scaling placements into the robot's joint limits (issue 15 item 3; ``RobotCfg.model``: Panda or FR3).
 
 Why time-scaling and not rejection: measured on main 533d9e2 (``EnvCfg()`` defaults, 120 Hz), the zero
 action breaks the joint-velocity limit 2.9x and the acceleration limit 7.6x, and so do 512 of 512 random
@@ -61,7 +61,7 @@ HOLD_FRAMES = 2
 
 
 def within_limits(f: Feasibility) -> torch.Tensor:
-    """(E,) bool: joint position, velocity and acceleration at the control rate within the Panda's limits.
+    """(E,) bool: joint position, velocity and acceleration at the control rate within the model's limits.
 
     These are the limits the issue enforces; jerk and the Cartesian ratios are reported, not enforced.
     """
