@@ -9,7 +9,8 @@ import torch
 from clothfling.config import DmpCfg
 from clothfling.presets import env_preset
 from clothfling.robot.dual_arm import track
-from clothfling.task.env import FLING_AHEAD, FLING_HEIGHT, FlingEnv, fling_flag, peak_speed
+from clothfling.task.env import FlingEnv
+from clothfling.task.episode import FLING_AHEAD, FLING_HEIGHT, fling_flag, peak_speed
 
 torch.set_num_threads(1)
 BAND = 0.015  # [m] CoverageCfg.ground_band

@@ -41,7 +41,7 @@ import torch
 import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg, check_range
-from clothfling.sim._kernels import aero_vertex_force
+from clothfling.sim._vbd_kernels import aero, damp, pin_corners
 from clothfling.sim.base import ClothState, grid_triangles
 from clothfling.sim.materials import EnvMaterials
 from clothfling.sim.vbd_model import (
@@ -58,52 +58,6 @@ CONTACT_KD = 1.0e-2
 """Contact damping [N s/m]."""
 PAD_LIFT = 5.0
 """Padding particles are parked this far above the grasp [m]."""
-
-
-@wp.kernel
-def _pin_corners(
-    q: wp.array(dtype=wp.vec3),
-    qd: wp.array(dtype=wp.vec3),
-    pin_idx: wp.array(dtype=wp.int32),  # (2E,) global particle index of corner 0/1 per env
-    pin_held: wp.array(dtype=wp.int32),  # (2E,)
-    p_from: wp.array(dtype=wp.vec3),  # (2E,) [m] target at the frame start
-    p_to: wp.array(dtype=wp.vec3),  # (2E,) [m] target at the frame end
-    alpha: float,
-    inv_frame_dt: float,
-):
-    """Place held corners at the interpolated target with the frame's velocity."""
-    i = wp.tid()
-    if pin_held[i] == 0:
-        return
-    p = pin_idx[i]
-    q[p] = p_from[i] + alpha * (p_to[i] - p_from[i])
-    qd[p] = (p_to[i] - p_from[i]) * inv_frame_dt
-
-
-@wp.kernel
-def _damp(qd: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), factor: wp.array(dtype=float)):
-    """Velocity damping of active particles: v <- v * factor, exp(-damping dt) of the particle's env."""
-    i = wp.tid()
-    if flags[i] & 1:
-        qd[i] = qd[i] * factor[i]
-
-
-@wp.kernel
-def _aero(
-    q: wp.array(dtype=wp.vec3),
-    qd: wp.array(dtype=wp.vec3),
-    tris: wp.array2d(dtype=wp.int32),
-    k_drag: float,
-    k_lift: float,
-    f: wp.array(dtype=wp.vec3),
-):
-    """The XPBD backend's air model (``aero_vertex_force``), one thread per triangle, atomically summed."""
-    t = wp.tid()
-    i, j, k = tris[t, 0], tris[t, 1], tris[t, 2]
-    fi = aero_vertex_force(q[i], q[j], q[k], qd[i], qd[j], qd[k], k_drag, k_lift)
-    wp.atomic_add(f, i, fi)
-    wp.atomic_add(f, j, fi)
-    wp.atomic_add(f, k, fi)
 
 
 class VbdCloth:
@@ -292,7 +246,7 @@ class VbdCloth:
             s_in.clear_forces()
             if cloth.air_density > 0.0 and (k_drag > 0.0 or k_lift > 0.0):
                 wp.launch(
-                    _aero,
+                    aero,
                     dim=self._model.tri_count,
                     inputs=[s_in.particle_q, s_in.particle_qd, self._tris, k_drag, k_lift],
                     outputs=[s_in.particle_f],
@@ -300,7 +254,7 @@ class VbdCloth:
             self._pipeline.collide(s_in, self._contacts)
             self._solver.step(s_in, s_out, self._control, self._contacts, dt)
             wp.launch(
-                _damp,
+                damp,
                 dim=self._model.particle_count,
                 inputs=[s_out.particle_qd, self._model.particle_flags, self._decay],
             )
@@ -322,7 +276,7 @@ class VbdCloth:
             self._p_from,
             self._p_to,
         ]
-        wp.launch(_pin_corners, dim=2 * self.num_envs, inputs=[*inputs, alpha, 1.0 / self.sim.frame_dt])
+        wp.launch(pin_corners, dim=2 * self.num_envs, inputs=[*inputs, alpha, 1.0 / self.sim.frame_dt])
 
     def set_grasped(self, grasped: torch.Tensor) -> None:
         """(E, 2) bool: release (False) or hold (True) each grasped corner from the next frame on.
