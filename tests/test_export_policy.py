@@ -10,7 +10,7 @@ from tensordict import TensorDict
 
 from clothfling.cli import main
 from clothfling.config import DmpCfg
-from clothfling.export.policy import export_policy, inference_policy, spec_path
+from clothfling.export.policy import decode_spec, export_policy, inference_policy, spec_path
 from clothfling.motion.dmp import decode_action
 from clothfling.presets import train_preset
 from clothfling.rl.checkpoint import load_config
@@ -72,6 +72,15 @@ def test_decode_spec_rebuilds_the_dmp_decoder(exported):
     mine, theirs = decode_action(a, dmp), decode_action(a, cfg.env.dmp)
     for name in ("y0", "g", "w", "tau"):
         assert torch.equal(getattr(mine, name), getattr(theirs, name))
+
+
+def test_decode_spec_sizes_the_oracle_observation(tmp_path):
+    """An oracle run's spec says 98 dims and lays out 92:98, as ``FlingEnv`` builds it."""
+    cfg = train_preset("ci")
+    oracle = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, observation="oracle"))
+    for c, dim in ((cfg, 92), (oracle, 98)):
+        obs = decode_spec(c, tmp_path / "model.pt")["observation"]
+        assert obs["dim"] == dim and max(int(k.split(":")[-1]) for k in obs["layout"]) == dim
 
 
 def test_cli_export_policy_and_bad_paths(exported, tmp_path, capsys):

@@ -2,8 +2,9 @@
 
 The exported networks are RSL-RL's ``_OnnxMLPModel`` / ``_TorchMLPModel``: the observation normaliser
 (``EmpiricalNormalization``, running mean and std frozen at export) followed by the actor MLP and the
-Gaussian's deterministic output (its mean). Input: the raw 92-dim observation (``obs``, float32, the
-ONNX graph is traced at batch 1); output: the raw, unbounded 55-D action (``actions``). Turning an
+Gaussian's deterministic output (its mean). Input: the raw observation (``obs``, float32, the ONNX
+graph is traced at batch 1): 92 dims, 98 where the run's ``EnvCfg.observation`` is "oracle" (the spec
+gives the run's size and layout); output: the raw, unbounded 55-D action (``actions``). Turning an
 action into a motion needs ``motion.dmp.decode_action`` and the DMP constants, which the decode spec
 beside each file holds (``<file stem>.decode.json``), so a robot computer needs no clothfling config.
 """
@@ -19,7 +20,7 @@ from clothfling.atomic import atomic_write_bytes, atomic_write_text
 from clothfling.config import ConfigError, TrainCfg
 from clothfling.motion.dmp import action_dim
 from clothfling.rl.checkpoint import load_checkpoint, load_config, load_weights, resolve_checkpoint
-from clothfling.task.observations import OBS_DIM
+from clothfling.task.observations import OBS_DIM, ORACLE_LAYOUT, obs_dim
 
 SPEC_VERSION = 1
 
@@ -27,20 +28,24 @@ SPEC_VERSION = 1
 def decode_spec(cfg: TrainCfg, checkpoint: Path) -> dict:
     """Everything a robot computer needs to turn the raw action into the placement trajectory."""
     dmp = cfg.env.dmp
+    layout = {
+        "0:14": "joint positions at the episode start, arm 1 then arm 2 [rad]",
+        "14:28": "joint velocities at the episode start, arm 1 then arm 2 [rad/s]",
+        "28:44": "absolute-frame (x, z) at the 8 probing samples, sample-major [m] world",
+        "44:92": "free corners 2 and 3 (x, y, z) at the 8 probing samples, sample-major [m] world",
+    }
+    dim = obs_dim(cfg.env.observation)
+    if dim > OBS_DIM:
+        layout[f"{OBS_DIM}:{dim}"] = f"oracle: {ORACLE_LAYOUT}"
     return {
         "spec_version": SPEC_VERSION,
         "checkpoint": str(checkpoint),
         "method": cfg.env.method,
         "observation": {
             "name": "obs",
-            "dim": OBS_DIM,
+            "dim": dim,
             "dtype": "float32",
-            "layout": {
-                "0:14": "joint positions at the episode start, arm 1 then arm 2 [rad]",
-                "14:28": "joint velocities at the episode start, arm 1 then arm 2 [rad/s]",
-                "28:44": "absolute-frame (x, z) at the 8 probing samples, sample-major [m] world",
-                "44:92": "free corners 2 and 3 (x, y, z) at the 8 probing samples, sample-major [m] world",
-            },
+            "layout": layout,
             "normalisation": "baked into the exported network (RSL-RL EmpiricalNormalization)",
         },
         "action": {

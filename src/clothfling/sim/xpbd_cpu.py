@@ -6,8 +6,9 @@ search, the substeps and the divergence guard for blocks of ``LANES`` envs laid 
 so each constraint projection is one vector operation across 16 envs (``_cpu_simd``), and
 ``sim.cpu_threads`` threads step disjoint block ranges (numba releases the GIL). It repeats the Warp
 kernels' float32 operations in the same order, so both backends agree bitwise
-(tests/test_cpu_parity.py). Measured on the 2-core AVX-512 machine, one thread, 16 swung cotton
-cloths (same process, best of 5): 9.7 against Warp's 61 ms per frame.
+(tests/test_cpu_parity.py). Its speed is measured, not quoted here, because it moves with every kernel
+change: ``clothfling bench --sections cloth`` times it on the swing scene (``--sections env`` times a
+FlingEnv step on this path and on the Warp kernels side by side, in one process).
 """
 
 from __future__ import annotations

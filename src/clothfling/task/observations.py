@@ -1,4 +1,4 @@
-"""The 92-dim observation of paper Section IV-E.
+"""The 92-dim observation of paper Section IV-E (98 with the oracle's features, ``obs_dim``).
 
 Index table (all world frame, SI units, no normalisation here: the policy's RSL-RL
 ``EmpiricalNormalization`` standardises each dimension from running statistics):
@@ -26,6 +26,16 @@ JOINT_POS = slice(0, 14)
 JOINT_VEL = slice(14, 28)
 PROBE_ABS = slice(28, 44)
 PROBE_CORNERS = slice(44, 92)
+ORACLE_LAYOUT = (
+    "true length [m], areal density [kg/m^2], log10 shear compliance [log10 m/N], "
+    "log10 bend compliance [log10 m/N], damping [1/s], ground friction"
+)
+"""What ``oracle_features`` puts at 92:98, in order (the export's decode spec quotes it)."""
+
+
+def obs_dim(observation: str) -> int:
+    """Observation width for ``EnvCfg.observation``: 92, or 98 with the oracle's features appended."""
+    return OBS_DIM + (ORACLE_DIM if observation == "oracle" else 0)
 
 
 def build_observation(
