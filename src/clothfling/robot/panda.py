@@ -175,11 +175,8 @@ def chain_coefficients(base: torch.Tensor, tool: torch.Tensor) -> torch.Tensor:
     return out.unsqueeze(2).contiguous()
 
 
-def _chain(q: torch.Tensor, coef: torch.Tensor, frame7: bool = True) -> list[torch.Tensor]:
-    """Joint frames 1-7 (1-6 without ``frame7``) and the TCP, (N, 4, 4) each, of q (..., B, 7).
-
-    N = prod(...) B: the leading dims are flattened.
-    """
+def _chain(q: torch.Tensor, coef: torch.Tensor) -> list[torch.Tensor]:
+    """Joint frames 1-7 and the TCP, (N, 4, 4) each, of q (..., B, 7). N = prod(...) B."""
     b = q.shape[-2]
     theta = q.reshape(-1, b, 7).movedim(-1, 0)[..., None, None]  # (7, E, B, 1, 1)
     theta = torch.cat([theta, theta[6:]], 0)  # (8, E, B, 1, 1)
@@ -187,16 +184,46 @@ def _chain(q: torch.Tensor, coef: torch.Tensor, frame7: bool = True) -> list[tor
     local = local.reshape(8, -1, 4, 4)  # (8, N, 4, 4)
     t = local[0]
     joint = [t]
-    for i in range(1, 7 if frame7 else 6):
+    for i in range(1, 7):
         t = torch.bmm(t, local[i])
         joint.append(t)
     joint.append(torch.bmm(joint[5], local[7]))  # TCP: frame 6 @ (T_7 @ flange, hand, tool)
     return joint
 
 
+def _affine_mul(t: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """Products of the affine rows t, m (3, 4, B, N) (bottom rows [0 0 0 1] implied) -> (3, 4, B, N).
+
+    Entry (i, j) sums t[i, k] m[k, j] over k = 0..2 in ``bmm``'s order, then adds t[i, 3] where j = 3
+    (the implied row's 1; its 0s add nothing).
+    """
+    out = t[:, 0:1] * m[0:1]
+    out.addcmul_(t[:, 1:2], m[1:2]).addcmul_(t[:, 2:3], m[2:3])
+    out[:, 3] += t[:, 3]
+    return out
+
+
 def chain_pose(q: torch.Tensor, coef: torch.Tensor) -> torch.Tensor:
-    """TCP poses (..., B, 4, 4) of q (..., B, 7) from ``chain_coefficients``: FK only, no Jacobian."""
-    return _chain(q, coef, frame7=False)[-1].reshape(q.shape[:-1] + (4, 4))
+    """TCP poses (..., B, 4, 4) of q (..., B, 7) from ``chain_coefficients``: FK only, no Jacobian.
+
+    For long batches (whole trajectories: the residuals of ``dual_arm.track`` and of the time-scaling's
+    re-timed paths, N ~ 40,000 chains). Structure of arrays: each matrix entry is a contiguous (B, N)
+    plane, so a product of the chain is four wide elementwise ops on the 3 x 4 affine part instead of a
+    ``bmm`` over N tiny 4 x 4 matrices (~5x faster at N = 38,400 on one core). Same products in the same
+    order as ``_chain``, so the poses agree to float rounding (tests/test_dual_arm.py).
+    """
+    lead, b = q.shape[:-2], q.shape[-2]
+    theta = q.reshape(-1, b, 7).permute(2, 1, 0)  # (7, B, N)
+    theta = torch.cat([theta, theta[6:]], 0)[:, None, None]  # (8, 1, 1, B, N)
+    k = coef[:, :, 0, :, :3].permute(0, 1, 3, 4, 2).unsqueeze(-1)  # (3, 8, 3, 4, B, 1) affine rows
+    local = torch.addcmul(k[0], theta.cos(), k[1]).addcmul_(theta.sin(), k[2])  # (8, 3, 4, B, N)
+    t = local[0]
+    for i in (1, 2, 3, 4, 5, 7):  # frames 2-6, then T_7 with flange, hand and tool: the TCP
+        t = _affine_mul(t, local[i])
+    bottom = t.new_zeros(1, 4, *t.shape[2:])  # (1, 4, B, N)
+    bottom[0, 3] = 1.0
+    pose = torch.cat([t, bottom], 0).permute(3, 2, 0, 1)  # (N, B, 4, 4)
+    return pose.reshape(lead + (b, 4, 4))
 
 
 def chain_pose_and_jacobian(q: torch.Tensor, coef: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
