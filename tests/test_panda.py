@@ -62,6 +62,27 @@ def test_batched_leading_dims_and_base_equal_per_row():
             assert torch.allclose(out[i, k], ref, atol=1e-14)
 
 
+def test_chain_pose_and_jacobian_match_the_reference_fk():
+    """The IK's folded chains (bmm) and the trajectory FK (structure of arrays) against base @ FK @ tool.
+
+    float64: both only reorder products of the same factors, so they agree to ~1e-15 m; float32 to a
+    few ulps of the ~1 m poses (1e-6).
+    """
+    base = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+    base[:, :3, 3] = torch.tensor([[0.0, -0.4, 0.7], [0.0, 0.4, 0.7]], dtype=torch.float64)
+    base[1, :3, :3] = torch.tensor([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    tool = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+    tool[1, :2, :2] = -tool[1, :2, :2]  # 180 deg about the TCP z, as arm 2's tool
+    q = torch.rand(5, 3, 2, 7, dtype=torch.float64) * 4 - 2  # (E, T, B, 7)
+    ref = base @ panda.tcp_pose(q) @ tool  # (5, 3, 2, 4, 4)
+    for dtype, tol in ((torch.float64, 1e-12), (torch.float32, 1e-6)):
+        coef = panda.chain_coefficients(base, tool).to(dtype)
+        pose = panda.chain_pose(q.to(dtype), coef)
+        tcp, _ = panda.chain_pose_and_jacobian(q.to(dtype), coef)
+        assert pose.shape == tcp.shape == (5, 3, 2, 4, 4) and pose.dtype == dtype
+        assert torch.allclose(pose.double(), ref, atol=tol) and torch.allclose(tcp.double(), ref, atol=tol)
+
+
 def test_float32_matches_float64():
     q = torch.rand(8, 7, dtype=torch.float64) * 4 - 2
     t64, j64 = panda.pose_and_jacobian(q)
