@@ -155,6 +155,20 @@ def accepts(row, o, q0, q1, q2, reach):
     return u > INSIDE_SEARCH and v > INSIDE_SEARCH and w > INSIDE_SEARCH, hh
 
 
+@njit(inline="always", **JIT)
+def keep_pair(pp, ptri, pside, m, lost, base, k, lj, cols, t, hh):
+    """Store pair (particle k, triangle t of cell lj, the side of hh) in slot m of pp (cap,), ptri
+    (cap, 3), pside (cap,), or count it lost once they are full: the new (m, lost). Both searches keep
+    their pairs through it, so their lists stay identical to Warp's."""
+    if m < pp.shape[0]:
+        ia, ib, ic = tri_of(lj, cols, t)
+        pp[m] = base + k
+        ptri[m, 0], ptri[m, 1], ptri[m, 2] = base + ia, base + ib, base + ic
+        pside[m] = F1 if hh >= F0 else -F1
+        return m + 1, lost
+    return m, lost + 1
+
+
 @njit(**JIT)
 def find_pairs_hashed(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, tab, cur):
     """``find_pairs`` through Warp's 32^3 hash table itself: for query boxes wider than 32 cells."""
@@ -162,7 +176,6 @@ def find_pairs_hashed(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, ps
     build_table(x, lan, rows, cols, inv, keys, order, grid_rc, stamp, start, count, cur)
     triangle_table(x, lan, rows, cols, tri)
     radius = reach + np.float32(0.525) * (dx + dy)
-    cap = pp.shape[0]
     m, lost = 0, 0
     for k in range(rows * cols):
         p0, p1, p2 = x[0, k, lan], x[1, k, lan], x[2, k, lan]
@@ -192,16 +205,8 @@ def find_pairs_hashed(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, ps
                             if row[13] == F0:
                                 continue
                             ok, hh = accepts(row, 0, q0, q1, q2, reach)
-                            if not ok:
-                                continue
-                            if m < cap:
-                                ia, ib, ic = tri_of(lj, cols, t)
-                                pp[m] = base + k
-                                ptri[m, 0], ptri[m, 1], ptri[m, 2] = base + ia, base + ib, base + ic
-                                pside[m] = F1 if hh >= F0 else -F1
-                                m += 1
-                            else:
-                                lost += 1
+                            if ok:
+                                m, lost = keep_pair(pp, ptri, pside, m, lost, base, k, lj, cols, t, hh)
     return m, lost
 
 
@@ -300,7 +305,6 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
     if max(nx, max(ny, nz)) > GRID_DIM or nx * ny * nz + 2 > count.shape[0]:
         return find_pairs_hashed(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, tab, cur)
     sort_cells(x, lan, rows, cols, reach, cells, box, keys, grid_rc, count, rec)
-    cap = pp.shape[0]
     m, lost = 0, 0
     for k in range(rows * cols):
         p0, p1, p2 = x[0, k, lan], x[1, k, lan], x[2, k, lan]
@@ -326,15 +330,7 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
                         if row[14 * t + 13] == F0:
                             continue
                         ok, hh = accepts(row, 14 * t, q0, q1, q2, reach)
-                        if not ok:
-                            continue
-                        if m < cap:
+                        if ok:
                             lj = grid_rc[0, q] * cols + grid_rc[1, q]
-                            ia, ib, ic = tri_of(lj, cols, t)
-                            pp[m] = base + k
-                            ptri[m, 0], ptri[m, 1], ptri[m, 2] = base + ia, base + ib, base + ic
-                            pside[m] = F1 if hh >= F0 else -F1
-                            m += 1
-                        else:
-                            lost += 1
+                            m, lost = keep_pair(pp, ptri, pside, m, lost, base, k, lj, cols, t, hh)
     return m, lost

@@ -15,6 +15,7 @@ Every tensor is batched over envs with its shape in a comment; ``_w`` marks worl
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -92,3 +93,12 @@ def collapse_padding(positions: torch.Tensor, rows: torch.Tensor, cols: int) -> 
     src_row = torch.minimum(row, (rows.to(positions.device) - 1).unsqueeze(1))  # (E, R)
     src = (src_row.unsqueeze(2) * cols + torch.arange(cols, device=positions.device)).reshape(e, n_max)
     return torch.gather(positions, 1, src.unsqueeze(2).expand(-1, -1, 3))
+
+
+def split_ranges(units: int, threads: int) -> tuple[list[tuple[int, int]], ThreadPoolExecutor | None]:
+    """``units`` (envs, or env blocks) in contiguous (first, count) ranges, one per thread, and the pool
+    that runs them (None for one range: the caller's thread does)."""
+    t = min(threads, units)
+    bounds = [round(k * units / t) for k in range(t + 1)]
+    ranges = [(a, b - a) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return ranges, (ThreadPoolExecutor(max_workers=t) if t > 1 else None)

@@ -17,7 +17,7 @@ import warp as wp
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import _kernels as K
 from clothfling.sim import contact
-from clothfling.sim.base import ClothState
+from clothfling.sim.base import ClothState, split_ranges
 from clothfling.sim.materials import EnvMaterials, kernel_table
 
 
@@ -209,10 +209,7 @@ class XpbdCloth:
         Warp runs a CPU kernel on the calling thread and ctypes drops the GIL during the call, so
         launches on disjoint env ranges from two Python threads use two cores.
         """
-        t = min(threads, self.num_envs) if self._wp_device.is_cpu else 1
-        bounds = [round(k * self.num_envs / t) for k in range(t + 1)]
-        ranges = [(a, b - a) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        return ranges, (ThreadPoolExecutor(max_workers=t) if t > 1 else None)
+        return split_ranges(self.num_envs, threads if self._wp_device.is_cpu else 1)
 
     def _check_lengths(self, lengths: torch.Tensor) -> None:
         lo, hi = self.cloth.length_min, self.cloth.length_max

@@ -23,6 +23,7 @@ from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim._cpu_contact import GRID_DIM
 from clothfling.sim._cpu_frame import frame_blocks
 from clothfling.sim._cpu_kernels import LANES
+from clothfling.sim.base import split_ranges
 from clothfling.sim.cloth import XpbdCloth
 from clothfling.sim.materials import EnvMaterials
 
@@ -50,16 +51,13 @@ class XpbdCpuCloth(XpbdCloth):
             )
         super().__init__(cloth, sim, lengths, grasp_w, materials)
         self._frames = 0
+        self._frame_cache: tuple = (None, ())  # (the _params it was made from, _frame_params)
         self._alloc_blocks()
         self._views = self._state_views()
 
     def _thread_ranges(self, threads: int) -> tuple[list[tuple[int, int]], ThreadPoolExecutor | None]:
         """Split the env blocks into contiguous (first, count) ranges, one per thread."""
-        blocks = -(-self.num_envs // LANES)
-        t = min(threads, blocks)
-        bounds = [round(k * blocks / t) for k in range(t + 1)]
-        ranges = [(a, b - a) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        return ranges, (ThreadPoolExecutor(max_workers=t) if t > 1 else None)
+        return split_ranges(-(-self.num_envs // LANES), threads)
 
     def _alloc_blocks(self) -> None:
         """Per-block lane-innermost scratch (B = ceil(E / LANES) blocks) and pair-search tables."""
@@ -112,9 +110,13 @@ class XpbdCpuCloth(XpbdCloth):
         return (np.float32(reach), np.float32(1.0) / np.float32(cell), self._frames)
 
     def _frame_params(self) -> tuple:
-        """``_kernel_params`` as numba scalars (int64, float32), then the guard's limits."""
-        out = tuple(np.int64(v) if isinstance(v, int) else np.float32(v) for v in self._params)
-        return (*out, np.float32(self.sim.max_speed), np.float32(self.sim.max_stretch))
+        """``_kernel_params`` as numba scalars (int64, float32), then the guard's limits; converted once
+        per ``_params`` (``reshape`` makes a new one), not per frame."""
+        if self._frame_cache[0] is not self._params:
+            out = tuple(np.int64(v) if isinstance(v, int) else np.float32(v) for v in self._params)
+            limits = (np.float32(self.sim.max_speed), np.float32(self.sim.max_stretch))
+            self._frame_cache = (self._params, (*out, *limits))
+        return self._frame_cache[1]
 
     def step(self, grasp_w: torch.Tensor) -> None:
         """Advance one control frame; held corners move linearly to ``grasp_w`` (E, 2, 3) [m]."""
