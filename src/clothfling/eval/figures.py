@@ -157,6 +157,7 @@ def fig3_rollout(
     top.colorbar(_plot_xz(ax, t, xz, [float(recording.t[f]) for f in frames]), ax=ax, label="t [s]")
     ax.set_title(f"absolute trajectory, x-z plane (env {env_index})")
     ax.set_aspect("equal", adjustable="box")  # shrink the panel, not widen x to the figure's width
+    ax.set_anchor("C")
     cloth = recording.positions_w[frames, env_index]  # (K, N, 3)
     arms = arm_points(recording.q[frames, env_index], robot_cfg)  # (K, 2, 10, 3)
     bounds = view_bounds("side", np.concatenate([cloth.cpu().numpy(), arms.reshape(len(frames), -1, 3)], 1))
