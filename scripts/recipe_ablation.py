@@ -21,8 +21,8 @@ import torch
 from clothfling.atomic import atomic_write_text
 from clothfling.config import EvalCfg, TrainCfg
 from clothfling.eval.evaluate import evaluate
-from clothfling.presets import FLING_X_RANGE, train_preset
-from clothfling.rl.train import train
+from clothfling.eval.reproduce import train_or_resume
+from clothfling.presets import train_preset
 
 ROWS = Path("docs/data/recipe")
 
@@ -55,7 +55,7 @@ VARIANTS = {
     "wide-box": (
         "quick",
         "DMP box x in [-0.20, 0.55] (0.35): goals past the old front edge",
-        lambda c: _dmp(c, x_range=FLING_X_RANGE),
+        lambda _: train_preset("fling"),
     ),
     "long": ("wide-box", "fling, 2x the episodes", lambda c: replace(c, iterations=200)),
     "fling-std1": ("wide-box", "fling preset + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
@@ -76,9 +76,7 @@ def run_row(name: str, iterations: int | None, cloths: int, runs: Path) -> dict:
     if iterations is not None:
         cfg = replace(cfg, iterations=iterations)
     out = runs / name
-    done = sorted(out.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
-    if not done or int(done[-1].stem.split("_")[1]) + 1 < cfg.iterations:
-        train(cfg, out, resume=out.exists(), progress=False)
+    train_or_resume(cfg, out, progress=False)
     ev = evaluate(out, EvalCfg(n_cloths=cloths))
     ev.pop("per_cloth")
     row = {
