@@ -209,8 +209,11 @@ def test_quick_frontier_writes_a_monotone_envelope_and_a_plot(tmp_path):
     fr = json.loads(path.read_text())["frontier"]
     assert fr["limits"] == "time-scale" and fr["generations"] == 1 and fr["population"] == 2
     per = fr["lengths"][0]
-    assert fr["episodes"] == 2 * 2 + 4 * len(per["winners"])  # 2 targets x 2 members, 4 re-runs each
-    for key in ("search", "rescored"):
+    # 2 corner-x targets and the fling search x 2 members, 4 re-runs per winner
+    assert fr["episodes"] == 3 * 2 + 4 * len(per["winners"])
+    assert fr["preset"] == "fling" and fr["dmp_x_range"] == [-0.20, 0.55]
+    assert 0 <= per["fling_episodes"] <= per["usable_episodes"] <= 6
+    for key in ("search", "rescored", "fling_search", "fling_rescored"):
         vals = [v for v in per[key] if v is not None]
         assert all(0.0 <= v <= 1.2 for v in vals)
         assert vals == sorted(vals, reverse=True)  # an upper envelope only falls as corner-x grows

@@ -7,8 +7,11 @@ the env's Panda limits in the loop, the default ``env.limits``) maximises
     coverage - SHORTFALL * max(0, x* - corner_x) - [safety violated]
 
 over DMP placements: the policy's raw start, goal and tau, with the RBF weights in ``weight_blocks``
-blocks per axis (``difficulty.search_basis``: the path can curve, as a fling's must). Every episode of
-every search is kept. The frontier at x is the best height-aware coverage of any safe, undiverged
+blocks per axis (``difficulty.search_basis``: the path can curve, as a fling's must). One more search
+per length aims at the dynamic fling instead: it maximises coverage + ``FLING_BONUS`` x the fling flag
+(``task.episode.fling_flag``). Every episode of every search is kept, with its fling flag and peak TCP
+speed. The env is the ``frontier_preset``'s (default ``fling``: the DMP box the shipped policies use).
+The frontier at x is the best height-aware coverage of any safe, undiverged
 episode whose raw corner-x (Eq. 14, metres from the robot base) is >= x: an upper envelope, so it can
 only fall as x grows.
 
@@ -28,7 +31,8 @@ import torch
 
 from clothfling.bench.difficulty import NEAR, cem_update, near_lengths, search_basis
 from clothfling.bench.scenes import SUITE_LENGTHS
-from clothfling.config import EnvCfg, SimCfg
+from clothfling.config import EnvCfg
+from clothfling.presets import env_preset
 from clothfling.task.env import FlingEnv
 
 TARGETS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
@@ -44,20 +48,26 @@ INIT_STD = 1.5
 """Initial std of the searched raw entries: wide enough that weights reach the 100 tanh map's range."""
 WEIGHT_BLOCKS = 4
 """RBF weight blocks per axis in the searched vector (D = 5 + 2 blocks)."""
+FLING_BONUS = 1.0
+"""Score of the fling flag in the fling-aimed search: a flagged episode beats any unflagged one."""
+EPISODE_KEYS = ("coverage", "corner_x", "usable", "fling", "peak_tcp_speed")
+"""Columns of an episode row."""
 
 
 def _episodes(env: FlingEnv, actions: torch.Tensor) -> torch.Tensor:
-    """(E, 3) coverage, raw corner-x [m] and usable (safe, not diverged: 1/0) of one episode per env."""
+    """(E, 5) one episode per env: the ``EPISODE_KEYS`` (usable = safe and not diverged, fling: 1/0)."""
     env.step(actions.to(env.device))
     r = env.last
     usable = ~(r.safety | r.diverged)
-    return torch.stack((r.coverage_height_aware, r.terms["corner_x"], usable.float()), 1).double().cpu()
+    cols = (r.coverage_height_aware, r.terms["corner_x"], usable.float(), r.fling.float(), r.peak_tcp_speed)
+    return torch.stack(cols, 1).double().cpu()
 
 
-def _objective(ep: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """(E,) search score of episodes ep (E, 3) against per-env corner-x targets (E,) [m]."""
+def _objective(ep: torch.Tensor, target: torch.Tensor, bonus: torch.Tensor) -> torch.Tensor:
+    """(E,) search score of episodes ep (E, 5) against per-env corner-x targets (E,) [m] and fling
+    bonuses (E,)."""
     shortfall = (target - ep[:, 1]).clamp_min(0.0)
-    return ep[:, 0] - SHORTFALL * shortfall - (1.0 - ep[:, 2])
+    return ep[:, 0] - SHORTFALL * shortfall - (1.0 - ep[:, 2]) + bonus * ep[:, 3]
 
 
 def envelope(cov: torch.Tensor, cx: torch.Tensor, usable: torch.Tensor, bins: torch.Tensor) -> tuple:
@@ -77,22 +87,25 @@ def _search(
     generations: int,
     pop: int,
     targets: torch.Tensor,
+    bonuses: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """All searches at once: env (t, l, p) at (t * n_l + l) * pop + p. Returns every sample (G, S, P, D)
-    and its episode (G, S, P, 3), S = targets x lengths."""
-    d, s = len(basis), len(targets) * n_l
+    """All searches at once: env (t, l, p) at (t * n_l + l) * pop + p, search t aiming at corner-x
+    targets[t] with fling bonus bonuses[t]. Returns every sample (G, S, P, D) and its episode
+    (G, S, P, 5), S = targets x lengths."""
+    d, s, k_ep = len(basis), len(targets) * n_l, len(EPISODE_KEYS)
     mean = torch.zeros(s, d, dtype=torch.float64)  # (S, D)
     std = torch.full((s, d), INIT_STD, dtype=torch.float64)
     target_env = targets.repeat_interleave(n_l * pop)  # (S * P,)
+    bonus_env = bonuses.repeat_interleave(n_l * pop)  # (S * P,)
     samples_all, episodes_all = [], []
     for _ in range(generations):
         samples = mean.unsqueeze(1) + std.unsqueeze(1) * torch.randn(s, pop, d, generator=gen)  # (S, P, D)
-        ep = _episodes(env, (samples.reshape(-1, d) @ basis).float())  # (S * P, 3)
-        score = _objective(ep, target_env).reshape(s, pop)  # (S, P)
+        ep = _episodes(env, (samples.reshape(-1, d) @ basis).float())  # (S * P, 5)
+        score = _objective(ep, target_env, bonus_env).reshape(s, pop)  # (S, P)
         for k in range(s):
             mean[k], std[k] = cem_update(samples[k], score[k], min(ELITES, pop))
         samples_all.append(samples)
-        episodes_all.append(ep.reshape(s, pop, 3))
+        episodes_all.append(ep.reshape(s, pop, k_ep))
     return torch.stack(samples_all), torch.stack(episodes_all)
 
 
@@ -104,22 +117,29 @@ def _by_length(x: torch.Tensor, n_l: int) -> list[torch.Tensor]:
 
 
 def _rescore(cfg: EnvCfg, raw: torch.Tensor, basis: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
-    """Mean (W, 3) coverage, corner-x and usable fraction of winners raw (W, D) over their near lengths
-    (W, J), each winner on its own J fresh cloths."""
+    """Mean (W, 5) episode row (``EPISODE_KEYS``; usable and fling as fractions) of winners raw (W, D)
+    over their near lengths (W, J), each winner on its own J fresh cloths."""
     w, j = lengths.shape
     env = FlingEnv(dataclasses.replace(cfg, num_envs=w * j), lengths=lengths.reshape(-1))
-    ep = _episodes(env, (raw.repeat_interleave(j, 0) @ basis).float())  # (W * J, 3)
-    return ep.reshape(w, j, 3).mean(1)
+    ep = _episodes(env, (raw.repeat_interleave(j, 0) @ basis).float())  # (W * J, 5)
+    return ep.reshape(w, j, -1).mean(1)
 
 
 def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dict:
-    """The search envelope and its re-scored version for one length; samples (N, D), episodes (N, 3)."""
-    cov, cx, usable = episodes.unbind(1)
+    """The search envelope and its re-scored version for one length; samples (N, D), episodes (N, 5)."""
+    cov, cx, usable, fling, peak = episodes.unbind(1)
     best, idx = envelope(cov, cx, usable, bins)
-    winners = sorted({int(i) for i in idx if i >= 0})
+    fl_best, fl_idx = envelope(cov, cx, usable * fling, bins)
+    winners = sorted({int(i) for i in torch.cat((idx, fl_idx)) if i >= 0})
     out = {"length": length, "search": [None if i < 0 else float(b) for b, i in zip(best, idx, strict=True)]}
     out["search_corner_x"] = [None if i < 0 else float(cx[i]) for i in idx]
+    out["fling_search"] = [None if i < 0 else float(b) for b, i in zip(fl_best, fl_idx, strict=True)]
+    ok = usable.bool()
+    out["usable_episodes"] = int(ok.sum())
+    out["fling_episodes"] = int((ok & fling.bool()).sum())
+    out["peak_tcp_speed_max"] = float(peak[ok].max()) if ok.any() else None
     out["rescored"] = [None] * len(bins)
+    out["fling_rescored"] = [None] * len(bins)
     out["winners"] = []
     if not winners:
         return out
@@ -129,6 +149,8 @@ def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dic
     fresh = _rescore(cfg, samples[winners], basis, near.expand(len(winners), -1))  # (W, 3)
     re_best, re_idx = envelope(fresh[:, 0], fresh[:, 1], fresh[:, 2] >= 1.0, bins)
     out["rescored"] = [None if i < 0 else float(b) for b, i in zip(re_best, re_idx, strict=True)]
+    re_fl, re_fl_idx = envelope(fresh[:, 0], fresh[:, 1], (fresh[:, 2] >= 1.0) & (fresh[:, 3] >= 1.0), bins)
+    out["fling_rescored"] = [None if i < 0 else float(b) for b, i in zip(re_fl, re_fl_idx, strict=True)]
     out["winners"] = [
         {"raw": samples[w].tolist(), "search": episodes[w].tolist(), "rescored": fresh[k].tolist()}
         for k, w in enumerate(winners)
@@ -139,16 +161,21 @@ def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dic
 def frontier_section(opts) -> dict:
     """Coverage against corner-x per suite length, by CEM through FlingEnv within the limits (module doc)."""
     lengths = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
-    targets = torch.tensor(TARGETS[::4] if opts.quick else TARGETS, dtype=torch.float64)
+    corner_targets = TARGETS[::4] if opts.quick else TARGETS
+    targets = torch.tensor((*corner_targets, 0.0), dtype=torch.float64)  # the last: the fling search
+    bonuses = torch.zeros_like(targets)
+    bonuses[-1] = FLING_BONUS
     generations, pop = (1, 2) if opts.quick else (GENERATIONS, POPULATION)
     blocks = opts.frontier_weight_blocks
-    cfg = dataclasses.replace(EnvCfg(), sim=SimCfg(device=opts.device))
+    preset = env_preset(opts.frontier_preset)
+    cfg = dataclasses.replace(preset, sim=dataclasses.replace(preset.sim, device=opts.device))
     n_l = len(lengths)
     env_lengths = torch.tensor(lengths, dtype=torch.float64).repeat_interleave(pop).repeat(len(targets))
     env = FlingEnv(dataclasses.replace(cfg, num_envs=len(env_lengths)), lengths=env_lengths)
     basis = search_basis(blocks, cfg.dmp.n_weights)  # (D, 55)
     t0 = time.perf_counter()
-    samples, episodes = _search(env, basis, n_l, torch.Generator().manual_seed(0), generations, pop, targets)
+    gen = torch.Generator().manual_seed(0)
+    samples, episodes = _search(env, basis, n_l, gen, generations, pop, targets, bonuses)
     bins = torch.tensor(BINS, dtype=torch.float64)
     per_sample, per_episode = _by_length(samples, n_l), _by_length(episodes, n_l)
     per_length = [
@@ -157,7 +184,11 @@ def frontier_section(opts) -> dict:
     ]
     return {
         "bins": list(BINS),
-        "targets": targets.tolist(),
+        "preset": opts.frontier_preset,
+        "dmp_x_range": list(cfg.dmp.x_range),
+        "episode_keys": list(EPISODE_KEYS),
+        "targets": list(corner_targets),
+        "fling_bonus": FLING_BONUS,
         "weight_blocks": blocks,
         "population": pop,
         "generations": generations,
@@ -178,7 +209,7 @@ def plot_frontier(result: dict, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for k, per in enumerate(result["lengths"]):
         colour = f"C{k}"
-        for key, style in (("search", "-"), ("rescored", "o--")):
+        for key, style in (("search", "-"), ("rescored", "o--"), ("fling_search", ":")):
             pts = [(b, v) for b, v in zip(result["bins"], per[key], strict=True) if v is not None]
             if pts:
                 xs, ys = zip(*pts, strict=True)

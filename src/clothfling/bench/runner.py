@@ -42,6 +42,7 @@ from clothfling.config import (
     check_device,
     check_range,
 )
+from clothfling.presets import PRESETS
 from clothfling.sim import EnvMaterials, make_cloth
 
 JUMP_TRANSIENT_S = 0.1
@@ -92,6 +93,8 @@ class BenchOpts:
     lines, the zero-weight placements)."""
     frontier_weight_blocks: int = 4
     """Blocks of RBF weights per axis the ``frontier`` searches vary (``bench.frontier``)."""
+    frontier_preset: str = "fling"
+    """Preset whose env (DMP box, limits) the ``frontier`` searches run in."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 
@@ -116,6 +119,7 @@ class BenchOpts:
         check_choice("bench.difficulty_objective", self.difficulty_objective, ("coverage", "reward"))
         check_range("bench.difficulty_weight_blocks", self.difficulty_weight_blocks, 0, 25)
         check_range("bench.frontier_weight_blocks", self.frontier_weight_blocks, 0, 25)
+        check_choice("bench.frontier_preset", self.frontier_preset, PRESETS)
 
     def backends(self) -> list[str]:
         """The cloth backends to compare."""

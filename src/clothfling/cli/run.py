@@ -147,6 +147,7 @@ def bench(
     difficulty_objective: Literal["coverage", "reward"] = "coverage",
     difficulty_weight_blocks: int = 0,
     frontier_weight_blocks: int = 4,
+    frontier_preset: PresetName = "fling",
     quick: bool = False,
     sections: tuple[str, ...] = (
         "cloth",
@@ -183,6 +184,7 @@ def bench(
         difficulty_objective=difficulty_objective,
         difficulty_weight_blocks=difficulty_weight_blocks,
         frontier_weight_blocks=frontier_weight_blocks,
+        frontier_preset=frontier_preset,
         quick=quick,
         sections=sections,
         **scales,
