@@ -1,5 +1,7 @@
 """Config validation: bad values fail with the field name and the allowed range."""
 
+from dataclasses import replace
+
 import pytest
 
 from clothfling.cli import main
@@ -39,3 +41,17 @@ def test_unknown_preset():
 def test_cli_reports_config_error(capsys):
     assert main(["config", "--preset", "ci"]) == 0
     assert '"num_envs": 4' in capsys.readouterr().out
+
+
+def test_every_ablation_round_trips_through_its_env_fields():
+    from clothfling.config import ABLATIONS, ablation_of, with_ablation
+    from clothfling.presets import train_preset
+
+    env = train_preset("variety").env
+    for name in ABLATIONS:
+        assert ablation_of(with_ablation(env, name)) == name
+    assert with_ablation(env, "single-material").material.mode == "single"
+    assert with_ablation(env, "oracle").observation == "oracle"
+    assert ablation_of(replace(with_ablation(env, "oracle"), method="static-start")) == "static-start+oracle"
+    with pytest.raises(ConfigError, match="method = 'probe'.*single-material, oracle"):
+        with_ablation(env, "probe")

@@ -3,10 +3,11 @@
 ``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop (<= 20 min of training), ``fling`` is
 ``quick`` with the DMP box widened forward (the recipe issue 15 measured, docs/recipe.md), ``paper`` is the
 paper's setup (Section V-A: 64 envs x 16 steps, 8 epochs x 8 mini-batches, 16,000 iterations).
-``variety`` is ``quick`` on cloths of randomised materials (``config.material``), redrawn with new lengths
+``variety`` is ``fling`` on cloths of randomised materials (``config.material``), redrawn with new lengths
 every ``resample_every`` episodes (``probe_mode = "resample"``), so training meets many materials, not
 ``num_envs`` of them (docs/materials.md).
-The baselines are the same presets with ``EnvCfg.method`` switched.
+The baselines are the same presets through ``config.with_ablation`` (``EnvCfg.method``, or the
+material mode or observation for single-material and oracle).
 """
 
 from __future__ import annotations
@@ -14,14 +15,13 @@ from __future__ import annotations
 from dataclasses import replace
 
 from clothfling.config import (
-    METHODS,
     ConfigError,
     EnvCfg,
     MaterialCfg,
     PpoCfg,
     SimCfg,
     TrainCfg,
-    check_choice,
+    with_ablation,
 )
 
 PRESETS: tuple[str, ...] = ("ci", "quick", "fling", "paper", "variety")
@@ -40,8 +40,9 @@ def env_preset(name: str) -> EnvCfg:
 
 
 def train_preset(name: str, method: str = "full") -> TrainCfg:
-    """The full training config of preset ``name`` for ``method`` (full, static-start, single-length)."""
-    check_choice("method", method, METHODS)
+    """The full training config of preset ``name`` for ``method`` (``config.ABLATIONS``: full,
+    static-start, single-length, single-material, oracle)."""
+    with_ablation(EnvCfg(), method)  # a bad method fails before any preset is built
     if name == "ci":
         cfg = TrainCfg(
             env=EnvCfg(num_envs=4, sim=SimCfg(substeps=8, iterations=1)),
@@ -68,16 +69,16 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
         quick = train_preset("quick")
         cfg = replace(quick, env=replace(quick.env, dmp=replace(quick.env.dmp, x_range=FLING_X_RANGE)))
     elif name == "variety":
-        quick = train_preset("quick")
+        fling = train_preset("fling")
         env = replace(
-            quick.env,
+            fling.env,
             probe_mode="resample",
             resample_every=VARIETY_RESAMPLE_EVERY,
             material=MaterialCfg(mode="random"),
         )
-        cfg = replace(quick, env=env)
+        cfg = replace(fling, env=env)
     elif name == "paper":
         cfg = TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
     else:
         raise ConfigError(f"preset = {name!r} is not allowed; choose one of {', '.join(PRESETS)}")
-    return replace(cfg, env=replace(cfg.env, method=method))
+    return replace(cfg, env=with_ablation(cfg.env, method))

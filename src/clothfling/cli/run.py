@@ -13,7 +13,7 @@ from clothfling.cli import errors as errs
 from clothfling.config import ConfigError, EvalCfg
 
 PresetName = Literal["ci", "quick", "fling", "paper", "variety"]
-MethodName = Literal["full", "static-start", "single-length"]
+MethodName = Literal["full", "static-start", "single-length", "single-material", "oracle"]
 
 
 def _resolved(

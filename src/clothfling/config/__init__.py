@@ -13,9 +13,19 @@ from clothfling.config.material import MATERIAL_FIELDS, MaterialCfg, MaterialRan
 from clothfling.config.motion import DmpCfg, ProbeCfg, RobotCfg
 from clothfling.config.run import EvalCfg, PpoCfg, TrainCfg
 from clothfling.config.sim import ClothCfg, SimCfg
-from clothfling.config.task import METHODS, CoverageCfg, EnvCfg, Method, RewardCfg
+from clothfling.config.task import (
+    ABLATIONS,
+    METHODS,
+    CoverageCfg,
+    EnvCfg,
+    Method,
+    RewardCfg,
+    ablation_of,
+    with_ablation,
+)
 
 __all__ = [
+    "ABLATIONS",
     "MATERIAL_FIELDS",
     "METHODS",
     "ClothCfg",
@@ -33,7 +43,9 @@ __all__ = [
     "RobotCfg",
     "SimCfg",
     "TrainCfg",
+    "ablation_of",
     "check_choice",
     "check_device",
     "check_range",
+    "with_ablation",
 ]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from clothfling.config.checks import check_choice, check_range
@@ -130,3 +130,26 @@ class EnvCfg:
         check_choice("env.limits", self.limits, LIMITS_MODES)
         check_range("env.seed", self.seed, 0, 2**31 - 1)
         check_choice("env.observation", self.observation, ("probe", "oracle"))
+
+
+ABLATIONS: tuple[str, ...] = (*METHODS, "single-material", "oracle")
+"""What ``--method`` may name: the paper's methods, and issue 19's two on randomised materials."""
+
+
+def with_ablation(env: EnvCfg, name: str) -> EnvCfg:
+    """``env`` set up as ablation ``name``: a paper method sets ``env.method``; single-material trains on
+    ``env.cloth``'s material and is evaluated on random ones; oracle observes the true length and material."""
+    check_choice("method", name, ABLATIONS)
+    if name == "single-material":
+        return replace(env, method="full", material=replace(env.material, mode="single"))
+    if name == "oracle":
+        return replace(env, method="full", observation="oracle")
+    return replace(env, method=name)
+
+
+def ablation_of(env: EnvCfg) -> str:
+    """The ablation name of ``env`` (``with_ablation``'s inverse); stacked ones joined by '+'."""
+    parts = [] if env.method == "full" else [env.method]
+    parts += ["single-material"] if env.material.mode == "single" else []
+    parts += ["oracle"] if env.observation == "oracle" else []
+    return "+".join(parts) or "full"

@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 from clothfling.atomic import atomic_write_text
-from clothfling.config import MATERIAL_FIELDS, EvalCfg, TrainCfg
+from clothfling.config import MATERIAL_FIELDS, EvalCfg, TrainCfg, ablation_of
 from clothfling.rl.checkpoint import (
     load_checkpoint,
     load_config,
@@ -226,7 +226,7 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
     rows = rollout_cloths(cfg, heldout_lengths(cfg, ev), checkpoint, ev.batch_envs, mats)
     return summarise(
         rows,
-        method=cfg.env.method,
+        method=ablation_of(cfg.env),
         checkpoint=None if checkpoint is None else str(checkpoint),
         seed=ev.seed,
         limits=cfg.env.limits,

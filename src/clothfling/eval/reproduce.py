@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 from clothfling.atomic import atomic_write_text
-from clothfling.config import ConfigError, EvalCfg, TrainCfg
+from clothfling.config import ABLATIONS, ConfigError, EvalCfg, TrainCfg, ablation_of, with_ablation
 from clothfling.eval.evaluate import evaluate, run_policy, write_results
 from clothfling.eval.report import length_table, table_i, table_ii
 from clothfling.eval.seeds import comparisons, pool
@@ -26,7 +26,7 @@ from clothfling.rl.train import train
 
 FIG_LENGTHS = (0.45, 0.53, 0.62, 0.70)  # four cloths for Fig. 4 and the video, shortest to longest
 RECORD_EVERY = 4  # frames: 120 Hz / 4 = 30 fps
-METHOD_ORDER = ("full", "static-start", "single-length")
+METHOD_ORDER = ABLATIONS
 EVAL_NAME = "eval.json"
 
 Runs = dict[str, dict[int, Path]]
@@ -47,7 +47,8 @@ def with_seed(cfg: TrainCfg, seed: int) -> TrainCfg:
 
 
 def cfg_for(cfg: TrainCfg, method: str) -> TrainCfg:
-    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, method=method))
+    """``cfg`` as ablation ``method`` (``config.with_ablation``)."""
+    return dataclasses.replace(cfg, env=with_ablation(cfg.env, method))
 
 
 def eval_or_reuse(run_dir: Path, ev: EvalCfg) -> dict:
@@ -76,15 +77,16 @@ def eval_or_reuse(run_dir: Path, ev: EvalCfg) -> dict:
 
 
 def group_runs(run_dirs: list[Path]) -> Runs:
-    """Run folders by their config's method and training seed, methods in the paper's order."""
+    """Run folders by their config's ablation (``config.ablation_of``) and training seed, in the paper's
+    order."""
     runs: Runs = {}
     for run_dir in run_dirs:
         cfg = load_config(run_dir)
-        by_seed = runs.setdefault(cfg.env.method, {})
+        method = ablation_of(cfg.env)
+        by_seed = runs.setdefault(method, {})
         if cfg.seed in by_seed:
-            raise ConfigError(
-                f"{by_seed[cfg.seed]} and {run_dir} are both {cfg.env.method} seed {cfg.seed}; pass one"
-            )
+            other = by_seed[cfg.seed]
+            raise ConfigError(f"{other} and {run_dir} are both {method} seed {cfg.seed}: pass one")
         by_seed[cfg.seed] = run_dir
     order = sorted(runs, key=lambda m: METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER))
     return {m: dict(sorted(runs[m].items())) for m in order}

@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 
 from clothfling.atomic import atomic_write_bytes, atomic_write_text
-from clothfling.config import ConfigError, TrainCfg
+from clothfling.config import ConfigError, TrainCfg, ablation_of
 from clothfling.motion.dmp import action_dim
 from clothfling.rl.checkpoint import load_checkpoint, load_config, load_weights, resolve_checkpoint
 from clothfling.task.observations import OBS_DIM, ORACLE_LAYOUT, obs_dim
@@ -40,7 +40,7 @@ def decode_spec(cfg: TrainCfg, checkpoint: Path) -> dict:
     return {
         "spec_version": SPEC_VERSION,
         "checkpoint": str(checkpoint),
-        "method": cfg.env.method,
+        "method": ablation_of(cfg.env),
         "observation": {
             "name": "obs",
             "dim": dim,
