@@ -108,3 +108,24 @@ def test_coverage_vs_length(tmp_path):
 
     path = F.coverage_vs_length({"full": result(40), "single-length": result(2)}, tmp_path / "cov.png")
     _check_png(path)
+
+
+def test_coverage_vs_material(tmp_path):
+    rng = np.random.default_rng(1)
+
+    def result(n):
+        rows = [
+            {
+                "areal_density": float(rng.uniform(0.06, 0.45)),
+                "shear_compliance": float(10 ** rng.uniform(-2.7, -2)),
+                "bend_compliance": float(10 ** rng.uniform(-0.7, 0.7)),
+                "coverage_height_aware": float(1 - 0.3 * rng.random()),
+            }
+            for _ in range(n)
+        ]
+        return {"n_cloths": n, "per_cloth": rows}
+
+    path = F.coverage_vs_material({"full": result(60), "oracle": result(3)}, tmp_path / "mat.png")
+    _check_png(path)
+    with pytest.raises(ValueError, match="results is empty"):
+        F.coverage_vs_material({}, tmp_path / "none.png")

@@ -221,6 +221,48 @@ def binned_mean(x: np.ndarray, y: np.ndarray, edges: np.ndarray) -> tuple[np.nda
     return centre, mean, sem
 
 
+def _dots_and_bins(ax, x: np.ndarray, cov: np.ndarray, edges: np.ndarray, colour: str, label: str) -> None:
+    """One method's cloths as dots and their binned mean +- s.e. as a line."""
+    ax.scatter(x, cov, s=6, alpha=0.3, color=colour)
+    c, m, s = binned_mean(x, cov, edges)
+    ax.errorbar(c, m, yerr=s, color=colour, lw=1.6, capsize=2, label=label)
+
+
+MATERIAL_AXES = (
+    ("areal_density", "areal density [kg/m²]", False),
+    ("shear_compliance", "shear compliance [m/N]", True),
+    ("bend_compliance", "bend compliance [m/N]", True),
+)
+"""Per-cloth material fields of ``coverage_vs_material``: key, axis label, log axis."""
+
+
+def coverage_vs_material(results: dict[str, dict], path: str | Path, *, bins: int = 6) -> Path:
+    """Per-cloth height-aware coverage against the cloth's density and stiffnesses, one series per method.
+
+    For randomised materials (issue 19): does a method's coverage fall for light or stiff cloths?
+    ``results`` maps a method name to its eval JSON (``per_cloth`` rows with the ``MATERIAL_AXES`` keys).
+    """
+    if not results:
+        raise ValueError("results is empty; need {method: eval json}")
+    fig = _figure(13, 4.2)
+    axes = fig.subplots(1, len(MATERIAL_AXES), sharey=True)
+    rows_all = [r for res in results.values() for r in res["per_cloth"]]
+    for ax, (key, label, log) in zip(axes, MATERIAL_AXES, strict=True):
+        every = np.array([r[key] for r in rows_all], dtype=float)
+        lo, hi = every.min(), every.max() * (1 + 1e-9)
+        edges = np.geomspace(lo, hi, bins + 1) if log else np.linspace(lo, hi, bins + 1)
+        for k, (name, res) in enumerate(results.items()):
+            x = np.array([r[key] for r in res["per_cloth"]], dtype=float)
+            cov = 100 * np.array([r["coverage_height_aware"] for r in res["per_cloth"]], dtype=float)
+            _dots_and_bins(ax, x, cov, edges, f"C{k}", f"{name} ({len(x)})")
+        ax.axhline(80, color="0.5", lw=0.8, ls="--")
+        ax.set(xlabel=label, xscale="log" if log else "linear")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("height-aware coverage [%]")
+    axes[0].legend(fontsize=8)
+    return _save(fig, path)
+
+
 def coverage_vs_length(results: dict[str, dict], path: str | Path, *, bins: int = 8) -> Path:
     """Per-cloth coverage (height-aware, projected) against cloth length, one series per method.
 
@@ -239,9 +281,7 @@ def coverage_vs_length(results: dict[str, dict], path: str | Path, *, bins: int 
         length = np.array([r["length"] for r in rows], dtype=float)
         for ax, (key, _) in zip(axes, keys, strict=True):
             cov = 100 * np.array([r[key] for r in rows], dtype=float)
-            ax.scatter(length, cov, s=6, alpha=0.3, color=f"C{k}")
-            c, m, s = binned_mean(length, cov, edges)
-            ax.errorbar(c, m, yerr=s, color=f"C{k}", lw=1.6, capsize=2, label=f"{name} ({len(rows)})")
+            _dots_and_bins(ax, length, cov, edges, f"C{k}", f"{name} ({len(rows)})")
     for ax, (_, title) in zip(axes, keys, strict=True):
         ax.axhline(80, color="0.5", lw=0.8, ls="--")
         ax.set(title=f"{title} coverage", xlabel="cloth length [m]")

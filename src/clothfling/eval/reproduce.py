@@ -114,6 +114,10 @@ def write_figures(out: Path, runs: dict[str, Path], pooled: dict[str, dict], vid
         lines.append("![Fig. 2](fig2_learning.png)")
     figures.coverage_vs_length(pooled, out / "coverage_vs_length.png")
     lines.append("![coverage vs length](coverage_vs_length.png)")
+    densities = {r["areal_density"] for res in pooled.values() for r in res["per_cloth"]}
+    if len(densities) > 1:  # randomised materials: one figure against density and stiffness
+        figures.coverage_vs_material(pooled, out / "coverage_vs_material.png")
+        lines.append("![coverage vs material](coverage_vs_material.png)")
     method = "full" if "full" in runs else next(iter(runs))
     cfg = load_config(runs[method])
     env = record_rollout(cfg, runs[method])
