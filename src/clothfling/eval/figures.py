@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
 from clothfling.config import RobotCfg
 from clothfling.eval.video import ViewArtists, arm_points, draw_frame, view_bounds
@@ -257,6 +258,10 @@ def coverage_vs_material(results: dict[str, dict], path: str | Path, *, bins: in
             _dots_and_bins(ax, x, cov, edges, f"C{k}", f"{name} ({len(x)})")
         ax.axhline(80, color="0.5", lw=0.8, ls="--")
         ax.set(xlabel=label, xscale="log" if log else "linear")
+        if log:  # ticks at 1, 2, 5 per decade: a range of under a decade has too few decade ticks
+            ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+            ax.xaxis.set_minor_formatter(NullFormatter())
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("height-aware coverage [%]")
     axes[0].legend(fontsize=8)
