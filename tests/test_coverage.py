@@ -10,11 +10,10 @@ from clothfling.sim.base import collapse_padding, grid_triangles
 from clothfling.task.coverage import (
     coverage,
     covered_area,
-    flipped_fraction,
     overlap_ratio,
     raster_error_bound,
-    triangle_areas,
 )
+from clothfling.task.mesh import flipped_fraction, triangle_areas
 
 ROWS, COLS = 21, 21
 L, W = 0.6, 0.7  # [m] cloth length (x once laid) and width (y)

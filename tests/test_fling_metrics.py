@@ -106,7 +106,8 @@ def test_peak_tcp_speed_is_the_tracked_paths_finite_difference(flung):
 
 def test_episode_coverage_within_mesh_area_plus_raster_error(flung):
     """Item 5 on simulated states: a fling and a lay-down end below their mesh-area bound."""
-    from clothfling.task.coverage import raster_error_bound, triangle_areas
+    from clothfling.task.coverage import raster_error_bound
+    from clothfling.task.mesh import triangle_areas
 
     r, cc = flung.last, flung.cfg.coverage
     pos = r.final_positions  # (E, N, 3) [m]

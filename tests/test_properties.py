@@ -26,6 +26,7 @@ from clothfling.presets import PRESETS, train_preset
 from clothfling.rl.checkpoint import config_json, load_config, parse_config, save_config
 from clothfling.sim.base import grid_triangles
 from clothfling.task import coverage as cov
+from clothfling.task.mesh import triangle_areas
 from clothfling.task.rewards import terminal_terms
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -56,7 +57,7 @@ def test_coverage_is_bounded_by_mesh_area_plus_raster_error(pos, height_aware, c
     nominal = torch.tensor([0.7 * 0.45])
     kw = {"height_aware": height_aware, "cell": cell, "ground_band": 0.015}
     c = cov.coverage(pos, tris, nominal, **kw)
-    mesh = cov.triangle_areas(pos, tris, projected=True).sum(-1)
+    mesh = triangle_areas(pos, tris, projected=True).sum(-1)
     err = cov.raster_error_bound(pos, tris, **kw)
     assert torch.isfinite(c).all()
     assert (c >= 0).all()

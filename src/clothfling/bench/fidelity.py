@@ -35,7 +35,8 @@ beside the cross-check; finer substeps are marginal in float32 (``CONVERGENCE_RU
 
 def suite_metrics(cloth, lengths: torch.Tensor, width: float) -> dict[str, torch.Tensor]:
     """(E,) coverage (both kinds), flipped fraction and overlap ratio of the final cloth state."""
-    from clothfling.task.coverage import coverage, flipped_fraction, overlap_ratio
+    from clothfling.task.coverage import coverage, overlap_ratio
+    from clothfling.task.mesh import flipped_fraction
 
     verts = collapse_padding(cloth.positions(), cloth.rows, cloth.cols)  # (E, n_max, 3) [m]
     tris = grid_triangles(cloth.n_max // cloth.cols, cloth.cols, verts.device)  # (F, 3)

@@ -1,4 +1,4 @@
-"""Top-down cloth coverage by rasterising triangles, plus two orientation diagnostics.
+"""Top-down cloth coverage by rasterising triangles, and the overlap ratio (the same raster, height ignored).
 
 Coverage is the union area of the cloth's triangles seen from above, divided by the flat cloth's nominal
 area W x L. The union comes from rasterising every counted triangle onto a per-env occupancy grid whose
@@ -19,11 +19,6 @@ Implementation: one Warp thread per (env, triangle) fills its covered cells row 
 scanline interval per cell row, not a per-cell test), then one thread per (env, grid row) counts.
 Degenerate triangles (the zero-area padding rows of ``sim.base.collapse_padding``) and triangles with
 non-finite vertices are skipped, so they contribute nothing. Works on cpu and cuda tensors.
-
-Orientation convention ("up"): ``sim.base.grid_triangles`` winds every triangle so that the cloth laid
-flat as after a good fling -- row 0 (grasped edge) at small x, rows increasing toward +x, col 0 at
-y = -W/2 -- has its right-handed normal (v1 - v0) x (v2 - v0) along +z. A triangle whose normal points
-down (n_z < 0) is flipped: that part of the cloth lies upside down.
 """
 
 from __future__ import annotations
@@ -32,14 +27,13 @@ import torch
 import warp as wp
 
 from clothfling.config import ConfigError, CoverageCfg, check_range
+from clothfling.task.mesh import check_mesh, triangle_areas
 
 __all__ = [
     "covered_area",
     "coverage",
-    "flipped_fraction",
     "overlap_ratio",
     "raster_error_bound",
-    "triangle_areas",
 ]
 
 _DEGENERATE = 1e-12
@@ -155,19 +149,6 @@ def _count_kernel(
         wp.atomic_add(count, e, wp.int32(s))
 
 
-def _check_mesh(vertices: torch.Tensor, triangles: torch.Tensor) -> None:
-    """Clear errors for bad shapes and out-of-range triangle indices (Warp would read out of bounds)."""
-    if vertices.ndim != 3 or vertices.shape[2] != 3:
-        raise ValueError(f"vertices must be (E, N, 3) [m]; got shape {tuple(vertices.shape)}")
-    if triangles.ndim != 2 or triangles.shape[1] != 3:
-        raise ValueError(f"triangles must be (F, 3) int; got shape {tuple(triangles.shape)}")
-    if triangles.dtype.is_floating_point or triangles.dtype == torch.bool:
-        raise ValueError(f"triangles must be an integer tensor; got {triangles.dtype}")
-    n = vertices.shape[1]
-    if triangles.numel() and (int(triangles.min()) < 0 or int(triangles.max()) >= n):
-        raise ValueError(f"triangles indices must lie in [0, {n - 1}] (N = vertices.shape[1])")
-
-
 def _grid_layout(
     xy: torch.Tensor, valid: torch.Tensor, cell: float, max_extent: float
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -252,7 +233,7 @@ def covered_area(
             f"coverage.max_extent = {max_extent:g} at cell = {cell:g} gives over {_MAX_CELLS_PER_AXIS} cells "
             f"per axis; allowed max_extent <= {_MAX_CELLS_PER_AXIS * cell:g} m"
         )
-    _check_mesh(vertices, triangles)
+    check_mesh(vertices, triangles)
     verts = vertices.detach().to(torch.float32).contiguous()  # (E, N, 3) [m] world
     tris = triangles.to(device=verts.device, dtype=torch.int32).contiguous()  # (F, 3)
     used = torch.zeros(verts.shape[1], dtype=torch.bool, device=verts.device)  # (N,) in some triangle
@@ -290,7 +271,7 @@ def coverage(
     projected (FlingBot/SoftGym) coverage. Never clipped: it exceeds 1 only by the cloth's stretch (its
     mesh area over W x L) and the raster error (``raster_error_bound``).
     """
-    _check_mesh(vertices, triangles)
+    check_mesh(vertices, triangles)
     nominal_area = torch.as_tensor(nominal_area, device=vertices.device)
     if nominal_area.shape != (vertices.shape[0],):
         raise ValueError(
@@ -307,36 +288,6 @@ def coverage(
         max_extent=max_extent,
     )  # (E,) [m^2]
     return area / nominal_area.to(area.dtype)
-
-
-def _normals(vertices: torch.Tensor, triangles: torch.Tensor) -> torch.Tensor:
-    """(E, F, 3) [m^2] un-normalised triangle normals (v1 - v0) x (v2 - v0); |n| = twice the area."""
-    _check_mesh(vertices, triangles)
-    t = triangles.to(device=vertices.device, dtype=torch.long)  # (F, 3)
-    v0, v1, v2 = vertices[:, t[:, 0]], vertices[:, t[:, 1]], vertices[:, t[:, 2]]  # (E, F, 3) [m]
-    return torch.linalg.cross(v1 - v0, v2 - v0, dim=-1)
-
-
-def triangle_areas(
-    vertices: torch.Tensor, triangles: torch.Tensor, *, projected: bool = False
-) -> torch.Tensor:
-    """(E, F) [m^2] triangle areas in 3-D, or of their top-down projection if ``projected``."""
-    n = _normals(vertices, triangles)  # (E, F, 3)
-    a = n[..., 2].abs() if projected else torch.linalg.vector_norm(n, dim=-1)
-    return 0.5 * torch.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0)
-
-
-def flipped_fraction(vertices: torch.Tensor, triangles: torch.Tensor) -> torch.Tensor:
-    """(E,) share of the cloth's (3-D) area whose normal points down (n_z < 0): the cloth lies upside down.
-
-    'Up' is the winding of ``grid_triangles`` for the cloth laid flat as after a good fling (module
-    docstring). Zero-area triangles weigh nothing; an env with no area gives 0.
-    """
-    n = _normals(vertices, triangles)  # (E, F, 3)
-    area = 0.5 * torch.nan_to_num(torch.linalg.vector_norm(n, dim=-1), nan=0.0, posinf=0.0)  # (E, F)
-    down = (n[..., 2] < 0).to(area.dtype)  # (E, F)
-    total = area.sum(dim=1)  # (E,) [m^2]
-    return torch.where(total > 0, (area * down).sum(dim=1) / total.clamp_min(1e-30), torch.zeros_like(total))
 
 
 def overlap_ratio(
@@ -390,7 +341,7 @@ def raster_error_bound(
 
     vertices (E, N, 3) [m] world, triangles (F, 3) as for ``covered_area``.
     """
-    _check_mesh(vertices, triangles)
+    check_mesh(vertices, triangles)
     v = vertices.detach().double()  # (E, N, 3) [m]
     tri = triangles.to(device=v.device).long()  # (F, 3)
     edges, edge_of = _edges(tri, v.shape[1])  # (K, 2), (3F,)

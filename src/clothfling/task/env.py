@@ -16,6 +16,7 @@ from clothfling.sim import EnvMaterials, draw_materials, make_cloth
 from clothfling.sim.base import collapse_padding, grid_triangles
 from clothfling.task import coverage as cov
 from clothfling.task import limits as lim
+from clothfling.task import mesh
 from clothfling.task import rewards as rew
 from clothfling.task.episode import EpisodeResult, Recording, fling_flag, peak_speed
 from clothfling.task.observations import build_observation, oracle_features
@@ -275,11 +276,11 @@ class FlingEnv(VecEnv):
             diverged=diverged,
             coverage_height_aware=cov.coverage(pos, tris, area, height_aware=True, **kw),
             coverage_projected=cov.coverage(pos, tris, area, height_aware=False, **kw),
-            flipped=cov.flipped_fraction(pos, tris),
+            flipped=mesh.flipped_fraction(pos, tris),
             overlap=cov.overlap_ratio(pos, tris),
             abs_xz=plan.xz,
             final_positions=pos,
-            mesh_area_ratio=cov.triangle_areas(pos, tris).sum(1) / area,
+            mesh_area_ratio=mesh.triangle_areas(pos, tris).sum(1) / area,
             tcp_w=tcp_w,
             corners_path_w=corners_path_w,
             last_frame=plan.last,
