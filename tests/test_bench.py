@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -218,3 +219,30 @@ def test_quick_frontier_writes_a_monotone_envelope_and_a_plot(tmp_path):
         assert all(0.0 <= v <= 1.2 for v in vals)
         assert vals == sorted(vals, reverse=True)  # an upper envelope only falls as corner-x grows
     assert (tmp_path / "bench.frontier.png").stat().st_size > 0
+
+
+def test_speed_ceiling_is_feasible_and_beats_every_sampled_joint_motion():
+    from clothfling.bench.ceiling import forward_speed_ceiling
+    from clothfling.config import RobotCfg
+    from clothfling.robot import dual_arm, panda
+
+    cfg = RobotCfg(dtype="float64")
+    scene = dual_arm.make_scene(cfg)
+    q = dual_arm.start_posture(torch.tensor([[0.2, 0.5]], dtype=torch.float64), cfg, scene)
+    jac = dual_arm.arm_poses(q, scene)[1][0].numpy()  # (2, 6, 7)
+    qd_max = panda.limits().qd_max.numpy()
+    v, qd = forward_speed_ceiling(jac, qd_max, level=True)
+    for arm in range(2):  # the LP's joint velocities move both tools forward at v, nothing else
+        np.testing.assert_allclose(jac[arm] @ qd[7 * arm : 7 * arm + 7], [v, 0, 0, 0, 0, 0], atol=1e-7)
+    assert np.all(np.abs(qd) <= np.tile(qd_max, 2) + 1e-9)
+    # Independent: any joint motion with the same task velocity direction, scaled into the limits
+    rng = np.random.default_rng(0)
+    sampled = np.full(2000, np.inf)
+    for arm in range(2):
+        j = jac[arm]
+        base = np.linalg.pinv(j) @ np.array([1.0, 0, 0, 0, 0, 0])  # (7,) per unit forward speed
+        null = np.linalg.svd(j)[2][6:].T  # (7, 1)
+        dirs = base[None] + rng.normal(0, 3, (2000, 1)) @ null.T  # (2000, 7)
+        sampled = np.minimum(sampled, (qd_max[None] / np.abs(dirs)).min(1))
+    assert sampled.max() <= v + 1e-9
+    assert sampled.max() > 0.95 * v  # the sampled 1-D null space gets close to the optimum

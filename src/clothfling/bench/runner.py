@@ -248,6 +248,7 @@ def features_section(opts: BenchOpts) -> dict:
 
 
 def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
+    from clothfling.bench.ceiling import speed_ceiling_section
     from clothfling.bench.difficulty import difficulty_section
     from clothfling.bench.frontier import frontier_section
     from clothfling.bench.landing import landing_section
@@ -259,6 +260,7 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
         "env": env_section,
         "difficulty": difficulty_section,
         "frontier": frontier_section,
+        "speed_ceiling": speed_ceiling_section,
         "landing": landing_section,
         "materials": materials_section,
         "probe_material": probe_material_section,
@@ -340,6 +342,13 @@ def summary(results: dict) -> str:
         ]
         lines.append(
             f"frontier L = {per['length']:.3f} m, re-scored coverage at corner-x >= " + ", ".join(pts)
+        )
+    ceil = results.get("speed_ceiling")
+    if ceil:
+        top = ceil["max_m_per_s"]
+        lines.append(
+            f"speed ceiling ({ceil['model']}, {ceil['preset']} box): fastest forward TCP within the joint "
+            f"velocity limits {top['level']:.2f} m/s level, {top['free_vz']:.2f} with v_z free"
         )
     lines += materials_summary(results)
     env = results.get("env")
