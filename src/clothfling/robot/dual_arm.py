@@ -36,34 +36,8 @@ import torch
 
 from clothfling.config import RobotCfg
 from clothfling.robot import panda
-
-_SKEW_IDX = torch.tensor([7, 2, 3])
-"""Flat indices of (2, 1), (0, 2), (1, 0) in a 3x3 matrix: the axis of a skew-symmetric part."""
-
-
-def so3_log(r: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices (..., 3, 3) -> axis-angle vectors (..., 3) [rad], for angles below pi."""
-    # (r - r^T) at (2, 1), (0, 2), (1, 0): one subtraction and one gather instead of six slices.
-    v = (r - r.mT).flatten(-2)[..., _SKEW_IDX.to(r.device)]  # (..., 3)
-    s2 = v.norm(dim=-1, keepdim=True)  # 2 sin(theta)
-    c2 = r.diagonal(dim1=-2, dim2=-1).sum(-1, keepdim=True) - 1.0  # 2 cos(theta)
-    theta = torch.atan2(s2, c2)
-    # theta / (2 sin theta) -> 1/2 as theta -> 0; the tiny floor keeps the division finite.
-    return v * torch.where(s2 > 1e-9, theta / s2.clamp_min(1e-12), 0.5)
-
-
-def so3_exp(w: torch.Tensor) -> torch.Tensor:
-    """Axis-angle vectors (..., 3) [rad] -> rotation matrices (..., 3, 3) (Rodrigues)."""
-    theta = w.norm(dim=-1, keepdim=True)[..., None]  # (..., 1, 1)
-    zero = torch.zeros_like(w[..., 0])
-    k = torch.stack(
-        [zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0], -w[..., 1], w[..., 0], zero], -1
-    ).reshape(w.shape[:-1] + (3, 3))
-    small = theta < 1e-6
-    a = torch.where(small, 1.0 - theta**2 / 6, theta.sin() / theta.clamp_min(1e-12))
-    b = torch.where(small, 0.5 - theta**2 / 24, (1.0 - theta.cos()) / (theta**2).clamp_min(1e-24))
-    eye = torch.eye(3, dtype=w.dtype, device=w.device)
-    return eye + a * k + b * (k @ k)
+from clothfling.robot.dls import Dls
+from clothfling.robot.so3 import so3_exp, so3_log
 
 
 @dataclass(frozen=True)
@@ -161,120 +135,10 @@ def absolute_relative(
     return (p1 + p2) / 2, r1 @ so3_exp(so3_log(r_r) / 2), p2 - p1, r_r
 
 
-def _task_error(tool_w: torch.Tensor, p_abs_w: torch.Tensor, scene: Scene) -> torch.Tensor:
-    """(E, 12) error [e_a (pos, rot); e_r (pos, rot)] in world, matching the rows of Eq. 4's J.
-
-    Rotation parts: e_a = (log(R_d R1^T) + log(R_d R2^T)) / 2, equal to log(R_d R_a^T) to first order in
-    kappa_12 (which the tool frames keep ~0), and e_r = log(R1 R2^T) (drives w2 - w1 so that R_r -> I).
-    """
-    return _task_error4(tool_w, _targets4(p_abs_w, scene), scene).flatten(1)
-
-
 def _targets4(p_abs_w: torch.Tensor, scene: Scene) -> torch.Tensor:
     """(..., 4, 3) rows [p_a target, 0, p_r target, 0] of the task error for p_abs_w (..., 3) [m]."""
     zero = torch.zeros_like(p_abs_w)
     return torch.stack([p_abs_w, zero, scene.p_rel_w.expand_as(p_abs_w), zero], -2)
-
-
-# Rows of (E, 5, 3) [p1; p2; -e_1; -e_2; -e_r] -> (E, 4, 3) [p_a; -e_a; p_r; -e_r] (see _task_error4).
-_MIX = torch.tensor(
-    [[0.5, 0.5, 0, 0, 0], [0, 0, 0.5, 0.5, 0], [-1.0, 1.0, 0, 0, 0], [0, 0, 0, 0, 1.0]], dtype=torch.float64
-)
-_MIX_CACHE: dict[tuple[torch.device, torch.dtype], torch.Tensor] = {}
-
-
-def _mix(like: torch.Tensor) -> torch.Tensor:
-    key = (like.device, like.dtype)
-    if key not in _MIX_CACHE:
-        _MIX_CACHE[key] = _MIX.to(like.device, like.dtype)
-    return _MIX_CACHE[key]
-
-
-def _task_error4(tool_w: torch.Tensor, target4: torch.Tensor, scene: Scene) -> torch.Tensor:
-    """``_task_error`` as (E, 4, 3) blocks, from targets4 (E, 4, 3) of ``_targets4``, in ~12 ops.
-
-    log(R_d Ri^T) = -log(Ri R_d^T), log(R1 R2^T) = -log(R2 R1^T): the three products are one bmm.
-    """
-    e = tool_w.shape[0]
-    r = tool_w[:, :, :3, :3]  # (E, 2, 3, 3)
-    lhs = torch.cat([r, r[:, 1:]], 1).reshape(-1, 3, 3)  # (3E, 3, 3): R1, R2, R2
-    rhs = torch.cat([scene.rot_w.mT.expand(e, 2, 3, 3), r[:, :1].mT], 1).reshape(-1, 3, 3)  # R_d^T, R1^T
-    w = so3_log(torch.bmm(lhs, rhs)).reshape(e, 3, 3)  # (E, 3, 3): -e_1, -e_2, -e_r
-    x = torch.cat([tool_w[:, :, :3, 3], w], 1)  # (E, 5, 3)
-    return target4 - torch.nn.functional.linear(x.mT, _mix(x)).mT  # (E, 4, 3): one mm, no broadcast bmm
-
-
-def _stacked_jacobian(jac_w: torch.Tensor) -> torch.Tensor:
-    """Eq. 4: (E, 2, 6, 7) per-arm world Jacobians -> J = [[J1/2, J2/2], [-J1, J2]] (E, 12, 14)."""
-    e = jac_w.shape[0]
-    both = jac_w.transpose(1, 2).reshape(e, 1, 6, 14)  # (E, 1, 6, 14) rows [J1 | J2]
-    return (both * _jac_weights(jac_w)).reshape(e, 12, 14)
-
-
-_JW_CACHE: dict[tuple[torch.device, torch.dtype], torch.Tensor] = {}
-
-
-def _jac_weights(like: torch.Tensor) -> torch.Tensor:
-    """(2, 1, 14) column weights of Eq. 4's block rows: [1/2 .. 1/2] and [-1 .. -1, 1 .. 1]."""
-    key = (like.device, like.dtype)
-    if key not in _JW_CACHE:
-        w = torch.tensor([[0.5] * 14, [-1.0] * 7 + [1.0] * 7], dtype=like.dtype, device=like.device)
-        _JW_CACHE[key] = w[:, None]
-    return _JW_CACHE[key]
-
-
-def _clip(err: torch.Tensor, limit: float) -> torch.Tensor:
-    """Scale each 3-vector block of err (E, 12) down to norm <= limit (step-size control for DLS)."""
-    return _clip4(err.reshape(err.shape[0], 4, 3), limit).reshape_as(err)
-
-
-def _clip4(e: torch.Tensor, limit: float) -> torch.Tensor:
-    """``_clip`` of (E, 4, 3) blocks."""
-    return e * (limit / e.norm(dim=-1, keepdim=True).clamp_min(limit))
-
-
-def dls_step(
-    q: torch.Tensor, p_abs_w: torch.Tensor, q_null: torch.Tensor, scene: Scene, cfg: RobotCfg
-) -> torch.Tensor:
-    """One damped-least-squares update of q (E, 14) toward the absolute target p_abs_w (E, 3) [m].
-
-    dq = J^T A^-1 (e - J k (q_null - q)) + k (q_null - q), A = J J^T + lambda^2 I (the null-space
-    projection (I - J^T A^-1 J) folded into one right-hand side), then clamped to the joint limits.
-    """
-    return _dls_step4(q, _targets4(p_abs_w, scene), q_null, scene, cfg)
-
-
-def _dls_step4(
-    q: torch.Tensor, target4: torch.Tensor, q_null: torch.Tensor, scene: Scene, cfg: RobotCfg
-) -> torch.Tensor:
-    """``dls_step`` with the targets as (E, 4, 3) ``_targets4`` rows (what ``track`` builds once).
-
-    A is SPD (lambda > 0), so a Cholesky solve replaces the LU one (about half its cost at 12 x 12).
-    """
-    tool_w, jac_w = arm_poses(q, scene)
-    jac = _stacked_jacobian(jac_w)  # (E, 12, 14)
-    err = _clip4(_task_error4(tool_w, target4, scene), cfg.ik_step_clip).reshape(-1, 12, 1)  # (E, 12, 1)
-    pull = (cfg.null_gain * (q_null - q)).unsqueeze(-1)  # (E, 14, 1)
-    damp = _damping(cfg.ik_damping, q)  # (12, 12)
-    a = torch.baddbmm(damp, jac, jac.mT)  # (E, 12, 12)
-    rhs = torch.baddbmm(err, jac, pull, alpha=-1.0)  # (E, 12, 1)
-    if cfg.ik_damping > 0:
-        x = torch.cholesky_solve(rhs, torch.linalg.cholesky_ex(a)[0])  # (E, 12, 1)
-    else:
-        x = torch.linalg.solve(a, rhs)
-    q_new = torch.baddbmm(q.unsqueeze(-1) + pull, jac.mT, x).squeeze(-1)  # (E, 14)
-    return torch.clamp(q_new, scene.q_min, scene.q_max)
-
-
-_DAMP_CACHE: dict[tuple[float, torch.device, torch.dtype], torch.Tensor] = {}
-
-
-def _damping(lam: float, like: torch.Tensor) -> torch.Tensor:
-    """lambda^2 I (12, 12), cached: one tensor fewer to build per IK step."""
-    key = (lam, like.device, like.dtype)
-    if key not in _DAMP_CACHE:
-        _DAMP_CACHE[key] = lam**2 * torch.eye(12, dtype=like.dtype, device=like.device)
-    return _DAMP_CACHE[key]
 
 
 def _abs_target(abs_xz: torch.Tensor) -> torch.Tensor:
@@ -300,11 +164,13 @@ def start_posture(abs_xz: torch.Tensor, cfg: RobotCfg, scene: Scene | None = Non
     scene = scene or make_scene(cfg, abs_xz.device)
     target = _abs_target(abs_xz.to(scene.q_rest.dtype))
     q_rest = scene.q_rest.expand(abs_xz.shape[0], 14)
-    q = q_rest.clone()
     target4 = _targets4(target, scene)  # (E, 4, 3)
-    for _ in range(cfg.start_iterations):
-        q = _dls_step4(q, target4, q_rest, scene, cfg)
-    return q
+    dls = Dls(scene, cfg, abs_xz.shape[0])
+    q = q_rest.clone()
+    with torch.inference_mode():
+        for _ in range(cfg.start_iterations):
+            q = dls.step(q, target4, q_rest)
+    return q.clone()  # a normal tensor again, which callers may update in place
 
 
 @dataclass
@@ -330,6 +196,21 @@ def residuals(
     return tool_w[..., :3, 3], e_pos, e_rot
 
 
+def _track_steps(
+    dls: Dls, target4: tuple[torch.Tensor, ...], q_null: torch.Tensor, q_traj: torch.Tensor, iterations: int
+) -> None:
+    """Fill q_traj (E, T, 14) frame by frame: a constant-velocity prediction from q_null (E, 14), then
+    ``iterations`` DLS updates toward target4[t] (E, 4, 3). Inference mode: no autograd bookkeeping."""
+    scene = dls.scene
+    q, q_prev = q_null, q_null
+    with torch.inference_mode():
+        for t, target in enumerate(target4):
+            q_pred = torch.add(q, q).sub_(q_prev).clamp_(scene.q_min, scene.q_max)  # 2 q - q_prev
+            q_prev, q = q, q_pred
+            for k in range(iterations):
+                q = dls.step(q, target, q_null, q_traj[:, t] if k == iterations - 1 else None)
+
+
 def track(
     abs_xz: torch.Tensor,
     cfg: RobotCfg,
@@ -350,15 +231,8 @@ def track(
     elif q0.shape != (abs_xz.shape[0], 14):
         raise ValueError(f"q0 must have shape (E, 14) = ({abs_xz.shape[0]}, 14); got {tuple(q0.shape)}")
     q_null = q0.to(scene.q_rest.dtype)
-    q, q_prev = q_null, q_null
     target4 = _targets4(target, scene).unbind(1)  # T x (E, 4, 3), built once for all steps
-    out = []
-    for t in range(abs_xz.shape[1]):
-        q_pred = torch.clamp(2 * q - q_prev, scene.q_min, scene.q_max)
-        q_prev, q = q, q_pred
-        for _ in range(cfg.ik_iterations):
-            q = _dls_step4(q, target4[t], q_null, scene, cfg)
-        out.append(q)
-    q_traj = torch.stack(out, 1)  # (E, T, 14)
+    q_traj = q_null.new_empty(abs_xz.shape[0], abs_xz.shape[1], 14)  # (E, T, 14)
+    _track_steps(Dls(scene, cfg, abs_xz.shape[0]), target4, q_null, q_traj, cfg.ik_iterations)
     tcp_w, e_pos, e_rot = residuals(q_traj, abs_xz.to(q_traj.dtype), scene)
     return Tracking(q_traj, tcp_w, e_pos, e_rot, scene)
