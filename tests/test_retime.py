@@ -12,7 +12,6 @@ import torch
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.presets import env_preset
 from clothfling.robot import dual_arm as da
-from clothfling.robot import panda
 from clothfling.robot.feasibility import feasibility
 from clothfling.task import limits as lim
 
@@ -39,9 +38,7 @@ def both():
         rc = CFG.reward
         return feasibility(tr, robot, rc.gripper_distance_band, rc.gripper_min_height, dt=dt)
 
-    tab = panda.limits(dtype=getattr(torch, robot.dtype))
-    qd, qdd = tab.qd_max.repeat(2), tab.qdd_max.repeat(2)
-    out = {m: lim.time_scale(xz, vel, track, check, dt, qd, qdd, retrack=m) for m in (False, True)}
+    out = {m: lim.time_scale(xz, vel, track, check, dt, robot.model, retrack=m) for m in (False, True)}
     return out, xz
 
 

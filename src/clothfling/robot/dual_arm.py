@@ -129,10 +129,18 @@ def absolute_relative(
     tool_w: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Eq. 3 from tool poses (..., 2, 4, 4): p_a (..., 3), R_a (..., 3, 3), p_r (..., 3) world, R_r."""
+    return _absolute_relative(tool_w)[:4]
+
+
+def _absolute_relative(
+    tool_w: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``absolute_relative`` and log(R_r) (..., 3) [rad] on the way, which ``residuals`` reuses."""
     p1, p2 = tool_w[..., 0, :3, 3], tool_w[..., 1, :3, 3]
     r1, r2 = tool_w[..., 0, :3, :3], tool_w[..., 1, :3, :3]
     r_r = r1.transpose(-1, -2) @ r2
-    return (p1 + p2) / 2, r1 @ so3_exp(so3_log(r_r) / 2), p2 - p1, r_r
+    w_r = so3_log(r_r)
+    return (p1 + p2) / 2, r1 @ so3_exp(w_r / 2), p2 - p1, r_r, w_r
 
 
 def _targets4(p_abs_w: torch.Tensor, scene: Scene) -> torch.Tensor:
@@ -190,9 +198,9 @@ def residuals(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Exact Eq. 3 residuals of q (E, T, 14) vs abs_xz (E, T, 2): TCPs (E, T, 2, 3), pos (E, T), rot."""
     tool_w = panda.chain_pose(q.reshape(q.shape[:-1] + (2, 7)), scene.chain)  # (E, T, 2, 4, 4)
-    p_a, r_a, p_r, r_r = absolute_relative(tool_w)
+    p_a, r_a, p_r, _, w_r = _absolute_relative(tool_w)
     e_pos = torch.maximum((_abs_target(abs_xz) - p_a).norm(dim=-1), (scene.p_rel_w - p_r).norm(dim=-1))
-    e_rot = torch.maximum(so3_log(scene.rot_w @ r_a.mT).norm(dim=-1), so3_log(r_r).norm(dim=-1))
+    e_rot = torch.maximum(so3_log(scene.rot_w @ r_a.mT).norm(dim=-1), w_r.norm(dim=-1))
     return tool_w[..., :3, 3], e_pos, e_rot
 
 

@@ -16,7 +16,7 @@ import torch
 from clothfling.config import RobotCfg
 from clothfling.robot import panda
 from clothfling.robot.dual_arm import Tracking
-from clothfling.robot.limits import LIMIT_KINDS, Worst, limit_use
+from clothfling.robot.limits import LIMIT_KINDS, Worst, limit_use, position_use, rate_use
 
 
 @dataclass
@@ -65,8 +65,8 @@ def feasibility(
     RewardCfg (gripper_distance_band, gripper_min_height).
     """
     lim = panda.limits(tr.q.device, tr.q.dtype, cfg.model if model is None else model)
-    qd, qdd, jerk = (torch.diff(tr.q, n=n, dim=1) / dt**n for n in (1, 2, 3))  # (E, T - n, 14)
-    vel, acc = (torch.diff(tr.tcp_w, n=n, dim=1) / dt**n for n in (1, 2))  # (E, T - n, 2, 3)
+    qd, qdd, jerk = _rates(tr.q, dt, 3)  # (E, T - n, 14)
+    vel, acc = _rates(tr.tcp_w, dt, 2)  # (E, T - n, 2, 3)
     worst = limit_use(tr.q, qd, qdd, jerk, vel, acc, lim)
     ratios = {f"{k}_ratio": worst[k].ratio for k in LIMIT_KINDS[1:]}
     excess = -worst["q"].margin  # (E,) [rad]
@@ -86,3 +86,23 @@ def feasibility(
         residual_ok=(max_pos <= cfg.max_pos_residual) & (max_rot <= cfg.max_rot_residual),
         worst=worst,
     )
+
+
+def joint_limits(
+    q: torch.Tensor, lim: panda.Limits, dt: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(E,) q excess [rad], qd and qdd ratios of q (E, T, 14) at the control rate dt [s]: the numbers
+    ``feasibility`` reports for them (the same ops), without the jerk, Cartesian and residual checks,
+    which need the FK. For the time-scaling passes, which decide on these three alone."""
+    qd, qdd = _rates(q, dt, 2)
+    return -position_use(q, lim).margin, rate_use(qd, lim.qd_max).ratio, rate_use(qdd, lim.qdd_max).ratio
+
+
+def _rates(x: torch.Tensor, dt: float, order: int) -> list[torch.Tensor]:
+    """Backward differences of x (E, T, ...) along time of orders 1..order over dt^n: (E, T - n, ...) each.
+    Each order differences the one before, as ``torch.diff(x, n)`` does internally: the same bits."""
+    out, d = [], x
+    for n in range(1, order + 1):
+        d = torch.diff(d, dim=1)
+        out.append(d / dt**n)
+    return out

@@ -33,6 +33,7 @@ __all__ = [
     "covered_area",
     "coverage",
     "overlap_ratio",
+    "projected_coverage_and_overlap",
     "raster_error_bound",
 ]
 
@@ -272,13 +273,7 @@ def coverage(
     mesh area over W x L) and the raster error (``raster_error_bound``).
     """
     check_mesh(vertices, triangles)
-    nominal_area = torch.as_tensor(nominal_area, device=vertices.device)
-    if nominal_area.shape != (vertices.shape[0],):
-        raise ValueError(
-            f"nominal_area must be (E,) = ({vertices.shape[0]},) [m^2]; got {tuple(nominal_area.shape)}"
-        )
-    if not bool((torch.isfinite(nominal_area) & (nominal_area > 0)).all()):
-        raise ValueError("nominal_area must be finite and > 0 [m^2] for every env")
+    nominal_area = _checked_area(nominal_area, vertices)
     area = covered_area(
         vertices,
         triangles,
@@ -288,6 +283,18 @@ def coverage(
         max_extent=max_extent,
     )  # (E,) [m^2]
     return area / nominal_area.to(area.dtype)
+
+
+def _checked_area(nominal_area: torch.Tensor, vertices: torch.Tensor) -> torch.Tensor:
+    """nominal_area as an (E,) tensor on the vertices' device, with clear errors for bad shapes or values."""
+    nominal_area = torch.as_tensor(nominal_area, device=vertices.device)
+    if nominal_area.shape != (vertices.shape[0],):
+        raise ValueError(
+            f"nominal_area must be (E,) = ({vertices.shape[0]},) [m^2]; got {tuple(nominal_area.shape)}"
+        )
+    if not bool((torch.isfinite(nominal_area) & (nominal_area > 0)).all()):
+        raise ValueError("nominal_area must be finite and > 0 [m^2] for every env")
+    return nominal_area
 
 
 def overlap_ratio(
@@ -301,8 +308,29 @@ def overlap_ratio(
 
     Height ignored. An env whose projection has no area gives 1. Raster error as for coverage.
     """
-    summed = triangle_areas(vertices, triangles, projected=True).sum(dim=1)  # (E,) [m^2]
     union = covered_area(vertices, triangles, height_aware=False, cell=cell, max_extent=max_extent)  # (E,)
+    return _overlap(vertices, triangles, union)
+
+
+def projected_coverage_and_overlap(
+    vertices: torch.Tensor,
+    triangles: torch.Tensor,
+    nominal_area: torch.Tensor,
+    *,
+    cell: float = CoverageCfg.cell,
+    max_extent: float = CoverageCfg.max_extent,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(E,) ``coverage(..., height_aware=False)`` and ``overlap_ratio`` at one cell size from one raster:
+    both divide the same projected union (the env's terminal needs both)."""
+    check_mesh(vertices, triangles)
+    nominal_area = _checked_area(nominal_area, vertices)
+    union = covered_area(vertices, triangles, height_aware=False, cell=cell, max_extent=max_extent)  # (E,)
+    return union / nominal_area.to(union.dtype), _overlap(vertices, triangles, union)
+
+
+def _overlap(vertices: torch.Tensor, triangles: torch.Tensor, union: torch.Tensor) -> torch.Tensor:
+    """(E,) summed projected triangle areas / union (E,) [m^2], 1 where the union has no area."""
+    summed = triangle_areas(vertices, triangles, projected=True).sum(dim=1)  # (E,) [m^2]
     union = union.to(summed.dtype)
     return torch.where(union > 0, summed / union.clamp_min(1e-30), torch.ones_like(summed))
 

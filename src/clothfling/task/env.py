@@ -9,7 +9,6 @@ from tensordict import TensorDict
 from clothfling.config import ClothCfg, EnvCfg
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.motion.probing import probe_trajectory, sample_frames
-from clothfling.robot import panda
 from clothfling.robot.dual_arm import Tracking, make_scene, start_posture, track
 from clothfling.robot.feasibility import Feasibility, feasibility
 from clothfling.sim import EnvMaterials, draw_materials, make_cloth
@@ -130,9 +129,8 @@ class FlingEnv(VecEnv):
         )  # (E, T+1, 2) [m], [m/s]
         if self.cfg.limits == "off":
             return lim.untouched(abs_xz, self._track, self._check)
-        tables = panda.limits(self.device, getattr(torch, self.cfg.robot.dtype), self.cfg.robot.model)
-        qd, qdd = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
-        return lim.time_scale(abs_xz, vel, self._track, self._check, self._frame_dt, qd, qdd)
+        model = self.cfg.robot.model
+        return lim.time_scale(abs_xz, vel, self._track, self._check, self._frame_dt, model)
 
     def _hold(self, grasp_w: torch.Tensor, seconds: float) -> None:
         """Step the cloth ``seconds`` with the grasp fixed at ``grasp_w`` (E, 2, 3)."""
@@ -147,26 +145,32 @@ class FlingEnv(VecEnv):
 
         Returns the terminal positions (E, N, 3) (padding collapsed), divergence at each env's end (E,)
         and the four corners at every frame (E, F, 4, 3) [m] world.
+
+        Between two cloth frames it runs one tensor op (the corners' ``take`` into a buffer): right after
+        a frame each op costs tens of microseconds, several times its cost in a warm loop.
         """
         frames: list[int] = []
         kept: list[torch.Tensor] = []
-        opens, ends = set(release_at.tolist()), set(end_at.tolist())  # host-side: no sync per frame
-        rows = torch.arange(self.num_envs, device=self.device).unsqueeze(1)  # (E, 1)
-        corner_idx = self.cloth.corner_indices()  # (E, 4)
-        corners: list[torch.Tensor] = []
-        final = torch.zeros(self.num_envs, self.cloth.n_max, 3, device=self.device)  # (E, N, 3)
-        diverged = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)  # (E,)
-        for f in range(tcp_w.shape[1]):
+        e, n_frames = self.num_envs, tcp_w.shape[1]
+        opens = set(release_at.tolist())  # host-side: no sync per frame
+        ending: dict[int, list[int]] = {}  # frame -> the envs whose terminal state it is
+        for env, f in enumerate(end_at.tolist()):
+            ending.setdefault(f, []).append(env)
+        grasp = tcp_w.unbind(1)  # F x (E, 2, 3)
+        take = self._corner_take()  # (E * 12,)
+        corners = self.cloth.positions().new_empty(n_frames, take.numel())  # (F, E * 4 * 3)
+        final = torch.zeros(e, self.cloth.n_max, 3, device=self.device)  # (E, N, 3)
+        diverged = torch.zeros(e, dtype=torch.bool, device=self.device)  # (E,)
+        for f in range(n_frames):
             if f in opens:
                 self.cloth.set_grasped((f < release_at).unsqueeze(1).expand(-1, 2))
             if f > 0:
-                self.cloth.step(tcp_w[:, f])
-            corners.append(self.cloth.positions()[rows, corner_idx].clone())  # (E, 4, 3)
-            if f in ends:
-                done = end_at == f  # (E,)
-                pos = self._positions()
-                final = torch.where(done[:, None, None], pos.to(final.dtype), final)
-                diverged = torch.where(done, self.cloth.diverged(), diverged)
+                self.cloth.step(grasp[f])
+            torch.take(self.cloth.positions(), take, out=corners[f])
+            if f in ending:
+                done = torch.tensor(ending[f], device=self.device)  # (E_f,)
+                final[done] = self._positions(done).to(final.dtype)
+                diverged[done] = self.cloth.diverged()[done]
             if self.record_every and f % self.record_every == 0:
                 frames.append(f)
                 kept.append(self._positions())
@@ -175,11 +179,22 @@ class FlingEnv(VecEnv):
             self.recording = Recording(
                 t, torch.stack(kept), q[:, frames].transpose(0, 1), tcp_w[:, frames].transpose(0, 1)
             )
-        return final, diverged, torch.stack(corners, 1)
+        return final, diverged, corners.view(n_frames, e, 4, 3).transpose(0, 1).contiguous()
 
-    def _positions(self) -> torch.Tensor:
-        """(E, N, 3) [m] world particle positions with padding rows collapsed (a copy)."""
-        return collapse_padding(self.cloth.positions(), self.cloth.rows, self.cloth.cols).clone()
+    def _corner_take(self) -> torch.Tensor:
+        """(E * 4 * 3,) flat indices of the four corners' coordinates in ``cloth.positions()`` (E, N, 3),
+        env-major: ``take`` gives the (E, 4, 3) corners in one op."""
+        env = torch.arange(self.num_envs, device=self.device).unsqueeze(1)  # (E, 1)
+        point = env * self.cloth.n_max + self.cloth.corner_indices()  # (E, 4)
+        return (point.unsqueeze(-1) * 3 + torch.arange(3, device=self.device)).reshape(-1)
+
+    def _positions(self, envs: torch.Tensor | None = None) -> torch.Tensor:
+        """(E', N, 3) [m] world particle positions of ``envs`` (E',) (default all) with padding rows
+        collapsed (a copy)."""
+        pos, rows = self.cloth.positions(), self.cloth.rows
+        if envs is not None:
+            pos, rows = pos[envs], rows.to(self.device)[envs]
+        return collapse_padding(pos, rows, self.cloth.cols).clone()
 
     def _new_cloths(self) -> None:
         """Settle the current cloths, snapshot the start state, probe, and build the observation."""
@@ -267,17 +282,18 @@ class FlingEnv(VecEnv):
         total = torch.where(diverged, torch.full_like(total, -rc.divergence_penalty), total)
         area = (self.lengths * self.cfg.cloth.width).to(pos.dtype).to(self.device)
         tris, cc = self.triangles, self.cfg.coverage
-        kw = {"cell": cc.cell, "ground_band": cc.ground_band}
+        on_ground = cov.coverage(pos, tris, area, height_aware=True, cell=cc.cell, ground_band=cc.ground_band)
+        projected, overlap = cov.projected_coverage_and_overlap(pos, tris, area, cell=cc.cell)  # (E,)
         return EpisodeResult(
             terms=terms,
             weighted=rew.weighted(terms, rc),
             total=total.to(torch.float32),
             safety=safety,
             diverged=diverged,
-            coverage_height_aware=cov.coverage(pos, tris, area, height_aware=True, **kw),
-            coverage_projected=cov.coverage(pos, tris, area, height_aware=False, **kw),
+            coverage_height_aware=on_ground,
+            coverage_projected=projected,
             flipped=mesh.flipped_fraction(pos, tris),
-            overlap=cov.overlap_ratio(pos, tris),
+            overlap=overlap,
             abs_xz=plan.xz,
             final_positions=pos,
             mesh_area_ratio=mesh.triangle_areas(pos, tris).sum(1) / area,

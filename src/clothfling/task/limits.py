@@ -27,8 +27,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from clothfling.robot import panda
 from clothfling.robot.dual_arm import Tracking, residuals
-from clothfling.robot.feasibility import Feasibility
+from clothfling.robot.feasibility import Feasibility, joint_limits
 
 __all__ = [
     "HOLD_FRAMES",
@@ -65,7 +66,12 @@ def within_limits(f: Feasibility) -> torch.Tensor:
 
     These are the limits the issue enforces; jerk and the Cartesian ratios are reported, not enforced.
     """
-    return (f.q_excess <= 1e-9) & (f.qd_ratio <= 1.0) & (f.qdd_ratio <= 1.0)
+    return _within(f.q_excess, f.qd_ratio, f.qdd_ratio)
+
+
+def _within(q_excess: torch.Tensor, qd_ratio: torch.Tensor, qdd_ratio: torch.Tensor) -> torch.Tensor:
+    """(E,) bool ``within_limits`` from the three numbers it reads ((E,) each)."""
+    return (q_excess <= 1e-9) & (qd_ratio <= 1.0) & (qdd_ratio <= 1.0)
 
 
 def segment_factors(q: torch.Tensor, dt: float, qd_max: torch.Tensor, qdd_max: torch.Tensor) -> torch.Tensor:
@@ -138,11 +144,22 @@ def _warp_index(s: torch.Tensor, dt: float, t1: int) -> tuple[torch.Tensor, torc
 
 
 def _hermite(p: torch.Tensor, m: torch.Tensor, k: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-    """Cubic Hermite of knots p (E, T+1, D) with slopes m (E, T+1, D) per segment at (k, u) -> (E, J+1, D)."""
-    idx = k.unsqueeze(-1).expand(-1, -1, p.shape[-1])  # (E, J+1, D)
-    p0, p1, m0, m1 = p.gather(1, idx), p.gather(1, idx + 1), m.gather(1, idx), m.gather(1, idx + 1)
+    """Cubic Hermite of knots p (E, T+1, D) with slopes m (E, T+1, D) per segment at (k, u) -> (E, J+1, D).
+
+    The knots are rows of the flattened (E (T+1), D) arrays (one ``index_select`` each) and the sum is
+    accumulated in place, left to right: the values of the plain gathers and sum, at a third of the cost.
+    """
+    e, t1, d = p.shape
+    row = (k + t1 * torch.arange(e, device=k.device).unsqueeze(1)).reshape(-1)  # (E (J+1),)
+    pf, mf = p.reshape(e * t1, d), m.reshape(e * t1, d)
+    p0, p1 = (pf.index_select(0, r).view(e, -1, d) for r in (row, row + 1))  # (E, J+1, D)
+    m0, m1 = (mf.index_select(0, r).view(e, -1, d) for r in (row, row + 1))
     u2, u3 = u * u, u * u * u
-    return (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (3 * u2 - 2 * u3) * p1 + (u3 - u2) * m1
+    out = (2 * u3 - 3 * u2 + 1) * p0
+    out += (u3 - 2 * u2 + u) * m0
+    out += (3 * u2 - 2 * u3) * p1
+    out += (u3 - u2) * m1
+    return out
 
 
 def warp_joints(q: torch.Tensor, s: torch.Tensor, dt: float) -> torch.Tensor:
@@ -151,18 +168,22 @@ def warp_joints(q: torch.Tensor, s: torch.Tensor, dt: float) -> torch.Tensor:
     The warped path is the same geometric path, so its IK is the same joint path at the warped times:
     cubic Hermite with central-difference slopes (one-sided at the ends), exact at the knots, C1.
     """
-    m = torch.empty_like(q, dtype=torch.float64)  # (E, T+1, D) [rad per source frame]
+    k, u, _ = _warp_index(s, dt, q.shape[1])
+    return _hermite(*_joint_knots(q), k, u).to(q.dtype)
+
+
+def _joint_knots(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``warp_joints``' knots q (E, T+1, D) in float64 and their slopes [rad per source frame]."""
     qd = q.double()
+    m = torch.empty_like(qd)  # (E, T+1, D)
     m[:, 1:-1] = (qd[:, 2:] - qd[:, :-2]) / 2
     m[:, 0], m[:, -1] = qd[:, 1] - qd[:, 0], qd[:, -1] - qd[:, -2]
-    k, u, _ = _warp_index(s, dt, q.shape[1])
-    return _hermite(qd, m, k, u).to(q.dtype)
+    return qd, m
 
 
-def _retimed(base: Tracking, idx: torch.Tensor, s: torch.Tensor, wx: torch.Tensor, dt: float) -> Tracking:
-    """Tracking of the warped path wx (E', J+1, 2) as the base joint path of envs idx re-timed by s, with
+def _retimed(q: torch.Tensor, wx: torch.Tensor, base: Tracking) -> Tracking:
+    """Tracking of the warped path wx (E', J+1, 2) by the re-timed base joint path q (E', J+1, 14), with
     its exact residuals against wx (no IK re-run: a re-track costs an IK pass per frame)."""
-    q = warp_joints(base.q[idx, : s.shape[1] + 1], s, dt)  # (E', J+1, 14)
     tcp_w, e_pos, e_rot = residuals(q, wx.to(q.dtype), base.scene)
     return Tracking(q, tcp_w.to(base.tcp_w.dtype), e_pos, e_rot, base.scene)
 
@@ -213,42 +234,54 @@ def time_scale(
     track: TrackFn,
     check: CheckFn,
     dt: float,
-    qd_max: torch.Tensor,
-    qdd_max: torch.Tensor,
+    model: str,
     retrack: bool = False,
 ) -> Scaled:
     """Slow the infeasible placements xz (E, T+1, 2) [m] (velocities vel, [m/s]) down into the limits.
 
     ``track(path (E', J+1, 2), env_index (E',))`` runs the dual-arm IK of those envs, ``check`` is
-    ``feasibility`` with the env's settings; qd_max, qdd_max (14,) are the tables the factors start from
-    (the check decides). Placements within the limits keep their exact tracking. The warped paths get
-    the base joint path re-timed (``warp_joints``, checked with its exact residuals) unless ``retrack``
-    or the base tracking has no scene: then the IK is re-run on every warped path (~4x the IK time).
+    ``feasibility`` with the env's settings for robot ``model``, whose tables (``panda.limits``) the
+    factors start from and each pass checks q, qd and qdd against (``joint_limits``: ``check``'s numbers
+    for them without the FK); the check of what runs is ``check``'s. Placements within the limits keep
+    their exact tracking. The warped paths get the base joint path re-timed (``warp_joints``, with its
+    exact residuals in the last pass) unless ``retrack`` or the base tracking has no scene: then the IK
+    is re-run on every warped path (~4x the IK time).
     """
     base = untouched(xz, track, check)
     todo = ~within_limits(base.requested)  # (E,)
     if not bool(todo.any()):
         return base
-    t1 = xz.shape[1]
+    t1, joints = xz.shape[1], base.tracking.q
     idx = todo.nonzero().squeeze(1)  # (E',)
-    x, v = xz[idx], vel[idx]
+    tables = panda.limits(xz.device, joints.dtype, model)
+    qd_max, qdd_max = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
+    knots = xz[idx].double(), vel[idx].double() * dt  # (E', T+1, 2) the path's, the same every pass
+    retime = not retrack and base.tracking.scene is not None
+    q_knots = _joint_knots(joints[idx, :t1]) if retime else None  # (E', T+1, 14) twice
     width = max(1, math.ceil(SMOOTH_S / dt))
-    s = smooth_factors(segment_factors(base.tracking.q[idx, :t1], dt, qd_max, qdd_max), width)  # (E', T)
+    s = smooth_factors(segment_factors(joints[idx, :t1], dt, qd_max, qdd_max), width)  # (E', T)
     for p in range(PASSES):
-        wx, n, k = warp_path(x, v, s, dt)
+        k, u, n = _warp_index(s, dt, t1)
+        wx = _hermite(*knots, k, u).to(xz.dtype)  # (E', J+1, 2) warped path
         frames = wx.shape[1] + HOLD_FRAMES
-        if retrack or base.tracking.scene is None:
-            tr = _held(track(wx, idx), frames)
+        if retime:
+            warped, tr = _hermite(*q_knots, k, u).to(joints.dtype), None  # (E', J+1, 14)
+            q = hold(warped, frames)
         else:
-            tr = _held(_retimed(base.tracking, idx, s, wx, dt), frames)
-        f = check(tr)
-        ok = within_limits(f)
+            tr = _held(track(wx, idx), frames)
+            q = tr.q  # (E', J+1+H, 14) as checked
+        q_excess, qd_ratio, qdd_ratio = joint_limits(q, tables, dt)  # (E',)
+        ok = _within(q_excess, qd_ratio, qdd_ratio)
         if bool(ok.all()) or p == PASSES - 1:
             break
-        s_new = smooth_factors(local_refine(s, segment_factors(tr.q, dt, qd_max, qdd_max), k), width)
+        s_new = smooth_factors(local_refine(s, segment_factors(q, dt, qd_max, qdd_max), k), width)
         if p == PASSES - 2:
-            s_new = refine_factors(s_new, f.qd_ratio, f.qdd_ratio)
+            s_new = refine_factors(s_new, qd_ratio, qdd_ratio)
         s = torch.where(ok.unsqueeze(1), s, s_new)
+    if tr is None:
+        tr = _held(_retimed(warped, wx, base.tracking), frames)
+    if idx.numel() == xz.shape[0]:  # every env re-timed: what runs is the last pass, as checked
+        return Scaled(hold(wx, frames), tr, n, n.double() / (t1 - 1), base.requested, check(tr))
     out_xz, out_tr = hold(base.xz, frames), _held(base.tracking, frames)
     if out_xz is base.xz:
         out_xz = out_xz.clone()
