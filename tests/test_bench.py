@@ -2,6 +2,7 @@
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ import torch
 
 from clothfling.cli import main
 from clothfling.config import ConfigError
+from clothfling.presets import env_preset
 
 KEYS = (
     "device",
@@ -246,3 +248,22 @@ def test_speed_ceiling_is_feasible_and_beats_every_sampled_joint_motion():
         sampled = np.minimum(sampled, (qd_max[None] / np.abs(dirs)).min(1))
     assert sampled.max() <= v + 1e-9
     assert sampled.max() > 0.95 * v  # the sampled 1-D null space gets close to the optimum
+
+
+def test_a_killed_frontier_resumes_from_its_saved_generations(tmp_path):
+    from clothfling.bench.frontier import _search
+    from clothfling.task.env import FlingEnv
+
+    lengths = torch.tensor([0.5, 0.5, 0.6, 0.6], dtype=torch.float64)  # 2 lengths x 2 members
+    env = FlingEnv(replace(env_preset("ci"), num_envs=4), lengths=lengths)
+    basis = torch.eye(55, dtype=torch.float64)[:3]  # (3, 55): start x, start z, goal x
+    args = (env, basis, 2, 2)  # (env, basis, n_l, generations) then pop, targets, bonuses
+    rest = (2, torch.tensor([0.5]), torch.tensor([0.0]))
+    whole = _search(*args[:3], torch.Generator().manual_seed(0), args[3], *rest)
+    state = tmp_path / "state.pt"
+    _search(*args[:3], torch.Generator().manual_seed(0), 1, *rest, state)  # "killed" after generation 1
+    resumed = _search(*args[:3], torch.Generator().manual_seed(0), 2, *rest, state)
+    assert torch.equal(resumed[0], whole[0])  # the same samples: the CEM state and the RNG carried over
+    assert torch.equal(resumed[1], whole[1])
+    with pytest.raises(ConfigError, match="frontier_state.*another search"):
+        _search(*args[:3], torch.Generator().manual_seed(0), 2, 2, torch.tensor([0.7]), rest[2], state)

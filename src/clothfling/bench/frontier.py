@@ -29,9 +29,10 @@ from pathlib import Path
 
 import torch
 
+from clothfling.atomic import atomic_torch_save
 from clothfling.bench.difficulty import NEAR, cem_update, near_lengths, search_basis
 from clothfling.bench.scenes import SUITE_LENGTHS
-from clothfling.config import EnvCfg
+from clothfling.config import ConfigError, EnvCfg
 from clothfling.presets import env_preset
 from clothfling.task.env import FlingEnv
 
@@ -88,17 +89,22 @@ def _search(
     pop: int,
     targets: torch.Tensor,
     bonuses: torch.Tensor,
+    state: Path | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """All searches at once: env (t, l, p) at (t * n_l + l) * pop + p, search t aiming at corner-x
     targets[t] with fling bonus bonuses[t]. Returns every sample (G, S, P, D) and its episode
-    (G, S, P, 5), S = targets x lengths."""
+    (G, S, P, 5), S = targets x lengths. With ``state``, every finished generation is saved there
+    (atomically) and a re-run continues from the last one (``_resume``)."""
     d, s, k_ep = len(basis), len(targets) * n_l, len(EPISODE_KEYS)
     mean = torch.zeros(s, d, dtype=torch.float64)  # (S, D)
     std = torch.full((s, d), INIT_STD, dtype=torch.float64)
     target_env = targets.repeat_interleave(n_l * pop)  # (S * P,)
     bonus_env = bonuses.repeat_interleave(n_l * pop)  # (S * P,)
     samples_all, episodes_all = [], []
-    for _ in range(generations):
+    key = {"targets": targets.tolist(), "bonuses": bonuses.tolist(), "n_l": n_l, "pop": pop, "d": d}
+    if state is not None and state.is_file():
+        mean, std, samples_all, episodes_all = _resume(state, key, gen)
+    for _ in range(len(samples_all), generations):
         samples = mean.unsqueeze(1) + std.unsqueeze(1) * torch.randn(s, pop, d, generator=gen)  # (S, P, D)
         ep = _episodes(env, (samples.reshape(-1, d) @ basis).float())  # (S * P, 5)
         score = _objective(ep, target_env, bonus_env).reshape(s, pop)  # (S, P)
@@ -106,7 +112,21 @@ def _search(
             mean[k], std[k] = cem_update(samples[k], score[k], min(ELITES, pop))
         samples_all.append(samples)
         episodes_all.append(ep.reshape(s, pop, k_ep))
+        if state is not None:
+            saved = {"key": key, "mean": mean, "std": std, "rng": gen.get_state()}
+            atomic_torch_save(state, saved | {"samples": samples_all, "episodes": episodes_all})
     return torch.stack(samples_all), torch.stack(episodes_all)
+
+
+def _resume(state: Path, key: dict, gen: torch.Generator) -> tuple:
+    """CEM mean, std, samples and episodes of the generations saved in ``state``; ``gen`` continues."""
+    saved = torch.load(state, weights_only=True)
+    if saved["key"] != key:
+        raise ConfigError(
+            f"bench.frontier_state = {state} was saved by another search ({saved['key']}); move it away"
+        )
+    gen.set_state(saved["rng"])
+    return saved["mean"], saved["std"], list(saved["samples"]), list(saved["episodes"])
 
 
 def _by_length(x: torch.Tensor, n_l: int) -> list[torch.Tensor]:
@@ -175,7 +195,7 @@ def frontier_section(opts) -> dict:
     basis = search_basis(blocks, cfg.dmp.n_weights)  # (D, 55)
     t0 = time.perf_counter()
     gen = torch.Generator().manual_seed(0)
-    samples, episodes = _search(env, basis, n_l, gen, generations, pop, targets, bonuses)
+    samples, episodes = _search(env, basis, n_l, gen, generations, pop, targets, bonuses, opts.frontier_state)
     bins = torch.tensor(BINS, dtype=torch.float64)
     per_sample, per_episode = _by_length(samples, n_l), _by_length(episodes, n_l)
     per_length = [

@@ -95,6 +95,8 @@ class BenchOpts:
     """Blocks of RBF weights per axis the ``frontier`` searches vary (``bench.frontier``)."""
     frontier_preset: str = "fling"
     """Preset whose env (DMP box, limits) the ``frontier`` searches run in."""
+    frontier_state: Path | None = None
+    """File where the ``frontier`` saves each finished CEM generation; a re-run resumes from it."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 

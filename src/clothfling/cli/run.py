@@ -148,6 +148,7 @@ def bench(
     difficulty_weight_blocks: int = 0,
     frontier_weight_blocks: int = 4,
     frontier_preset: PresetName = "fling",
+    frontier_state: Path | None = None,
     quick: bool = False,
     sections: tuple[str, ...] = (
         "cloth",
@@ -185,6 +186,7 @@ def bench(
         difficulty_weight_blocks=difficulty_weight_blocks,
         frontier_weight_blocks=frontier_weight_blocks,
         frontier_preset=frontier_preset,
+        frontier_state=frontier_state,
         quick=quick,
         sections=sections,
         **scales,
