@@ -15,12 +15,14 @@ from __future__ import annotations
 from dataclasses import replace
 
 from clothfling.config import (
+    ABLATIONS,
     ConfigError,
     EnvCfg,
     MaterialCfg,
     PpoCfg,
     SimCfg,
     TrainCfg,
+    check_choice,
     with_ablation,
 )
 
@@ -42,7 +44,7 @@ def env_preset(name: str) -> EnvCfg:
 def train_preset(name: str, method: str = "full") -> TrainCfg:
     """The full training config of preset ``name`` for ``method`` (``config.ABLATIONS``: full,
     static-start, single-length, single-material, oracle)."""
-    with_ablation(EnvCfg(), method)  # a bad method fails before any preset is built
+    check_choice("method", method, ABLATIONS)
     if name == "ci":
         cfg = TrainCfg(
             env=EnvCfg(num_envs=4, sim=SimCfg(substeps=8, iterations=1)),

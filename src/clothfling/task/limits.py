@@ -127,7 +127,12 @@ def warp_path(
     and the source segment of every output frame k (E, J+1). Cubic Hermite: C1 and exact at the knots.
     """
     k, u, n = _warp_index(s, dt, xz.shape[1])
-    return _hermite(xz.double(), vel.double() * dt, k, u).to(xz.dtype), n, k
+    return _hermite(*_path_knots(xz, vel, dt), k, u).to(xz.dtype), n, k
+
+
+def _path_knots(xz: torch.Tensor, vel: torch.Tensor, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``warp_path``'s knots xz (E, T+1, 2) in float64 and their slopes [m per source frame]."""
+    return xz.double(), vel.double() * dt
 
 
 def _warp_index(s: torch.Tensor, dt: float, t1: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -255,7 +260,7 @@ def time_scale(
     idx = todo.nonzero().squeeze(1)  # (E',)
     tables = panda.limits(xz.device, joints.dtype, model)
     qd_max, qdd_max = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
-    knots = xz[idx].double(), vel[idx].double() * dt  # (E', T+1, 2) the path's, the same every pass
+    knots = _path_knots(xz[idx], vel[idx], dt)  # (E', T+1, 2) the path's, the same every pass
     retime = not retrack and base.tracking.scene is not None
     q_knots = _joint_knots(joints[idx, :t1]) if retime else None  # (E', T+1, 14) twice
     width = max(1, math.ceil(SMOOTH_S / dt))
