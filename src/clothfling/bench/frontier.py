@@ -145,15 +145,20 @@ def _rescore(cfg: EnvCfg, raw: torch.Tensor, basis: torch.Tensor, lengths: torch
     return ep.reshape(w, j, -1).mean(1)
 
 
+def _listed(best: torch.Tensor, idx: torch.Tensor) -> list[float | None]:
+    """An ``envelope``'s best coverages (B,) as JSON: None where no episode reached the bin (idx -1)."""
+    return [None if i < 0 else float(b) for b, i in zip(best, idx, strict=True)]
+
+
 def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dict:
     """The search envelope and its re-scored version for one length; samples (N, D), episodes (N, 5)."""
     cov, cx, usable, fling, peak = episodes.unbind(1)
     best, idx = envelope(cov, cx, usable, bins)
     fl_best, fl_idx = envelope(cov, cx, usable * fling, bins)
     winners = sorted({int(i) for i in torch.cat((idx, fl_idx)) if i >= 0})
-    out = {"length": length, "search": [None if i < 0 else float(b) for b, i in zip(best, idx, strict=True)]}
+    out = {"length": length, "search": _listed(best, idx)}
     out["search_corner_x"] = [None if i < 0 else float(cx[i]) for i in idx]
-    out["fling_search"] = [None if i < 0 else float(b) for b, i in zip(fl_best, fl_idx, strict=True)]
+    out["fling_search"] = _listed(fl_best, fl_idx)
     ok = usable.bool()
     out["usable_episodes"] = int(ok.sum())
     out["fling_episodes"] = int((ok & fling.bool()).sum())
@@ -168,9 +173,9 @@ def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dic
     )
     fresh = _rescore(cfg, samples[winners], basis, near.expand(len(winners), -1))  # (W, 3)
     re_best, re_idx = envelope(fresh[:, 0], fresh[:, 1], fresh[:, 2] >= 1.0, bins)
-    out["rescored"] = [None if i < 0 else float(b) for b, i in zip(re_best, re_idx, strict=True)]
+    out["rescored"] = _listed(re_best, re_idx)
     re_fl, re_fl_idx = envelope(fresh[:, 0], fresh[:, 1], (fresh[:, 2] >= 1.0) & (fresh[:, 3] >= 1.0), bins)
-    out["fling_rescored"] = [None if i < 0 else float(b) for b, i in zip(re_fl, re_fl_idx, strict=True)]
+    out["fling_rescored"] = _listed(re_fl, re_fl_idx)
     out["winners"] = [
         {"raw": samples[w].tolist(), "search": episodes[w].tolist(), "rescored": fresh[k].tolist()}
         for k, w in enumerate(winners)
