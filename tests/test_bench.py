@@ -258,7 +258,7 @@ def test_a_killed_frontier_resumes_from_its_saved_generations(tmp_path):
     env = FlingEnv(replace(env_preset("ci"), num_envs=4), lengths=lengths)
     basis = torch.eye(55, dtype=torch.float64)[:3]  # (3, 55): start x, start z, goal x
     args = (env, basis, 2, 2)  # (env, basis, n_l, generations) then pop, targets, bonuses
-    rest = (2, torch.tensor([0.5]), torch.tensor([0.0]))
+    rest = (2, torch.tensor([0.5]), torch.tensor([0.0]), torch.zeros(4, 55), 1.5)
     whole = _search(*args[:3], torch.Generator().manual_seed(0), args[3], *rest)
     state = tmp_path / "state.pt"
     _search(*args[:3], torch.Generator().manual_seed(0), 1, *rest, state)  # "killed" after generation 1
@@ -266,4 +266,23 @@ def test_a_killed_frontier_resumes_from_its_saved_generations(tmp_path):
     assert torch.equal(resumed[0], whole[0])  # the same samples: the CEM state and the RNG carried over
     assert torch.equal(resumed[1], whole[1])
     with pytest.raises(ConfigError, match="frontier_state.*another search"):
-        _search(*args[:3], torch.Generator().manual_seed(0), 2, 2, torch.tensor([0.7]), rest[2], state)
+        _search(*args[:3], torch.Generator().manual_seed(0), 2, 2, torch.tensor([0.7]), *rest[2:], state)
+
+
+def test_the_fling_search_climbs_the_margin_then_coverage():
+    from clothfling.bench.frontier import _objective
+
+    # coverage, corner_x, usable, fling, peak, margin: a near miss, a far miss, two flings
+    ep = torch.tensor(
+        [
+            [0.9, 0.6, 1, 0, 1.0, -0.05],
+            [0.9, 0.6, 1, 0, 1.0, -0.30],
+            [0.5, 0.6, 1, 1, 1.0, 0.01],
+            [0.8, 0.6, 1, 1, 1.0, 0.01],
+        ],
+        dtype=torch.float64,
+    )
+    fling = _objective(ep, torch.zeros(4, dtype=torch.float64), torch.ones(4, dtype=torch.float64))
+    assert fling[3] > fling[2] > fling[0] > fling[1]
+    plain = _objective(ep, torch.zeros(4, dtype=torch.float64), torch.zeros(4, dtype=torch.float64))
+    assert torch.equal(plain, ep[:, 0])  # no bonus: coverage alone (target 0 is always met)

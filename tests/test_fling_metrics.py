@@ -10,7 +10,7 @@ from clothfling.config import DmpCfg
 from clothfling.presets import env_preset
 from clothfling.robot.dual_arm import track
 from clothfling.task.env import FlingEnv
-from clothfling.task.episode import FLING_AHEAD, FLING_HEIGHT, fling_flag, peak_speed
+from clothfling.task.episode import FLING_AHEAD, FLING_HEIGHT, fling_flag, fling_margin, peak_speed
 
 torch.set_num_threads(1)
 BAND = 0.015  # [m] CoverageCfg.ground_band
@@ -67,6 +67,22 @@ def test_fling_flag_definition():
     assert not fling_flag(after, torch.tensor([3]), BAND).item()
 
 
+def test_fling_margin_is_the_best_frames_smaller_gap():
+    """Known corner paths: the margin is min(ahead gap, height gap) at the best counted frame."""
+    end = torch.tensor([4])
+    assert fling_margin(corner_path(0.5, 0.35), end, BAND).item() == pytest.approx(0.15)  # height binds
+    assert fling_margin(corner_path(0.25, 0.6), end, BAND).item() == pytest.approx(0.05)  # ahead binds
+    assert fling_margin(corner_path(0.1, 0.6), end, BAND).item() == pytest.approx(-0.1)  # a near miss
+    best = corner_path(0.1, 0.6)
+    best[:, 2, 2:, 0] = 0.3  # one frame gets 0.1 m past the ahead line
+    assert fling_margin(best, end, BAND).item() == pytest.approx(0.1)
+    late = corner_path(0.5, 0.5)
+    late[:, :2, 2:, 2] = 0.01  # on the ground from the start: no counted frame
+    assert fling_margin(late, end, BAND).item() == -math.inf
+    for path in (corner_path(0.5, 0.35), corner_path(0.1, 0.6), best):  # the flag is margin >= 0
+        assert fling_flag(path, end, BAND).item() == (fling_margin(path, end, BAND).item() >= 0)
+
+
 def test_peak_speed_of_a_known_path():
     t = torch.arange(11, dtype=torch.float64) * 0.1  # (T,) [s]
     tcp = torch.zeros(1, 11, 2, 3, dtype=torch.float64)
@@ -89,6 +105,7 @@ def flung():
 def test_scripted_fling_sets_the_flag_and_lay_down_does_not(flung):
     r = flung.last
     assert r.fling.tolist() == [True, False]
+    assert r.fling_margin[0] >= 0 > r.fling_margin[1]
     assert r.corners_path_w.shape == (2, r.end_frame.max().item() + 1, 4, 3)
     settle = round(flung.cfg.settle_s / flung.cfg.sim.frame_dt)
     assert r.end_frame.tolist() == (r.last_frame + settle).tolist()

@@ -141,3 +141,62 @@ def test_robot_model_is_validated_and_old_configs_load_as_panda():
     del data["env"]["robot"]["model"]  # a run folder saved before the field existed
     assert parse_config(json.dumps(data)).env.robot.model == "panda"
     assert _resolved("ci", "full", robot="fr3").env.robot.model == "fr3"  # clothfling train --robot fr3
+
+
+def test_too_slow_is_rejected_with_the_safety_penalty(runs):
+    """env.max_time_scale: the zero action (~1.5x) is rejected at a 1.2x cap: the arms stand still for
+    the commanded time, then release, with the -5 penalty; FEASIBLE (1x) runs exactly as uncapped."""
+    actions, out = runs
+    env = FlingEnv(dataclasses.replace(env_preset("ci"), num_envs=2, max_time_scale=1.2), lengths=LENGTHS)
+    env.step(actions)
+    capped, scaled = env.last, out["time-scale"].last
+    assert capped.rejected.tolist() == [True, False] and not bool(scaled.rejected.any())
+    assert 1.2 < capped.time_scale[0] <= scaled.time_scale[0]  # (a lower bound on) the slow-down it needed
+    t_last = round(env.cfg.episode_s / env.cfg.sim.frame_dt)
+    assert int(capped.last_frame[0]) == t_last
+    assert torch.equal(capped.tcp_w[0], capped.tcp_w[0, :1].expand_as(capped.tcp_w[0]))  # stood still
+    assert bool(capped.safety[0]) and not bool(scaled.safety[0])
+    unpenalised = sum(capped.weighted[k][0] for k in capped.weighted)
+    assert capped.total[0].item() == pytest.approx(
+        float(unpenalised) - env.cfg.reward.safety_penalty, abs=1e-4
+    )
+    assert torch.equal(capped.final_positions[1], scaled.final_positions[1])
+    assert capped.total[1] == scaled.total[1]
+
+
+def test_the_cap_keeps_every_other_plan_bit_for_bit():
+    """Random wide actions: the ones under the cap are planned exactly as without it, the rest are
+    rejected, including those rejected before any warp (their first factors' mean is over the cap)."""
+    env = FlingEnv(dataclasses.replace(env_preset("ci"), num_envs=1), lengths=LENGTHS[:1])
+    e = 12
+    a = 1.5 * torch.randn(e, 55, generator=torch.Generator().manual_seed(5))
+    xz, vel = placement_trajectory(
+        a, env._start_xz.expand(e, 2), env.cfg.dmp, env.cfg.episode_s, env._frame_dt
+    )
+    q0 = env.q0.expand(e, -1)
+
+    def track(path, envs):
+        from clothfling.robot import dual_arm as da
+
+        return da.track(path, env.cfg.robot, q0[envs], env._scene)
+
+    def check(tr):
+        rc = env.cfg.reward
+        from clothfling.robot.feasibility import feasibility
+
+        return feasibility(
+            tr, env.cfg.robot, rc.gripper_distance_band, rc.gripper_min_height, dt=env._frame_dt
+        )
+
+    dt, model = env._frame_dt, env.cfg.robot.model
+    free = lim.time_scale(xz, vel, track, check, dt, model)
+    cap = float(free.time_scale.median())
+    capped = lim.time_scale(xz, vel, track, check, dt, model, max_scale=cap)
+    assert torch.equal(capped.rejected, free.time_scale > cap) and 0 < int(capped.rejected.sum()) < e
+    assert torch.equal(capped.time_scale[~capped.rejected], free.time_scale[~capped.rejected])
+    for i in (~capped.rejected).nonzero().squeeze(1).tolist():
+        n = int(free.last[i]) + 1
+        assert int(capped.last[i]) == n - 1
+        assert torch.equal(capped.tracking.q[i, :n], free.tracking.q[i, :n])
+        assert torch.equal(capped.xz[i, :n], free.xz[i, :n])
+    assert bool(lim.within_limits(capped.executed).all())

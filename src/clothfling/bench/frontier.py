@@ -8,17 +8,21 @@ the env's Panda limits in the loop, the default ``env.limits``) maximises
 
 over DMP placements: the policy's raw start, goal and tau, with the RBF weights in ``weight_blocks``
 blocks per axis (``difficulty.search_basis``: the path can curve, as a fling's must). One more search
-per length aims at the dynamic fling instead: it maximises coverage + ``FLING_BONUS`` x the fling flag
-(``task.episode.fling_flag``). Every episode of every search is kept, with its fling flag and peak TCP
-speed. The env is the ``frontier_preset``'s (default ``fling``: the DMP box the shipped policies use).
-The frontier at x is the best height-aware coverage of any safe, undiverged
+per length aims at the dynamic fling instead: it climbs the fling margin (``task.episode.fling_margin``)
+to the flag, then maximises coverage + ``FLING_BONUS`` among flagged episodes (``_objective``).
+Samples that would need more than ``MAX_TIME_SCALE`` x their commanded time to fit the limits are
+rejected unrun (they count as unsafe). Every episode of every search is kept, with its fling flag,
+fling margin and peak TCP speed. The env is the ``frontier_preset``'s (default ``fling``: the DMP box
+the shipped policies use). The frontier at x is the best height-aware coverage of any safe, undiverged
 episode whose raw corner-x (Eq. 14, metres from the robot base) is >= x: an upper envelope, so it can
 only fall as x grows.
 
 A fling bifurcates (``bench.fidelity``), so the search envelope is optimistic: each episode that
 makes the envelope is re-run on fresh cloths ``difficulty.NEAR`` from its length, and the
 ``rescored`` frontier uses the means of those re-runs. Both are reported, with the winners' actions.
-The searches start from the zero action and know nothing the policy does not.
+The searches start from the zero action and know nothing the policy does not; with
+``bench.frontier_init`` they start at a trained policy's action on each length instead (in that run's
+env, at PPO's initial std), so the frontier can only add to what the policy found.
 """
 
 from __future__ import annotations
@@ -47,28 +51,71 @@ ELITES = 4
 GENERATIONS = 8
 INIT_STD = 1.5
 """Initial std of the searched raw entries: wide enough that weights reach the 100 tanh map's range."""
+INIT_STD_AROUND_POLICY = 0.5
+"""Initial std around a trained policy's action (``bench.frontier_init``): PPO's own initial std."""
 WEIGHT_BLOCKS = 4
 """RBF weight blocks per axis in the searched vector (D = 5 + 2 blocks)."""
 FLING_BONUS = 1.0
 """Score of the fling flag in the fling-aimed search: a flagged episode beats any unflagged one."""
-EPISODE_KEYS = ("coverage", "corner_x", "usable", "fling", "peak_tcp_speed")
+MAX_TIME_SCALE = 3.0
+"""The searches' ``env.max_time_scale``: a sample that would run > 3x its commanded time is rejected
+(unusable), not run. At std 1.5 on the fling box ~1-2 % of samples need more (one of 432 needed 84x, a
+251 s placement that held the other 431: ~43 min per generation); a motion that slow is no fling."""
+EPISODE_KEYS = ("coverage", "corner_x", "usable", "fling", "peak_tcp_speed", "fling_margin")
 """Columns of an episode row."""
 
 
+def policy_offset(env: FlingEnv, run: Path | None) -> torch.Tensor:
+    """(E, 55) raw action the searches add their samples to: zero, or run's deterministic policy on each
+    env's own observation (probe included)."""
+    if run is None:
+        return torch.zeros(env.num_envs, env.num_actions)
+    from clothfling.eval.evaluate import load_policy
+    from clothfling.rl.checkpoint import load_config, resolve_checkpoint
+
+    run_dir, checkpoint = resolve_checkpoint(run)
+    with torch.inference_mode():
+        return load_policy(env, load_config(run_dir), checkpoint)(env.get_observations()).float().cpu()
+
+
+def _env_cfg(opts) -> EnvCfg:
+    """The searches' env: the init run's env or ``frontier_preset``'s, on ``opts.device``, with the cap."""
+    if opts.frontier_init is not None:
+        from clothfling.rl.checkpoint import load_config, resolve_checkpoint
+
+        preset = load_config(resolve_checkpoint(opts.frontier_init)[0]).env
+    else:
+        preset = env_preset(opts.frontier_preset)
+    sim = dataclasses.replace(preset.sim, device=opts.device)
+    return dataclasses.replace(preset, sim=sim, max_time_scale=MAX_TIME_SCALE, probe_mode="once")
+
+
 def _episodes(env: FlingEnv, actions: torch.Tensor) -> torch.Tensor:
-    """(E, 5) one episode per env: the ``EPISODE_KEYS`` (usable = safe and not diverged, fling: 1/0)."""
+    """(E, 6) one episode per env: the ``EPISODE_KEYS`` (usable = safe and not diverged, fling: 1/0)."""
     env.step(actions.to(env.device))
     r = env.last
     usable = ~(r.safety | r.diverged)
-    cols = (r.coverage_height_aware, r.terms["corner_x"], usable.float(), r.fling.float(), r.peak_tcp_speed)
+    margin = r.fling_margin.clamp_min(-1.0)  # [m] -inf (no airborne frame) as a finite worst
+    cols = (
+        r.coverage_height_aware,
+        r.terms["corner_x"],
+        usable.float(),
+        r.fling.float(),
+        r.peak_tcp_speed,
+        margin,
+    )
     return torch.stack(cols, 1).double().cpu()
 
 
 def _objective(ep: torch.Tensor, target: torch.Tensor, bonus: torch.Tensor) -> torch.Tensor:
-    """(E,) search score of episodes ep (E, 5) against per-env corner-x targets (E,) [m] and fling
-    bonuses (E,)."""
+    """(E,) search score of episodes ep (E, 6) against per-env corner-x targets (E,) [m] and fling
+    bonuses (E,). Where the bonus is set (the fling search), an unflagged episode scores its fling
+    margin plus its coverage (< 1 + the bonus), a flagged one bonus + coverage: the search climbs
+    towards the flag first, then the best flagged coverage."""
     shortfall = (target - ep[:, 1]).clamp_min(0.0)
-    return ep[:, 0] - SHORTFALL * shortfall - (1.0 - ep[:, 2]) + bonus * ep[:, 3]
+    score = ep[:, 0] - SHORTFALL * shortfall - (1.0 - ep[:, 2])
+    toward = torch.where(ep[:, 3] > 0, bonus, ep[:, 5].clamp_max(0.0))  # (E,)
+    return score + torch.where(bonus > 0, toward, torch.zeros_like(score))
 
 
 def envelope(cov: torch.Tensor, cx: torch.Tensor, usable: torch.Tensor, bins: torch.Tensor) -> tuple:
@@ -89,24 +136,28 @@ def _search(
     pop: int,
     targets: torch.Tensor,
     bonuses: torch.Tensor,
+    offset: torch.Tensor,
+    init_std: float,
     state: Path | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """All searches at once: env (t, l, p) at (t * n_l + l) * pop + p, search t aiming at corner-x
-    targets[t] with fling bonus bonuses[t]. Returns every sample (G, S, P, D) and its episode
-    (G, S, P, 5), S = targets x lengths. With ``state``, every finished generation is saved there
-    (atomically) and a re-run continues from the last one (``_resume``)."""
+    targets[t] with fling bonus bonuses[t]; env e runs offset[e] (E, 55) + its sample @ basis. Returns
+    every sample (G, S, P, D) and its episode (G, S, P, 6), S = targets x lengths. With ``state``,
+    every finished generation is saved there (atomically) and a re-run continues from the last one
+    (``_resume``)."""
     d, s, k_ep = len(basis), len(targets) * n_l, len(EPISODE_KEYS)
     mean = torch.zeros(s, d, dtype=torch.float64)  # (S, D)
-    std = torch.full((s, d), INIT_STD, dtype=torch.float64)
+    std = torch.full((s, d), init_std, dtype=torch.float64)
     target_env = targets.repeat_interleave(n_l * pop)  # (S * P,)
     bonus_env = bonuses.repeat_interleave(n_l * pop)  # (S * P,)
     samples_all, episodes_all = [], []
     key = {"targets": targets.tolist(), "bonuses": bonuses.tolist(), "n_l": n_l, "pop": pop, "d": d}
+    key |= {"max_time_scale": env.cfg.max_time_scale, "offset": offset.tolist(), "init_std": init_std}
     if state is not None and state.is_file():
         mean, std, samples_all, episodes_all = _resume(state, key, gen)
     for _ in range(len(samples_all), generations):
         samples = mean.unsqueeze(1) + std.unsqueeze(1) * torch.randn(s, pop, d, generator=gen)  # (S, P, D)
-        ep = _episodes(env, (samples.reshape(-1, d) @ basis).float())  # (S * P, 5)
+        ep = _episodes(env, offset + (samples.reshape(-1, d) @ basis).float())  # (S * P, 6)
         score = _objective(ep, target_env, bonus_env).reshape(s, pop)  # (S, P)
         for k in range(s):
             mean[k], std[k] = cem_update(samples[k], score[k], min(ELITES, pop))
@@ -136,12 +187,12 @@ def _by_length(x: torch.Tensor, n_l: int) -> list[torch.Tensor]:
     return [per[i].reshape(-1, k) for i in range(n_l)]
 
 
-def _rescore(cfg: EnvCfg, raw: torch.Tensor, basis: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
-    """Mean (W, 5) episode row (``EPISODE_KEYS``; usable and fling as fractions) of winners raw (W, D)
-    over their near lengths (W, J), each winner on its own J fresh cloths."""
+def _rescore(cfg: EnvCfg, actions: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """Mean (W, 6) episode row (``EPISODE_KEYS``; usable and fling as fractions) of winners' actions
+    (W, 55) over their near lengths (W, J), each winner on its own J fresh cloths."""
     w, j = lengths.shape
     env = FlingEnv(dataclasses.replace(cfg, num_envs=w * j), lengths=lengths.reshape(-1))
-    ep = _episodes(env, (raw.repeat_interleave(j, 0) @ basis).float())  # (W * J, 5)
+    ep = _episodes(env, actions.repeat_interleave(j, 0))  # (W * J, 6)
     return ep.reshape(w, j, -1).mean(1)
 
 
@@ -150,9 +201,10 @@ def _listed(best: torch.Tensor, idx: torch.Tensor) -> list[float | None]:
     return [None if i < 0 else float(b) for b, i in zip(best, idx, strict=True)]
 
 
-def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dict:
-    """The search envelope and its re-scored version for one length; samples (N, D), episodes (N, 5)."""
-    cov, cx, usable, fling, peak = episodes.unbind(1)
+def _length_frontier(cfg: EnvCfg, basis, offset, length, samples, episodes, bins) -> dict:
+    """The search envelope and its re-scored version for one length; samples (N, D), episodes (N, 6),
+    offset (55,) the raw action the samples are added to."""
+    cov, cx, usable, fling, peak, margin = episodes.unbind(1)
     best, idx = envelope(cov, cx, usable, bins)
     fl_best, fl_idx = envelope(cov, cx, usable * fling, bins)
     winners = sorted({int(i) for i in torch.cat((idx, fl_idx)) if i >= 0})
@@ -163,6 +215,7 @@ def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dic
     out["usable_episodes"] = int(ok.sum())
     out["fling_episodes"] = int((ok & fling.bool()).sum())
     out["peak_tcp_speed_max"] = float(peak[ok].max()) if ok.any() else None
+    out["fling_margin_max"] = float(margin[ok].max()) if ok.any() else None
     out["rescored"] = [None] * len(bins)
     out["fling_rescored"] = [None] * len(bins)
     out["winners"] = []
@@ -171,7 +224,8 @@ def _length_frontier(cfg: EnvCfg, basis, length, samples, episodes, bins) -> dic
     near = near_lengths(
         torch.tensor([length], dtype=torch.float64), (cfg.cloth.length_min, cfg.cloth.length_max)
     )
-    fresh = _rescore(cfg, samples[winners], basis, near.expand(len(winners), -1))  # (W, 3)
+    actions = offset + (samples[winners] @ basis).float()  # (W, 55)
+    fresh = _rescore(cfg, actions, near.expand(len(winners), -1))  # (W, 6)
     re_best, re_idx = envelope(fresh[:, 0], fresh[:, 1], fresh[:, 2] >= 1.0, bins)
     out["rescored"] = _listed(re_best, re_idx)
     re_fl, re_fl_idx = envelope(fresh[:, 0], fresh[:, 1], (fresh[:, 2] >= 1.0) & (fresh[:, 3] >= 1.0), bins)
@@ -192,24 +246,29 @@ def frontier_section(opts) -> dict:
     bonuses[-1] = FLING_BONUS
     generations, pop = (1, 2) if opts.quick else (GENERATIONS, POPULATION)
     blocks = opts.frontier_weight_blocks
-    preset = env_preset(opts.frontier_preset)
-    cfg = dataclasses.replace(preset, sim=dataclasses.replace(preset.sim, device=opts.device))
+    cfg = _env_cfg(opts)
     n_l = len(lengths)
     env_lengths = torch.tensor(lengths, dtype=torch.float64).repeat_interleave(pop).repeat(len(targets))
     env = FlingEnv(dataclasses.replace(cfg, num_envs=len(env_lengths)), lengths=env_lengths)
     basis = search_basis(blocks, cfg.dmp.n_weights)  # (D, 55)
     t0 = time.perf_counter()
     gen = torch.Generator().manual_seed(0)
-    samples, episodes = _search(env, basis, n_l, gen, generations, pop, targets, bonuses, opts.frontier_state)
+    offset = policy_offset(env, opts.frontier_init)  # (E, 55)
+    init_std = INIT_STD if opts.frontier_init is None else INIT_STD_AROUND_POLICY
+    samples, episodes = _search(
+        env, basis, n_l, gen, generations, pop, targets, bonuses, offset, init_std, opts.frontier_state
+    )
     bins = torch.tensor(BINS, dtype=torch.float64)
     per_sample, per_episode = _by_length(samples, n_l), _by_length(episodes, n_l)
     per_length = [
-        _length_frontier(cfg, basis, length, per_sample[k], per_episode[k], bins)
+        _length_frontier(cfg, basis, offset[k * pop], length, per_sample[k], per_episode[k], bins)
         for k, length in enumerate(lengths)
     ]
     return {
         "bins": list(BINS),
-        "preset": opts.frontier_preset,
+        "preset": opts.frontier_preset if opts.frontier_init is None else None,
+        "init": None if opts.frontier_init is None else str(opts.frontier_init),
+        "init_std": init_std,
         "dmp_x_range": list(cfg.dmp.x_range),
         "episode_keys": list(EPISODE_KEYS),
         "targets": list(corner_targets),
@@ -218,6 +277,7 @@ def frontier_section(opts) -> dict:
         "population": pop,
         "generations": generations,
         "limits": cfg.limits,
+        "max_time_scale": cfg.max_time_scale,
         "episodes": samples[..., 0].numel() + sum(len(NEAR) * len(p["winners"]) for p in per_length),
         "wall_s": time.perf_counter() - t0,
         "lengths": per_length,

@@ -97,6 +97,9 @@ class BenchOpts:
     """Preset whose env (DMP box, limits) the ``frontier`` searches run in."""
     frontier_state: Path | None = None
     """File where the ``frontier`` saves each finished CEM generation; a re-run resumes from it."""
+    frontier_init: Path | None = None
+    """A trained run folder: the ``frontier`` searches around its policy's action on each length
+    (in its env, not ``frontier_preset``'s), so the frontier starts where the policy is."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 

@@ -149,6 +149,7 @@ def bench(
     frontier_weight_blocks: int = 4,
     frontier_preset: PresetName = "fling",
     frontier_state: Path | None = None,
+    frontier_init: Path | None = None,
     quick: bool = False,
     sections: tuple[str, ...] = (
         "cloth",
@@ -187,6 +188,7 @@ def bench(
         frontier_weight_blocks=frontier_weight_blocks,
         frontier_preset=frontier_preset,
         frontier_state=frontier_state,
+        frontier_init=frontier_init,
         quick=quick,
         sections=sections,
         **scales,

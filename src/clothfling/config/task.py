@@ -104,6 +104,12 @@ class EnvCfg:
     behaviour, the DMP runs as commanded whatever the arms could do. Chosen by measurement: the zero
     action and 512 of 512 random actions (std 0.5 and 1) break the limits (zero action: velocity 2.9x,
     acceleration 7.6x), so a rejection penalty would give every early action the same reward."""
+    max_time_scale: float = 0.0
+    """With limits = time-scale: reject every placement that would run more than this many times as
+    long as commanded (0: never). A rejected placement is not run: the arms stand still for the
+    commanded time, then release, and the episode gets the safety penalty (``EpisodeResult.rejected``).
+    Why: a batch runs as long as its slowest env, and rare actions need huge slow-downs (one of 432
+    CEM samples at std 1.5 on the fling box needed 84x: a 251 s placement, which held the other 431)."""
     seed: int = 0
     """Seed for cloth lengths, materials and everything random in the env."""
     observation: Observation = "probe"
@@ -128,6 +134,8 @@ class EnvCfg:
         check_range("env.episode_s", self.episode_s, 0.0, 30.0, lo_open=True)
         check_range("env.settle_s", self.settle_s, 0.0, 10.0)
         check_choice("env.limits", self.limits, LIMITS_MODES)
+        if self.max_time_scale != 0.0:
+            check_range("env.max_time_scale", self.max_time_scale, 1.0, 100.0)
         check_range("env.seed", self.seed, 0, 2**31 - 1)
         check_choice("env.observation", self.observation, ("probe", "oracle"))
 

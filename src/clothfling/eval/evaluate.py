@@ -137,7 +137,9 @@ def _motion_row(r, i: int) -> dict:
         "mesh_area_ratio": float(r.mesh_area_ratio[i]),
         "peak_tcp_speed": float(r.peak_tcp_speed[i]),
         "fling": bool(r.fling[i]),
+        "fling_margin": float(r.fling_margin[i]),
         "time_scale": float(r.time_scale[i]),
+        "rejected": bool(r.rejected[i]),
         "within_limits": bool(within_limits(r.executed)[i]),
     }
     row |= {f"limit_{k}": float(getattr(r.executed, k)[i]) for k in LIMIT_RATIOS}
@@ -170,6 +172,7 @@ def _motion_diagnostics(col: dict[str, list]) -> dict:
             "frac_above_1": sum(v >= FAST_TCP for v in speed) / n,
         },
         "fling_frac": sum(col["fling"]) / n,
+        **({"fling_margin": _max_stats(col["fling_margin"])} if "fling_margin" in col else {}),
         "coverage_max": {
             "height_aware": max(col["coverage_height_aware"]),
             "projected": max(col["coverage_projected"]),
@@ -179,6 +182,7 @@ def _motion_diagnostics(col: dict[str, list]) -> dict:
             "within_frac": sum(col["within_limits"]) / n,
             "time_scaled_frac": sum(v > 1.0 for v in col["time_scale"]) / n,
             "time_scale": _max_stats(col["time_scale"]),
+            "rejected_frac": sum(col.get("rejected", [])) / n,
             **{k: _max_stats(col[f"limit_{k}"]) for k in LIMIT_RATIOS},
             **{f"requested_{k}": _max_stats(col[f"requested_{k}"]) for k in ("qd_ratio", "qdd_ratio")},
         },

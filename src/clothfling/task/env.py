@@ -17,7 +17,7 @@ from clothfling.task import coverage as cov
 from clothfling.task import limits as lim
 from clothfling.task import mesh
 from clothfling.task import rewards as rew
-from clothfling.task.episode import EpisodeResult, Recording, fling_flag, peak_speed
+from clothfling.task.episode import EpisodeResult, Recording, fling_flag, fling_margin, peak_speed
 from clothfling.task.observations import build_observation, oracle_features
 
 NUM_ACTIONS = 55
@@ -130,7 +130,8 @@ class FlingEnv(VecEnv):
         if self.cfg.limits == "off":
             return lim.untouched(abs_xz, self._track, self._check)
         model = self.cfg.robot.model
-        return lim.time_scale(abs_xz, vel, self._track, self._check, self._frame_dt, model)
+        cap = self.cfg.max_time_scale
+        return lim.time_scale(abs_xz, vel, self._track, self._check, self._frame_dt, model, max_scale=cap)
 
     def _hold(self, grasp_w: torch.Tensor, seconds: float) -> None:
         """Step the cloth ``seconds`` with the grasp fixed at ``grasp_w`` (E, 2, 3)."""
@@ -276,7 +277,8 @@ class FlingEnv(VecEnv):
         rc = self.cfg.reward
         terms = rew.terminal_terms(corners, mean_h, rc.x_origin)
         tcp_w = plan.tracking.tcp_w  # (E, J+1, 2, 3) [m]
-        safety = rew.safety_violation(tcp_w, rc)
+        rejected = plan.rejected if plan.rejected is not None else torch.zeros_like(diverged)
+        safety = rew.safety_violation(tcp_w, rc) | rejected
         total = rew.total(terms, rc) + rew.penalty(safety, rc)
         diverged = diverged | ~torch.isfinite(total)
         total = torch.where(diverged, torch.full_like(total, -rc.divergence_penalty), total)
@@ -303,7 +305,9 @@ class FlingEnv(VecEnv):
             end_frame=end_at,
             peak_tcp_speed=peak_speed(tcp_w, self._frame_dt),
             fling=fling_flag(corners_path_w, end_at, cc.ground_band),
+            fling_margin=fling_margin(corners_path_w, end_at, cc.ground_band),
             time_scale=plan.time_scale,
+            rejected=rejected,
             requested=plan.requested,
             executed=plan.executed,
         )
@@ -324,6 +328,7 @@ class FlingEnv(VecEnv):
             "motion/fling_frac": r.fling.float().mean(),
             "limits/time_scale": r.time_scale.mean(),
             "limits/scaled_frac": (r.time_scale > 1).float().mean(),
+            "limits/rejected_frac": r.rejected.float().mean(),
             "limits/infeasible_frac": (~lim.within_limits(r.executed)).float().mean(),
             "limits/requested_qd_ratio": r.requested.qd_ratio.mean(),
             "limits/requested_qdd_ratio": r.requested.qdd_ratio.mean(),

@@ -51,7 +51,9 @@ class EpisodeResult:
     end_frame: torch.Tensor  # int64: frame of the terminal state (last_frame + settle frames)
     peak_tcp_speed: torch.Tensor  # [m/s] fastest TCP, by finite differences of tcp_w at the control rate
     fling: torch.Tensor  # bool: the free corners flew ahead and high before touching down (fling_flag)
+    fling_margin: torch.Tensor  # [m] how near the flag came (fling_margin; >= 0 where it is set)
     time_scale: torch.Tensor  # executed / requested placement duration (1 = run as commanded)
+    rejected: torch.Tensor  # bool: needed more than env.max_time_scale, so the arms stood still
     requested: Feasibility  # limit ratios of the placement as the policy commanded it
     executed: Feasibility  # limit ratios of what ran (equal to requested where not time-scaled)
 
@@ -61,6 +63,22 @@ def peak_speed(tcp_w: torch.Tensor, dt: float) -> torch.Tensor:
     if tcp_w.shape[1] < 2:
         return tcp_w.new_zeros(tcp_w.shape[0])
     return (torch.linalg.vector_norm(torch.diff(tcp_w, dim=1), dim=-1) / dt).flatten(1).amax(1)
+
+
+def _fling_gaps(
+    corners_path_w: torch.Tensor, end_frame: torch.Tensor, ground_band: float, ahead: float, height: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per frame (E, F): counted (before end_frame and before any free corner entered the ground band),
+    how far [m] the free corners' rearmost x is past the grasped corners' foremost x + ``ahead``, and
+    how far their lowest z is above ``height``."""
+    f = torch.arange(corners_path_w.shape[1], device=corners_path_w.device)  # (F,)
+    valid = f.unsqueeze(0) <= end_frame.unsqueeze(1)  # (E, F)
+    free, grasped = corners_path_w[:, :, 2:], corners_path_w[:, :, :2]  # (E, F, 2, 3)
+    landed = (free[..., 2] <= ground_band).any(-1) & valid  # (E, F)
+    airborne = torch.cumsum(landed.int(), 1) == 0  # (E, F) no free corner in the band up to here
+    ahead_gap = free[..., 0].amin(-1) - (grasped[..., 0].amax(-1) + ahead)  # (E, F) [m]
+    high_gap = free[..., 2].amin(-1) - height  # (E, F) [m]
+    return valid & airborne, ahead_gap, high_gap
 
 
 def fling_flag(
@@ -76,11 +94,20 @@ def fling_flag(
     corners_path_w (E, F, 4, 3) [m] world in the rewards' order (0, 1 grasped, 2, 3 free); frames after
     end_frame (E,) do not count. A lay-down keeps its free edge behind or below that, so it never sets it.
     """
-    f = torch.arange(corners_path_w.shape[1], device=corners_path_w.device)  # (F,)
-    valid = f.unsqueeze(0) <= end_frame.unsqueeze(1)  # (E, F)
-    free, grasped = corners_path_w[:, :, 2:], corners_path_w[:, :, :2]  # (E, F, 2, 3)
-    landed = (free[..., 2] <= ground_band).any(-1) & valid  # (E, F)
-    airborne = torch.cumsum(landed.int(), 1) == 0  # (E, F) no free corner in the band up to here
-    ahead_ok = free[..., 0].amin(-1) >= grasped[..., 0].amax(-1) + ahead  # (E, F)
-    high = free[..., 2].amin(-1) > height  # (E, F)
-    return (valid & airborne & ahead_ok & high).any(1)
+    counted, ahead_gap, high_gap = _fling_gaps(corners_path_w, end_frame, ground_band, ahead, height)
+    return (counted & (ahead_gap >= 0) & (high_gap > 0)).any(1)
+
+
+def fling_margin(
+    corners_path_w: torch.Tensor,
+    end_frame: torch.Tensor,
+    ground_band: float,
+    ahead: float = FLING_AHEAD,
+    height: float = FLING_HEIGHT,
+) -> torch.Tensor:
+    """(E,) [m] how near an episode came to the fling flag: the best frame's smaller gap of
+    ``_fling_gaps`` (>= 0 where the flag is set, up to its strict height test; -inf with no counted
+    frame). A diagnostic and a search objective: the flag alone says nothing about a near miss."""
+    counted, ahead_gap, high_gap = _fling_gaps(corners_path_w, end_frame, ground_band, ahead, height)
+    gap = torch.minimum(ahead_gap, high_gap)  # (E, F)
+    return torch.where(counted, gap, torch.full_like(gap, -torch.inf)).amax(1)

@@ -20,6 +20,7 @@ needs it (``local_refine``) and, in the last pass, uniformly by the excess the c
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,6 +39,7 @@ __all__ = [
     "hold",
     "local_refine",
     "refine_factors",
+    "reject_slow",
     "segment_factors",
     "smooth_factors",
     "time_scale",
@@ -215,6 +217,7 @@ class Scaled:
     time_scale: torch.Tensor  # executed / requested motion duration (1 where untouched)
     requested: Feasibility  # check of the requested placement
     executed: Feasibility  # check of what runs
+    rejected: torch.Tensor | None = None  # bool: slowed past ``max_scale``, so the arms stood still
 
 
 TrackFn = Callable[[torch.Tensor, torch.Tensor], Tracking]
@@ -241,6 +244,7 @@ def time_scale(
     dt: float,
     model: str,
     retrack: bool = False,
+    max_scale: float = 0.0,
 ) -> Scaled:
     """Slow the infeasible placements xz (E, T+1, 2) [m] (velocities vel, [m/s]) down into the limits.
 
@@ -251,6 +255,9 @@ def time_scale(
     their exact tracking. The warped paths get the base joint path re-timed (``warp_joints``, with its
     exact residuals in the last pass) unless ``retrack`` or the base tracking has no scene: then the IK
     is re-run on every warped path (~4x the IK time).
+
+    ``max_scale`` > 0 rejects every placement that would run more than that many times as long as
+    commanded (``reject_slow``); the ones whose first factors already say so are not warped at all.
     """
     base = untouched(xz, track, check)
     todo = ~within_limits(base.requested)  # (E,)
@@ -265,6 +272,25 @@ def time_scale(
     q_knots = _joint_knots(joints[idx, :t1]) if retime else None  # (E', T+1, 14) twice
     width = max(1, math.ceil(SMOOTH_S / dt))
     s = smooth_factors(segment_factors(joints[idx, :t1], dt, qd_max, qdd_max), width)  # (E', T)
+    early = s.mean(1) > max_scale if max_scale > 0 else torch.zeros_like(todo[idx])  # (E',) too slow
+    slow = idx[early]  # (E'',) envs rejected before any warp: the passes only raise the factors' mean
+    if bool(early.any()):
+        base.time_scale = base.time_scale.clone()
+        base.time_scale[slow] = s[early].mean(1).to(base.time_scale.dtype)
+        if bool(early.all()):
+            return reject_slow(base, max_scale, slow, check, t1 - 1)
+        keep = ~early
+        idx, s, knots = idx[keep], s[keep], tuple(k[keep] for k in knots)
+        q_knots = tuple(k[keep] for k in q_knots) if q_knots is not None else None
+    out = _warped(xz, base, idx, s, knots, q_knots, track, check, dt, tables, width)
+    return reject_slow(out, max_scale, slow, check, t1 - 1) if max_scale > 0 else out
+
+
+def _warped(xz, base: Scaled, idx, s, knots, q_knots, track, check, dt, tables, width) -> Scaled:
+    """``time_scale``'s passes: warp envs idx (E',) of base from their factors s (E', T) into the limits."""
+    t1, joints = xz.shape[1], base.tracking.q
+    qd_max, qdd_max = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
+    retime = q_knots is not None
     for p in range(PASSES):
         k, u, n = _warp_index(s, dt, t1)
         wx = _hermite(*knots, k, u).to(xz.dtype)  # (E', J+1, 2) warped path
@@ -293,6 +319,30 @@ def time_scale(
     out_xz[idx] = hold(wx, frames)
     for name in ("q", "tcp_w", "pos_residual", "rot_residual"):
         getattr(out_tr, name)[idx] = getattr(tr, name)
-    last = base.last.clone()
+    last, scale = base.last.clone(), base.time_scale.clone()
     last[idx] = n
-    return Scaled(out_xz, out_tr, last, last.double() / (t1 - 1), base.requested, check(out_tr))
+    scale[idx] = n.double() / (t1 - 1)
+    return Scaled(out_xz, out_tr, last, scale, base.requested, check(out_tr))
+
+
+def reject_slow(plan: Scaled, max_scale: float, also: torch.Tensor, check: CheckFn, t_last: int) -> Scaled:
+    """``plan`` with every env slowed more than ``max_scale`` x (and envs ``also`` (E'',)) replaced by the
+    arms standing still at their start until the commanded last frame ``t_last``; ``rejected`` marks
+    them (the env adds the safety penalty); their ``time_scale`` stays the slow-down they needed.
+    Why: one such env makes its whole batch run that long (a 251 s placement among 432 random CEM
+    samples at std 1.5), and a motion that slow is no fling."""
+    rejected = plan.time_scale > max_scale  # (E,)
+    rejected[also] = True
+    if not bool(rejected.any()):
+        return dataclasses.replace(plan, rejected=rejected)
+    xz, tr, r = plan.xz.clone(), plan.tracking, rejected.nonzero().squeeze(1)
+    xz[r] = xz[r, :1]
+    held = [x.clone() for x in (tr.q, tr.tcp_w, tr.pos_residual, tr.rot_residual)]
+    for x in held:
+        x[r] = x[r, :1]
+    out_tr = Tracking(*held, scene=tr.scene)
+    last = plan.last.clone()
+    last[r] = t_last
+    return dataclasses.replace(
+        plan, xz=xz, tracking=out_tr, last=last, executed=check(out_tr), rejected=rejected
+    )
