@@ -58,7 +58,13 @@ VARIANTS = {
         lambda _: train_preset("fling"),
     ),
     "long": ("wide-box", "fling, 2x the episodes", lambda c: replace(c, iterations=200)),
+    "long4": ("wide-box", "fling, 4x the episodes", lambda c: replace(c, iterations=400)),
     "fling-std1": ("wide-box", "fling preset + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
+    "fling-lr1e-3": (
+        "wide-box",
+        "fling preset, learning rate 1e-3 (3e-4)",
+        lambda c: _ppo(c, learning_rate=1e-3),
+    ),
 }
 
 

@@ -195,7 +195,7 @@ def test_vbd_reference_reuses_matching_results_and_names_a_mismatch(tmp_path):
 
 
 def test_frontier_envelope_is_the_best_usable_coverage_at_or_beyond_each_corner_x():
-    from clothfling.bench.frontier import envelope
+    from clothfling.bench.frontier import envelope, pareto
 
     cov = torch.tensor([0.9, 1.0, 0.7, 0.95, 0.5], dtype=torch.float64)
     cx = torch.tensor([0.35, 0.42, 0.61, 0.7, 0.9], dtype=torch.float64)
@@ -204,6 +204,10 @@ def test_frontier_envelope_is_the_best_usable_coverage_at_or_beyond_each_corner_
     best, idx = envelope(cov, cx, usable, bins)
     assert idx.tolist() == [1, 1, 2, 4, -1]
     assert best[:4].tolist() == [1.0, 1.0, 0.7, 0.5] and best[4] == -torch.inf
+    front = pareto(cov, cx, usable)  # the exact envelope: episode 0 is beaten by 1 on both counts
+    assert front == [1, 2, 4]
+    for b, v in zip(bins.tolist(), best.tolist(), strict=True):  # it gives envelope's value at every bin
+        assert max((cov[i].item() for i in front if cx[i] >= b), default=-torch.inf) == v
 
 
 def test_quick_frontier_writes_a_monotone_envelope_and_a_plot(tmp_path):
@@ -220,6 +224,8 @@ def test_quick_frontier_writes_a_monotone_envelope_and_a_plot(tmp_path):
         vals = [v for v in per[key] if v is not None]
         assert all(0.0 <= v <= 1.2 for v in vals)
         assert vals == sorted(vals, reverse=True)  # an upper envelope only falls as corner-x grows
+    assert per["pareto"] and all(0.0 <= c <= 1.2 for _, c in per["pareto"])
+    assert "policy" not in per  # only a search started at a trained policy re-scores its action
     assert (tmp_path / "bench.frontier.png").stat().st_size > 0
 
 

@@ -63,6 +63,17 @@ def test_resume_continues_at_the_next_iteration_bit_for_bit(run, tmp_path):
     _assert_same_run(out, killed)
 
 
+def test_an_extended_run_is_the_longer_run(run, tmp_path):
+    """``train --resume DIR --iterations N``: a 2-iteration run extended to 3 ends identical to the
+    3-iteration run (nothing in training depends on the total), and its config says 3."""
+    out, _ = run
+    short = tmp_path / "short"
+    train(dataclasses.replace(train_preset("ci"), iterations=2), short, progress=False)
+    train(dataclasses.replace(load_config(short), iterations=3), short, resume=True, progress=False)
+    assert load_config(short).iterations == 3
+    _assert_same_run(out, short)
+
+
 def _tensors(obj, prefix=""):
     if torch.is_tensor(obj):
         return {prefix: obj}

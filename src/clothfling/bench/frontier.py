@@ -196,19 +196,34 @@ def _rescore(cfg: EnvCfg, actions: torch.Tensor, lengths: torch.Tensor) -> torch
     return ep.reshape(w, j, -1).mean(1)
 
 
+def pareto(cov: torch.Tensor, cx: torch.Tensor, usable: torch.Tensor) -> list[int]:
+    """Indices of the usable episodes that no other usable one beats on both coverage and corner-x
+    (cov, cx, usable (N,)), by rising corner-x: the exact envelope that ``envelope`` samples at bins."""
+    order = [int(i) for i in torch.argsort(cx, descending=True, stable=True) if usable[i] > 0]
+    front, best = [], -torch.inf
+    for i in order:  # farthest first: keep each one that covers more than every farther one
+        if cov[i] > best:
+            front.append(i)
+            best = cov[i]
+    return front[::-1]
+
+
 def _listed(best: torch.Tensor, idx: torch.Tensor) -> list[float | None]:
     """An ``envelope``'s best coverages (B,) as JSON: None where no episode reached the bin (idx -1)."""
     return [None if i < 0 else float(b) for b, i in zip(best, idx, strict=True)]
 
 
-def _length_frontier(cfg: EnvCfg, basis, offset, length, samples, episodes, bins) -> dict:
+def _length_frontier(cfg: EnvCfg, basis, offset, length, samples, episodes, bins, init: bool) -> dict:
     """The search envelope and its re-scored version for one length; samples (N, D), episodes (N, 6),
-    offset (55,) the raw action the samples are added to."""
+    offset (55,) the raw action the samples are added to (with ``init``, a policy's: it is re-scored
+    too, as ``policy``)."""
     cov, cx, usable, fling, peak, margin = episodes.unbind(1)
     best, idx = envelope(cov, cx, usable, bins)
     fl_best, fl_idx = envelope(cov, cx, usable * fling, bins)
-    winners = sorted({int(i) for i in torch.cat((idx, fl_idx)) if i >= 0})
+    front = pareto(cov, cx, usable)
+    winners = sorted({int(i) for i in torch.cat((idx, fl_idx)) if i >= 0} | set(front))
     out = {"length": length, "search": _listed(best, idx)}
+    out["pareto"] = [[float(cx[i]), float(cov[i])] for i in front]
     out["search_corner_x"] = [None if i < 0 else float(cx[i]) for i in idx]
     out["fling_search"] = _listed(fl_best, fl_idx)
     ok = usable.bool()
@@ -218,16 +233,23 @@ def _length_frontier(cfg: EnvCfg, basis, offset, length, samples, episodes, bins
     out["fling_margin_max"] = float(margin[ok].max()) if ok.any() else None
     out["rescored"] = [None] * len(bins)
     out["fling_rescored"] = [None] * len(bins)
-    out["winners"] = []
+    out["rescored_pareto"], out["winners"] = [], []
     if not winners:
         return out
     near = near_lengths(
         torch.tensor([length], dtype=torch.float64), (cfg.cloth.length_min, cfg.cloth.length_max)
     )
     actions = offset + (samples[winners] @ basis).float()  # (W, 55)
-    fresh = _rescore(cfg, actions, near.expand(len(winners), -1))  # (W, 6)
-    re_best, re_idx = envelope(fresh[:, 0], fresh[:, 1], fresh[:, 2] >= 1.0, bins)
+    if init:
+        actions = torch.cat((actions, offset.unsqueeze(0)))  # the policy's own action, last
+    fresh = _rescore(cfg, actions, near.expand(len(actions), -1))  # (W (+1), 6)
+    if init:
+        out["policy"], fresh = fresh[-1].tolist(), fresh[:-1]
+    re_ok = fresh[:, 2] >= 1.0
+    re_best, re_idx = envelope(fresh[:, 0], fresh[:, 1], re_ok, bins)
     out["rescored"] = _listed(re_best, re_idx)
+    re_front = pareto(fresh[:, 0], fresh[:, 1], re_ok.double())
+    out["rescored_pareto"] = [[float(fresh[i, 1]), float(fresh[i, 0])] for i in re_front]
     re_fl, re_fl_idx = envelope(fresh[:, 0], fresh[:, 1], (fresh[:, 2] >= 1.0) & (fresh[:, 3] >= 1.0), bins)
     out["fling_rescored"] = _listed(re_fl, re_fl_idx)
     out["winners"] = [
@@ -261,7 +283,16 @@ def frontier_section(opts) -> dict:
     bins = torch.tensor(BINS, dtype=torch.float64)
     per_sample, per_episode = _by_length(samples, n_l), _by_length(episodes, n_l)
     per_length = [
-        _length_frontier(cfg, basis, offset[k * pop], length, per_sample[k], per_episode[k], bins)
+        _length_frontier(
+            cfg,
+            basis,
+            offset[k * pop],
+            length,
+            per_sample[k],
+            per_episode[k],
+            bins,
+            opts.frontier_init is not None,
+        )
         for k, length in enumerate(lengths)
     ]
     return {
@@ -278,14 +309,27 @@ def frontier_section(opts) -> dict:
         "generations": generations,
         "limits": cfg.limits,
         "max_time_scale": cfg.max_time_scale,
-        "episodes": samples[..., 0].numel() + sum(len(NEAR) * len(p["winners"]) for p in per_length),
+        "episodes": samples[..., 0].numel() + sum(len(NEAR) * (len(p["winners"]) + ("policy" in p)) for p in per_length),
         "wall_s": time.perf_counter() - t0,
         "lengths": per_length,
     }
 
 
+def _step(front: list[list[float]]) -> tuple[list[float], list[float]]:
+    """A Pareto front [[corner-x, coverage], ...] by rising corner-x as the envelope's step line: the
+    best coverage at corner-x >= x, from the front's first point to its last."""
+    xs, ys = [front[0][0]], [front[0][1]]
+    for (x0, _), (_, y1) in zip(front, front[1:], strict=False):
+        xs += [x0, x0]
+        ys += [ys[-1], y1]
+    xs.append(front[-1][0])
+    ys.append(front[-1][1])
+    return xs, ys
+
+
 def plot_frontier(result: dict, path: Path) -> Path:
-    """Coverage against corner-x per length, search envelope and re-scored, as a PNG at ``path``."""
+    """Best coverage against corner-x per length: the search's exact envelope (line), the re-scored
+    one (dashed, markers) and, for a policy-started search, the policy's own re-scored action (star)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -293,17 +337,19 @@ def plot_frontier(result: dict, path: Path) -> Path:
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for k, per in enumerate(result["lengths"]):
-        colour = f"C{k}"
-        for key, style in (("search", "-"), ("rescored", "o--"), ("fling_search", ":")):
-            pts = [(b, v) for b, v in zip(result["bins"], per[key], strict=True) if v is not None]
-            if pts:
-                xs, ys = zip(*pts, strict=True)
-                label = f"L = {per['length']:.3f} m, {key}"
-                ax.plot(xs, [100 * y for y in ys], style, color=colour, label=label)
-    ax.set_xlim(result["bins"][0], result["bins"][-1])  # a line that ends early: nothing reached further
-    ax.set_ylim(0.0, 105.0)
-    ax.set_xlabel("raw corner-x reached [m] (at least)")
-    ax.set_ylabel("best height-aware coverage [%]")
+        colour, name = f"C{k}", f"L = {per['length']:.3f} m"
+        for key, style, label in (("pareto", "-", "search"), ("rescored_pareto", "o--", "re-scored")):
+            if per.get(key):
+                xs, ys = _step(per[key])
+                ax.plot(xs, [100 * y for y in ys], style, color=colour, label=f"{name}, {label}", ms=3)
+        if per.get("policy"):
+            pol = per["policy"]
+            ax.plot(pol[1], 100 * pol[0], "*", color=colour, ms=12, mec="k", label=f"{name}, policy")
+    ax.set_xlim(0.3, 1.0)
+    lows = [y for per in result["lengths"] for _, y in per.get("rescored_pareto", []) + per.get("pareto", [])]
+    ax.set_ylim(max(0.0, 100 * min(lows, default=0.0) - 5), 101.0)
+    ax.set_xlabel("raw corner-x [m]")
+    ax.set_ylabel("best height-aware coverage at >= this corner-x [%]")
     ax.set_title("What the task allows within the Panda limits")
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
