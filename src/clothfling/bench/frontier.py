@@ -309,7 +309,8 @@ def frontier_section(opts) -> dict:
         "generations": generations,
         "limits": cfg.limits,
         "max_time_scale": cfg.max_time_scale,
-        "episodes": samples[..., 0].numel() + sum(len(NEAR) * (len(p["winners"]) + ("policy" in p)) for p in per_length),
+        "episodes": samples[..., 0].numel()
+        + sum(len(NEAR) * (len(p["winners"]) + ("policy" in p)) for p in per_length),
         "wall_s": time.perf_counter() - t0,
         "lengths": per_length,
     }
@@ -347,6 +348,7 @@ def plot_frontier(result: dict, path: Path) -> Path:
             ax.plot(pol[1], 100 * pol[0], "*", color=colour, ms=12, mec="k", label=f"{name}, policy")
     ax.set_xlim(0.3, 1.0)
     lows = [y for per in result["lengths"] for _, y in per.get("rescored_pareto", []) + per.get("pareto", [])]
+    lows += [per["policy"][0] for per in result["lengths"] if per.get("policy")]
     ax.set_ylim(max(0.0, 100 * min(lows, default=0.0) - 5), 101.0)
     ax.set_xlabel("raw corner-x [m]")
     ax.set_ylabel("best height-aware coverage at >= this corner-x [%]")
