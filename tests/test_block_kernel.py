@@ -4,8 +4,9 @@ Colouring changes the constraint order, so the physics is checked statistically 
 stretch at the defaults <= 5 % and the motion suite's ensemble coverage within 2 standard errors of
 the env-thread kernel's, here on a reduced ensemble (the full suite: ``clothfling bench --sections
 block_parity``). Per feature: free fall, a self-contact fold, NaN guard, bitwise snapshot/restore,
-the episode graph, the pair search and its colouring, 4 CPU lanes against 1. CUDA checks are marked
-``gpu`` and skip without a CUDA device.
+the episode graph and FlingEnv's episode call (bitwise against the per-frame loop), the pair search
+and its colouring, 4 CPU lanes against 1. CUDA checks are marked ``gpu`` and skip without a CUDA
+device.
 """
 
 from __future__ import annotations
@@ -21,10 +22,12 @@ import warp as wp
 from clothfling.bench.gpu import _lengths, _targets, _with_kernel, suite_gaps
 from clothfling.bench.runner import BenchOpts, swing_scene
 from clothfling.config import ClothCfg, ConfigError, SimCfg
+from clothfling.presets import env_preset
 from clothfling.sim import make_cloth
 from clothfling.sim.cloth import XpbdCloth
 from clothfling.sim.cloth_block import BlockXpbdCloth
 from clothfling.sim.materials import SILK, TOWEL, EnvMaterials
+from clothfling.task.env import FlingEnv
 
 G = 9.81
 BLOCK = SimCfg(xpbd_kernel="block")
@@ -191,6 +194,94 @@ def test_episode_graph_equals_per_frame_steps():
         assert torch.equal(c.grasped(), steps[2]) and not c.grasped().any()
 
 
+def per_frame_episode(c: XpbdCloth, targets, release_at, end_at):
+    """FlingEnv._run's per-frame loop (the reference of ``run_episode``): (final, diverged, corners)."""
+    e, n_frames = targets.shape[:2]
+    rows = torch.arange(e).unsqueeze(1)
+    final, corners = torch.zeros(e, c.n_max, 3), torch.zeros(e, n_frames, 4, 3)
+    diverged = torch.zeros(e, dtype=torch.bool)
+    for f in range(n_frames):
+        if bool((release_at == f).any()):
+            c.set_grasped((f < release_at).unsqueeze(1).expand(-1, 2))
+        if f > 0:
+            c.step(targets[:, f])
+        corners[:, f] = c.positions()[rows, c.corner_indices()]
+        done = end_at == f
+        final[done], diverged[done] = c.positions()[done], c.diverged()[done]
+    return final, diverged, corners
+
+
+def test_run_episode_equals_the_per_frame_loop_and_replays_fresh_inputs():
+    # per-env release (one never) and end frames, env 1 poisoned at the start: the guard before frame
+    # 1 flags it in both; then a replay of the same graph with other targets, releases and ends
+    c = make_cloth(ClothCfg(), BLOCK, _lengths(3, ClothCfg()), grasp(3))
+    start = c.snapshot()
+    start.positions[1, 30, 0] = float("nan")
+    everyone = torch.ones(3, dtype=torch.bool)
+    targets = _targets(3, 20, 0.7, BLOCK.frame_dt, "cpu")
+    runs = [
+        (targets, torch.tensor([5, 12, 20]), torch.tensor([10, 19, 15])),
+        (targets + torch.tensor([0.02, 0.0, 0.0]), torch.tensor([20, 3, 8]), torch.tensor([19, 6, 12])),
+    ]
+    graph = None
+    for tg, release_at, end_at in runs:
+        c.restore(start, everyone)
+        ref = per_frame_episode(c, tg, release_at, end_at)
+        assert ref[1].tolist() == [False, True, False]
+        for use_graph in (False, True):
+            c.restore(start, everyone)
+            out = c.run_episode(tg, release_at, end_at, graph=use_graph)
+            assert all(torch.equal(a, b) for a, b in zip(out, ref, strict=True)), use_graph
+        graph = graph or c._episode.graph
+        assert c._episode.graph is graph  # the second inputs replayed the first capture
+    with pytest.raises(ConfigError, match="end_at"):
+        c.run_episode(targets, runs[0][1], torch.tensor([0, 5, 20]))
+
+
+@pytest.fixture(scope="module")
+def fling_runs():
+    """A 2-env ci FlingEnv on the block kernel and the per-frame loop's results (forced by recording)
+    for two action pairs whose release frames differ per env and between the pairs."""
+    torch.set_num_threads(1)  # as the other FlingEnv tests: the env's small ops contend for cores
+    ci = env_preset("ci")
+    cfg = replace(ci, num_envs=2, sim=replace(ci.sim, xpbd_kernel="block"))
+    env = FlingEnv(cfg, lengths=torch.tensor([0.5, 0.65], dtype=torch.float64))
+    a = torch.stack([torch.zeros(55), torch.randn(55, generator=torch.Generator().manual_seed(3))])
+    actions = [a, a.flip(0)]  # swapped: the same F, other targets and release frames per env
+    refs = []
+    for a in actions:
+        env.record_every = 10_000  # only frame 0: the per-frame loop, as before run_episode
+        env.step(a)
+        refs.append(env.last)
+        assert env.last.last_frame[0] != env.last.last_frame[1]
+    env.record_every = 0
+    assert refs[0].last_frame.max() == refs[1].last_frame.max()  # same F: the graph is replayed
+    assert refs[0].last_frame.tolist() != refs[1].last_frame.tolist()
+    return env, actions, refs
+
+
+def same_episode(a, b) -> bool:
+    fields = ("final_positions", "corners_path_w", "total", "coverage_height_aware", "diverged")
+    return all(torch.equal(getattr(a, k), getattr(b, k)) for k in fields)
+
+
+def test_fling_env_episode_call_equals_the_per_frame_loop(fling_runs):
+    env, actions, refs = fling_runs
+    env.cloth.use_graph = False  # the CPU default: run_episode's kernels launched frame by frame
+    env.step(actions[0])
+    assert same_episode(env.last, refs[0])
+
+
+def test_fling_env_episode_graph_equals_the_per_frame_loop_and_replays(fling_runs):
+    env, actions, refs = fling_runs
+    env.cloth.use_graph = True  # a CPU graph: the path CUDA takes by default
+    env.step(actions[0])
+    assert same_episode(env.last, refs[0])
+    graph = env.cloth._episode.graph
+    env.step(actions[1])  # other targets and release frames, the same graph
+    assert env.cloth._episode.graph is graph and same_episode(env.last, refs[1])
+
+
 @pytest.mark.parametrize("pairs_per_particle", [8, 1])
 def test_pair_search_gives_the_reference_pair_lists(pairs_per_particle):
     cfg = replace(ClothCfg(), self_contact_pairs=pairs_per_particle)  # 1: lists overflow on the fold
@@ -272,13 +363,14 @@ def test_cuda_code_compiles_for_sm90():
     from warp._src.context import runtime
 
     from clothfling.sim import _block_frame as BF
+    from clothfling.sim import _episode_kernels as EK
 
     if not runtime.is_cuda_enabled:
         pytest.skip("this warp-lang build has no CUDA compiler (NVRTC)")
     with tempfile.TemporaryDirectory() as d:
-        for k in (BF.frame_kernel(64), BF.pairs_kernel(64)):
+        for k in (BF.frame_kernel(64), BF.pairs_kernel(64), EK.final_kernel):  # EK: one module
             wp.compile_aot_module(k.module, arch=90, module_dir=d)
-        assert sum(f.endswith(".cubin") for f in os.listdir(d)) == 2
+        assert sum(f.endswith(".cubin") for f in os.listdir(d)) == 3
 
 
 @pytest.mark.gpu
@@ -303,6 +395,25 @@ def test_cuda_block_kernel_matches_cpu_and_its_graph():
         out[(dev, bd)] = steps.cpu()
     for key, x in out.items():  # FMA contraction and sqrt differ by device; 0.25 s of swinging
         torch.testing.assert_close(x, out[("cpu", None)], rtol=0, atol=2e-3, msg=str(key))
+
+
+@pytest.mark.gpu
+@needs_cuda
+def test_cuda_run_episode_graph_equals_its_launches():
+    # FlingEnv's episode on CUDA: the graph (captured, then replayed) against the same kernels
+    # launched frame by frame, with per-env release and end frames
+    dev, everyone = "cuda", torch.ones(8, dtype=torch.bool, device="cuda")
+    c = BlockXpbdCloth(ClothCfg(), replace(BLOCK, device=dev), _lengths(8, ClothCfg()), grasp(8).to(dev))
+    targets = _targets(8, 31, 0.7, BLOCK.frame_dt, dev)
+    release_at = torch.arange(8, device=dev) + 18  # (E,) 18 .. 25
+    end_at = 30 - torch.arange(8, device=dev)  # (E,) 30 .. 23: env 7 ends before its release
+    start = c.snapshot()
+    ref = c.run_episode(targets, release_at, end_at, graph=False)
+    for _ in range(2):
+        c.restore(start, everyone)
+        out = c.run_episode(targets, release_at, end_at, graph=True)
+        assert all(torch.equal(a, b) for a, b in zip(out, ref, strict=True))
+    assert not ref[1].any()
 
 
 @pytest.mark.gpu

@@ -53,15 +53,21 @@ class _TimedEnv:
 
     def __init__(self, cfg: EnvCfg):
         self.cfg, self.env, self.cloth_s = cfg, FlingEnv(cfg), 0.0
-        step = self.env.cloth.step
-
-        def timed_step(grasp_w):
-            t = time.perf_counter()
-            step(grasp_w)
-            self.cloth_s += time.perf_counter() - t
-
-        self.env.cloth.step = timed_step
+        for name in ("step", "run_episode"):  # run_episode: the block kernel's whole episode
+            if hasattr(self.env.cloth, name):
+                setattr(self.env.cloth, name, self._timed(getattr(self.env.cloth, name)))
         self.actions = torch.zeros(cfg.num_envs, NUM_ACTIONS, device=cfg.sim.device)
+
+    def _timed(self, call):
+        """``call`` with its wall time added to ``cloth_s``."""
+
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            out = call(*args, **kwargs)
+            self.cloth_s += time.perf_counter() - t
+            return out
+
+        return timed
 
     def episode(self) -> dict:
         """Time one placement episode (kernels are loaded: construction settles and probes)."""

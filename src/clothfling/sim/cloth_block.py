@@ -10,12 +10,16 @@ structural edges), so results agree with the env-thread path statistically, not 
 ``run_frames`` steps a whole placement episode from a (E, F, 2, 3) target array. On CUDA it captures
 the episode's frame loop once (pair search, frame kernel, the release) in a CUDA graph
 (``wp.ScopedCapture``) and replays it with the targets copied in place; on the CPU Warp captures the
-same launches into a CPU graph when asked (``graph=True``, the tests do). The CUDA capture and the
-CUDA launches at block_dim > 1 have not been run on a GPU yet: no GPU was at hand when this was
-written; scripts/device-check.sh runs them.
+same launches into a CPU graph when asked (``graph=True``, the tests do). ``run_episode`` is
+FlingEnv's episode in the same form: per-env release and end frames and the corner path are kernels
+too (``_episode_kernels``), so one graph per episode length serves every episode. The CUDA capture
+and the CUDA launches at block_dim > 1 have not been run on a GPU yet: no GPU was at hand when this
+was written; scripts/device-check.sh runs them.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 import warp as wp
@@ -23,6 +27,7 @@ import warp as wp
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import _block_frame as BF
 from clothfling.sim import _block_kernels as BK
+from clothfling.sim import _episode_kernels as EK
 from clothfling.sim.cloth import XpbdCloth
 from clothfling.sim.materials import EnvMaterials
 
@@ -66,6 +71,10 @@ class BlockXpbdCloth(XpbdCloth):
         self._frame = [BF.frame_kernel(self.block_dim, k) for k in copies]
         self._pairs = [BF.pairs_kernel(self.block_dim, k) for k in copies]
         self._graph = None  # (key, graph, targets buffer) of the last captured episode
+        self._episode: _Episode | None = None  # run_episode's buffers (and graph) of the last length
+        self.use_graph = not cpu
+        """Default of run_frames' and run_episode's ``graph``: capture and replay (CUDA), or launch
+        frame by frame (CPU: the frames then run on ``sim.cpu_threads`` threads, a CPU graph on one)."""
 
     # ---- one frame ------------------------------------------------------------------------------
 
@@ -127,15 +136,16 @@ class BlockXpbdCloth(XpbdCloth):
         """Step frames 1 .. F-1 of ``targets_w`` (E, F, 2, 3) [m], opening both grippers before frame
         ``release_at`` (FlingEnv._run's order); the result equals calling ``step`` per frame.
 
-        ``graph`` (default: on CUDA) captures the loop once per (F, release_at) and replays it, the
-        targets copied into the captured buffer in place; a CPU graph runs the envs on one thread.
+        ``graph`` (default ``use_graph``: on CUDA) captures the loop once per (F, release_at) and
+        replays it, the targets copied into the captured buffer in place; a CPU graph runs the envs on
+        one thread.
         """
         e, n_frames = self.num_envs, int(targets_w.shape[1])
         if targets_w.shape != (e, n_frames, 2, 3):
             raise ConfigError(f"targets_w must have shape ({e}, F, 2, 3), got {tuple(targets_w.shape)}")
         if release_at is not None and not 0 <= release_at < n_frames:
             raise ConfigError(f"release_at = {release_at} out of range; allowed [0, {n_frames - 1}] or None")
-        use_graph = (not self._wp_device.is_cpu) if graph is None else graph
+        use_graph = self.use_graph if graph is None else graph
         if not use_graph:
             for f in range(n_frames):
                 if f == release_at:
@@ -170,3 +180,116 @@ class BlockXpbdCloth(XpbdCloth):
                     self._frame_launches(buf, n_frames, f, threads=False)
         self.restore(snap, everyone)  # a CPU capture may also run what it records
         return cap.graph, buf
+
+    # ---- FlingEnv's episode -----------------------------------------------------------------------
+
+    def run_episode(
+        self,
+        targets_w: torch.Tensor,
+        release_at: torch.Tensor,
+        end_at: torch.Tensor,
+        graph: bool | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """FlingEnv's placement episode: step frames 1 .. F-1 of ``targets_w`` (E, F, 2, 3) [m]; env e
+        opens both grippers before frame ``release_at[e]`` (E,) (never if it is not in [0, F)) and its
+        terminal state is the one after frame ``end_at[e]`` (E,), in [0, F).
+
+        Returns the terminal positions (E, n_max, 3) [m] (padding not collapsed), divergence at each
+        env's end frame (E,) bool and the four corners (``corner_indices``) at every frame
+        (E, F, 4, 3) [m] world; all copies. Equals FlingEnv's per-frame loop bitwise (tests). ``graph``
+        (default ``use_graph``) captures the loop once per (F, kernel params) and replays it with the
+        inputs copied in place. The release only opens grippers, where the loop's ``set_grasped`` also
+        re-holds envs not yet released: the same for an episode that starts held, as FlingEnv's do.
+        """
+        e, n_frames = self.num_envs, int(targets_w.shape[1])
+        if targets_w.shape != (e, n_frames, 2, 3):
+            raise ConfigError(f"targets_w must have shape ({e}, F, 2, 3), got {tuple(targets_w.shape)}")
+        for name, t in (("release_at", release_at), ("end_at", end_at)):
+            if t.shape != (e,):
+                raise ConfigError(f"{name} must have shape ({e},), got {tuple(t.shape)}")
+        if not 0 <= int(end_at.min()) <= int(end_at.max()) < n_frames:
+            raise ConfigError(f"end_at = {end_at.tolist()} out of range; allowed [0, {n_frames - 1}]")
+        ep = self._episode_buffers(n_frames)
+        ep.t["targets"].view(e, n_frames, 2, 3).copy_(targets_w)
+        ep.t["release_at"].copy_(release_at)
+        ep.t["end_at"].copy_(end_at)
+        ep.t["corner_idx"].copy_(self.corner_indices().reshape(-1))
+        if self.use_graph if graph is None else graph:
+            key = (n_frames, self._params)
+            if ep.key != key:
+                ep.graph, ep.key = self._capture_episode(ep), key
+            wp.capture_launch(ep.graph)
+        else:
+            for f in range(n_frames):
+                self._episode_frame(ep, f, threads=True)
+        if n_frames > 1:
+            self._t["g_to3"].copy_(targets_w[:, -1])  # as ``step`` leaves it, flagged envs too
+        final = ep.t["final_x"].view(e, self.n_max, 3).clone()
+        corners = ep.t["corners"].view(n_frames, e, 4, 3).transpose(0, 1)  # (E, F, 4, 3) view
+        return final, ep.t["final_flag"].bool(), corners.clone(memory_format=torch.contiguous_format)
+
+    def _episode_buffers(self, n_frames: int) -> _Episode:
+        """run_episode's device buffers for F = ``n_frames`` (kept while F stays the same)."""
+        if self._episode is not None and self._episode.n_frames == n_frames:
+            return self._episode
+        d, e = self._wp_device, self.num_envs
+        arrays = {
+            "targets": wp.zeros(e * n_frames * 2, dtype=wp.vec3, device=d),  # (E*F*2,) [m]
+            "release_at": wp.zeros(e, dtype=int, device=d),  # (E,)
+            "end_at": wp.zeros(e, dtype=int, device=d),  # (E,)
+            "corner_idx": wp.zeros(e * 4, dtype=int, device=d),  # (E*4,) local indices
+            "corners": wp.zeros(n_frames * e * 4, dtype=wp.vec3, device=d),  # (F*E*4,) [m]
+            "final_x": wp.zeros(e * self.n_max, dtype=wp.vec3, device=d),  # (E*n_max,) [m]
+            "final_flag": wp.zeros(e, dtype=int, device=d),  # (E,)
+        }
+        self._episode = _Episode(n_frames, arrays, {k: wp.to_torch(a) for k, a in arrays.items()})
+        return self._episode
+
+    def _episode_frame(self, ep: _Episode, f: int, threads: bool) -> None:
+        """Frame ``f`` of run_episode as launches only: release, step (f > 0), corners, terminal copy.
+
+        The guard runs on the incoming state before frame 1 only, where ``step`` runs it before every
+        frame: the frame kernel's fused guard has checked every later incoming state already, and
+        nothing in the episode writes positions or velocities between frames.
+        """
+        d, a, e, n = self._wp_device, ep.a, self.num_envs, self.n_max
+        args = [a["release_at"], f, self._held, self._w, self._w_free, self.cols, n]
+        wp.launch(EK.release_at_kernel, e, args, device=d)
+        if f == 1:
+            self.guard()
+        if f > 0:
+            self._frame_launches(a["targets"], ep.n_frames, f, threads)
+        wp.launch(EK.corners_kernel, e * 4, [self._x, a["corner_idx"], f, n, a["corners"]], device=d)
+        args = [self._x, self._flags, a["end_at"], f, n, a["final_x"], a["final_flag"]]
+        wp.launch(EK.final_kernel, e * n, args, device=d)
+
+    def _capture_episode(self, ep: _Episode):
+        """Capture run_episode's F frames as one graph; the cloth's state is left as it was."""
+        d = self._wp_device
+        if self._grid is not None:
+            self._grid.reserve(self.num_envs * self.n_max, with_groups=True)
+        snap, flags = self.snapshot(), self._t["flags"].clone()
+        self._episode_frame(ep, min(1, ep.n_frames - 1), threads=False)  # loads every module first
+        self._put_back(snap, flags)
+        with wp.ScopedCapture(device=d, force_module_load=False) as cap:
+            for f in range(ep.n_frames):
+                self._episode_frame(ep, f, threads=False)
+        self._put_back(snap, flags)  # a CPU capture also runs what it records
+        return cap.graph
+
+    def _put_back(self, snap, flags: torch.Tensor) -> None:
+        """Restore ``snap`` in every env with its divergence flags (E,) as they were."""
+        self.restore(snap, torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+        self._t["flags"].copy_(flags)
+
+
+@dataclass
+class _Episode:
+    """run_episode's buffers for one episode length: Warp arrays ``a`` (a graph's fixed pointers) and
+    their torch views ``t``, written in place between replays."""
+
+    n_frames: int
+    a: dict[str, wp.array]
+    t: dict[str, torch.Tensor]
+    graph: object | None = None
+    key: tuple | None = None  # (F, kernel params) the graph was captured for

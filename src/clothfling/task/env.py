@@ -148,8 +148,13 @@ class FlingEnv(VecEnv):
         and the four corners at every frame (E, F, 4, 3) [m] world.
 
         Between two cloth frames it runs one tensor op (the corners' ``take`` into a buffer): right after
-        a frame each op costs tens of microseconds, several times its cost in a warm loop.
+        a frame each op costs tens of microseconds, several times its cost in a warm loop. A backend with
+        ``run_episode`` (the block kernel) runs the whole episode itself, as one graph on CUDA, unless
+        recording; the result is bitwise the same (tests/test_block_kernel.py).
         """
+        if self.record_every == 0 and hasattr(self.cloth, "run_episode"):
+            final, diverged, corners = self.cloth.run_episode(tcp_w, release_at, end_at)
+            return collapse_padding(final, self.cloth.rows, self.cloth.cols), diverged, corners
         frames: list[int] = []
         kept: list[torch.Tensor] = []
         e, n_frames = self.num_envs, tcp_w.shape[1]
