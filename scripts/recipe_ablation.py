@@ -102,6 +102,7 @@ def row_line(r: dict) -> str:
     cov, d, rt = e["coverage"]["height_aware"], e["diagnostics"], e["rewards"]["total"]["raw"]["mean"]
     return (
         f"| {r['variant']} | {r['change']} | {r['episodes']} | {rt:.2f} | {100 * cov['mean']:.1f} | "
+        f"{100 * cov['frac_above_80']:.0f} | "
         f"{e['rewards']['corner_x']['raw']['mean']:.3f} | {100 * d['fling_frac']:.0f} | "
         f"{d['peak_tcp_speed']['mean']:.2f} |"
     )
@@ -110,8 +111,9 @@ def row_line(r: dict) -> str:
 def table() -> str:
     """The Markdown table of every finished row."""
     head = [
-        "| variant | change | episodes | r_T | coverage [%] | corner-x [m] | fling [%] | peak TCP [m/s] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| variant | change | episodes | r_T | coverage [%] | > 80 % [%] | corner-x [m] | fling [%] "
+        "| peak TCP [m/s] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     return "\n".join(head + [row_line(json.loads(p.read_text())) for p in sorted(ROWS.glob("*.json"))])
 

@@ -225,6 +225,8 @@ def test_quick_frontier_writes_a_monotone_envelope_and_a_plot(tmp_path):
         assert all(0.0 <= v <= 1.2 for v in vals)
         assert vals == sorted(vals, reverse=True)  # an upper envelope only falls as corner-x grows
     assert per["pareto"] and all(0.0 <= c <= 1.2 for _, c in per["pareto"])
+    assert len(per["points"]) == per["usable_episodes"]  # every usable search episode, for the plot
+    assert sum(p[2] for p in per["points"]) == per["fling_episodes"]
     assert "policy" not in per  # only a search started at a trained policy re-scores its action
     assert (tmp_path / "bench.frontier.png").stat().st_size > 0
 

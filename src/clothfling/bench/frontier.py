@@ -224,6 +224,11 @@ def _length_frontier(cfg: EnvCfg, basis, offset, length, samples, episodes, bins
     winners = sorted({int(i) for i in torch.cat((idx, fl_idx)) if i >= 0} | set(front))
     out = {"length": length, "search": _listed(best, idx)}
     out["pareto"] = [[float(cx[i]), float(cov[i])] for i in front]
+    out["points"] = [  # every usable episode: corner-x [m], coverage, fling flag (for the plot)
+        [round(float(cx[i]), 4), round(float(cov[i]), 4), int(fling[i])]
+        for i in range(len(cx))
+        if usable[i] > 0
+    ]
     out["search_corner_x"] = [None if i < 0 else float(cx[i]) for i in idx]
     out["fling_search"] = _listed(fl_best, fl_idx)
     ok = usable.bool()
@@ -329,33 +334,39 @@ def _step(front: list[list[float]]) -> tuple[list[float], list[float]]:
 
 
 def plot_frontier(result: dict, path: Path) -> Path:
-    """Best coverage against corner-x per length: the search's exact envelope (line), the re-scored
-    one (dashed, markers) and, for a policy-started search, the policy's own re-scored action (star)."""
+    """Coverage against corner-x per length: every usable episode (dots; flung ones ringed), the search's
+    exact envelope (line), the re-scored one (dashed) and, for a policy-started search, the policy's own
+    re-scored action (star)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for k, per in enumerate(result["lengths"]):
         colour, name = f"C{k}", f"L = {per['length']:.3f} m"
-        for key, style, label in (("pareto", "-", "search"), ("rescored_pareto", "o--", "re-scored")):
+        pts = per.get("points", [])
+        if pts:
+            ax.scatter([p[0] for p in pts], [100 * p[1] for p in pts], s=4, color=colour, alpha=0.25, lw=0)
+            flung = [p for p in pts if p[2]]
+            if flung:
+                fx, fy = [p[0] for p in flung], [100 * p[1] for p in flung]
+                ax.scatter(fx, fy, s=30, facecolors="none", edgecolors=colour, label=f"{name}, flung")
+        for key, style, label in (("pareto", "-", "envelope"), ("rescored_pareto", "o--", "re-scored")):
             if per.get(key):
                 xs, ys = _step(per[key])
                 ax.plot(xs, [100 * y for y in ys], style, color=colour, label=f"{name}, {label}", ms=3)
         if per.get("policy"):
             pol = per["policy"]
             ax.plot(pol[1], 100 * pol[0], "*", color=colour, ms=12, mec="k", label=f"{name}, policy")
-    ax.set_xlim(0.3, 1.0)
-    lows = [y for per in result["lengths"] for _, y in per.get("rescored_pareto", []) + per.get("pareto", [])]
-    lows += [per["policy"][0] for per in result["lengths"] if per.get("policy")]
-    ax.set_ylim(max(0.0, 100 * min(lows, default=0.0) - 5), 101.0)
+    ax.set_xlim(0.0, 1.0)
+    ax.set_ylim(0.0, 105.0)
     ax.set_xlabel("raw corner-x [m]")
-    ax.set_ylabel("best height-aware coverage at >= this corner-x [%]")
+    ax.set_ylabel("height-aware coverage [%]")
     ax.set_title("What the task allows within the Panda limits")
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=6, loc="lower left")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
