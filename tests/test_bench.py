@@ -292,5 +292,16 @@ def test_the_fling_search_climbs_the_margin_then_coverage():
     )
     fling = _objective(ep, torch.zeros(4, dtype=torch.float64), torch.ones(4, dtype=torch.float64))
     assert fling[3] > fling[2] > fling[0] > fling[1]
+    # a fling search aimed at 0.7 m (bonus 1 + SHORTFALL x 0.7): a flagged episode at corner-x 0 still
+    # beats an unflagged one that reaches the target
+    from clothfling.bench.frontier import FLING_BONUS, SHORTFALL
+
+    far = torch.tensor([[1.0, 0.7, 1, 0, 1.0, -0.01], [0.0, 0.0, 1, 1, 1.0, 0.0]], dtype=torch.float64)
+    aimed = _objective(
+        far,
+        torch.full((2,), 0.7, dtype=torch.float64),
+        torch.full((2,), FLING_BONUS + SHORTFALL * 0.7, dtype=torch.float64),
+    )
+    assert aimed[1] > aimed[0]
     plain = _objective(ep, torch.zeros(4, dtype=torch.float64), torch.zeros(4, dtype=torch.float64))
     assert torch.equal(plain, ep[:, 0])  # no bonus: coverage alone (target 0 is always met)

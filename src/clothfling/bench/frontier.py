@@ -267,10 +267,14 @@ def _length_frontier(cfg: EnvCfg, basis, offset, length, samples, episodes, bins
 def frontier_section(opts) -> dict:
     """Coverage against corner-x per suite length, by CEM through FlingEnv within the limits (module doc)."""
     lengths = SUITE_LENGTHS[1:2] if opts.quick else SUITE_LENGTHS
-    corner_targets = TARGETS[::4] if opts.quick else TARGETS
-    targets = torch.tensor((*corner_targets, 0.0), dtype=torch.float64)  # the last: the fling search
+    corner_targets = opts.frontier_targets
+    if corner_targets is None:
+        corner_targets = TARGETS[::4] if opts.quick else TARGETS
+    fling_targets = opts.frontier_fling_targets
+    targets = torch.tensor((*corner_targets, *fling_targets), dtype=torch.float64)  # fling searches last
     bonuses = torch.zeros_like(targets)
-    bonuses[-1] = FLING_BONUS
+    # every flagged episode outscores every unflagged one of its search, whatever its shortfall
+    bonuses[len(corner_targets) :] = FLING_BONUS + SHORTFALL * targets[len(corner_targets) :]
     generations, pop = (1, 2) if opts.quick else (GENERATIONS, POPULATION)
     blocks = opts.frontier_weight_blocks
     cfg = _env_cfg(opts)
@@ -308,6 +312,7 @@ def frontier_section(opts) -> dict:
         "dmp_x_range": list(cfg.dmp.x_range),
         "episode_keys": list(EPISODE_KEYS),
         "targets": list(corner_targets),
+        "fling_targets": list(fling_targets),
         "fling_bonus": FLING_BONUS,
         "weight_blocks": blocks,
         "population": pop,

@@ -100,6 +100,11 @@ class BenchOpts:
     frontier_init: Path | None = None
     """A trained run folder: the ``frontier`` searches around its policy's action on each length
     (in its env, not ``frontier_preset``'s), so the frontier starts where the policy is."""
+    frontier_targets: tuple[float, ...] | None = None
+    """Corner-x targets [m] of the ``frontier``'s coverage searches (None: ``bench.frontier.TARGETS``)."""
+    frontier_fling_targets: tuple[float, ...] = (0.0,)
+    """Corner-x targets [m] of its fling searches: each wants the fling flag first, then coverage at
+    that corner-x (0: anywhere)."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 
@@ -125,6 +130,8 @@ class BenchOpts:
         check_range("bench.difficulty_weight_blocks", self.difficulty_weight_blocks, 0, 25)
         check_range("bench.frontier_weight_blocks", self.frontier_weight_blocks, 0, 25)
         check_choice("bench.frontier_preset", self.frontier_preset, PRESETS)
+        for x in (*(self.frontier_targets or ()), *self.frontier_fling_targets):
+            check_range("bench.frontier_targets", x, 0.0, 1.5)
 
     def backends(self) -> list[str]:
         """The cloth backends to compare."""

@@ -150,6 +150,8 @@ def bench(
     frontier_preset: PresetName = "fling",
     frontier_state: Path | None = None,
     frontier_init: Path | None = None,
+    frontier_targets: tuple[float, ...] | None = None,
+    frontier_fling_targets: tuple[float, ...] = (0.0,),
     quick: bool = False,
     sections: tuple[str, ...] = (
         "cloth",
@@ -189,6 +191,8 @@ def bench(
         frontier_preset=frontier_preset,
         frontier_state=frontier_state,
         frontier_init=frontier_init,
+        frontier_targets=frontier_targets,
+        frontier_fling_targets=frontier_fling_targets,
         quick=quick,
         sections=sections,
         **scales,
