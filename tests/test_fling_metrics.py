@@ -10,7 +10,7 @@ from clothfling.config import DmpCfg
 from clothfling.presets import env_preset
 from clothfling.robot.dual_arm import track
 from clothfling.task.env import FlingEnv
-from clothfling.task.episode import FLING_AHEAD, FLING_HEIGHT, fling_flag, fling_margin, peak_speed
+from clothfling.task.episode import FLING_AHEAD, FLING_HEIGHT, fling_flag, fling_measures, peak_speed
 
 torch.set_num_threads(1)
 BAND = 0.015  # [m] CoverageCfg.ground_band
@@ -65,6 +65,10 @@ def test_fling_flag_definition():
     after[:, 4, 2:, 0] = 0.5
     assert fling_flag(after, torch.tensor([4]), BAND).item()
     assert not fling_flag(after, torch.tensor([3]), BAND).item()
+
+
+def fling_margin(path: torch.Tensor, end: torch.Tensor, band: float) -> torch.Tensor:
+    return fling_measures(path, end, band, FLING_AHEAD, FLING_HEIGHT)[1]
 
 
 def test_fling_margin_is_the_best_frames_smaller_gap():

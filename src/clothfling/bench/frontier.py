@@ -8,7 +8,7 @@ the env's Panda limits in the loop, the default ``env.limits``) maximises
 
 over DMP placements: the policy's raw start, goal and tau, with the RBF weights in ``weight_blocks``
 blocks per axis (``difficulty.search_basis``: the path can curve, as a fling's must). One more search
-per length aims at the dynamic fling instead: it climbs the fling margin (``task.episode.fling_margin``)
+per length aims at the dynamic fling instead: it climbs the fling margin (``task.episode.fling_measures``)
 to the flag, then maximises coverage + ``FLING_BONUS`` among flagged episodes (``_objective``).
 Samples that would need more than ``MAX_TIME_SCALE`` x their commanded time to fit the limits are
 rejected unrun (they count as unsafe). Every episode of every search is kept, with its fling flag,

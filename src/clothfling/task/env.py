@@ -17,7 +17,14 @@ from clothfling.task import coverage as cov
 from clothfling.task import limits as lim
 from clothfling.task import mesh
 from clothfling.task import rewards as rew
-from clothfling.task.episode import EpisodeResult, Recording, fling_flag, fling_margin, peak_speed
+from clothfling.task.episode import (
+    FLING_AHEAD,
+    FLING_HEIGHT,
+    EpisodeResult,
+    Recording,
+    fling_measures,
+    peak_speed,
+)
 from clothfling.task.observations import build_observation, oracle_features
 
 NUM_ACTIONS = 55
@@ -291,6 +298,9 @@ class FlingEnv(VecEnv):
         tris, cc = self.triangles, self.cfg.coverage
         on_ground = cov.coverage(pos, tris, area, height_aware=True, cell=cc.cell, ground_band=cc.ground_band)
         projected, overlap = cov.projected_coverage_and_overlap(pos, tris, area, cell=cc.cell)  # (E,)
+        fling, fling_margin = fling_measures(
+            corners_path_w, end_at, cc.ground_band, FLING_AHEAD, FLING_HEIGHT
+        )
         return EpisodeResult(
             terms=terms,
             weighted=rew.weighted(terms, rc),
@@ -309,8 +319,8 @@ class FlingEnv(VecEnv):
             last_frame=plan.last,
             end_frame=end_at,
             peak_tcp_speed=peak_speed(tcp_w, self._frame_dt),
-            fling=fling_flag(corners_path_w, end_at, cc.ground_band),
-            fling_margin=fling_margin(corners_path_w, end_at, cc.ground_band),
+            fling=fling,
+            fling_margin=fling_margin,
             time_scale=plan.time_scale,
             rejected=rejected,
             requested=plan.requested,

@@ -51,7 +51,7 @@ class EpisodeResult:
     end_frame: torch.Tensor  # int64: frame of the terminal state (last_frame + settle frames)
     peak_tcp_speed: torch.Tensor  # [m/s] fastest TCP, by finite differences of tcp_w at the control rate
     fling: torch.Tensor  # bool: the free corners flew ahead and high before touching down (fling_flag)
-    fling_margin: torch.Tensor  # [m] how near the flag came (fling_margin; >= 0 where it is set)
+    fling_margin: torch.Tensor  # [m] how near the flag came (fling_measures; >= 0 where it is set)
     time_scale: torch.Tensor  # executed / requested placement duration (1 = run as commanded)
     rejected: torch.Tensor  # bool: needed more than env.max_time_scale, so the arms stood still
     requested: Feasibility  # limit ratios of the placement as the policy commanded it
@@ -94,20 +94,17 @@ def fling_flag(
     corners_path_w (E, F, 4, 3) [m] world in the rewards' order (0, 1 grasped, 2, 3 free); frames after
     end_frame (E,) do not count. A lay-down keeps its free edge behind or below that, so it never sets it.
     """
-    counted, ahead_gap, high_gap = _fling_gaps(corners_path_w, end_frame, ground_band, ahead, height)
-    return (counted & (ahead_gap >= 0) & (high_gap > 0)).any(1)
+    return fling_measures(corners_path_w, end_frame, ground_band, ahead, height)[0]
 
 
-def fling_margin(
-    corners_path_w: torch.Tensor,
-    end_frame: torch.Tensor,
-    ground_band: float,
-    ahead: float = FLING_AHEAD,
-    height: float = FLING_HEIGHT,
-) -> torch.Tensor:
-    """(E,) [m] how near an episode came to the fling flag: the best frame's smaller gap of
-    ``_fling_gaps`` (>= 0 where the flag is set, up to its strict height test; -inf with no counted
-    frame). A diagnostic and a search objective: the flag alone says nothing about a near miss."""
+def fling_measures(
+    corners_path_w: torch.Tensor, end_frame: torch.Tensor, ground_band: float, ahead: float, height: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(E,) ``fling_flag`` and (E,) fling margin [m] from one pass over the corner path. The margin says
+    how near an episode came to the flag: the best counted frame's smaller gap of ``_fling_gaps``
+    (>= 0 where the flag is set, up to its strict height test; -inf with no counted frame). A
+    diagnostic and a search objective: the flag alone says nothing about a near miss."""
     counted, ahead_gap, high_gap = _fling_gaps(corners_path_w, end_frame, ground_band, ahead, height)
+    flag = (counted & (ahead_gap >= 0) & (high_gap > 0)).any(1)
     gap = torch.minimum(ahead_gap, high_gap)  # (E, F)
-    return torch.where(counted, gap, torch.full_like(gap, -torch.inf)).amax(1)
+    return flag, torch.where(counted, gap, torch.full_like(gap, -torch.inf)).amax(1)
