@@ -22,7 +22,7 @@ from clothfling.atomic import atomic_write_text
 from clothfling.config import EvalCfg, TrainCfg
 from clothfling.eval.evaluate import evaluate
 from clothfling.eval.reproduce import train_or_resume
-from clothfling.presets import train_preset
+from clothfling.presets import FLING_X_RANGE, train_preset
 
 ROWS = Path("docs/data/recipe")
 
@@ -55,7 +55,7 @@ VARIANTS = {
     "wide-box": (
         "quick",
         "DMP box x in [-0.20, 0.55] (0.35): goals past the old front edge",
-        lambda _: train_preset("fling"),
+        lambda c: _dmp(c, x_range=FLING_X_RANGE),
     ),
     "long": ("wide-box", "fling, 2x the episodes", lambda c: replace(c, iterations=200)),
     "long4": ("wide-box", "fling, 4x the episodes", lambda c: replace(c, iterations=400)),

@@ -1,9 +1,10 @@
 """Named presets: values of the config dataclasses, never copies of code.
 
 ``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop (<= 20 min of training), ``fling`` is
-``quick`` with the DMP box widened forward (the recipe issue 15 measured, docs/recipe.md), ``paper`` is the
+``quick`` with the DMP box widened forward and 4x the episodes (the recipe issue 15 measured,
+docs/recipe.md; the shipped policies), ``paper`` is the
 paper's setup (Section V-A: 64 envs x 16 steps, 8 epochs x 8 mini-batches, 16,000 iterations).
-``variety`` is ``fling`` on cloths of randomised materials (``config.material``), redrawn with new lengths
+``variety`` is ``fling`` at ``quick``'s 3,200 episodes on cloths of randomised materials (``config.material``), redrawn with new lengths
 every ``resample_every`` episodes (``probe_mode = "resample"``), so training meets many materials, not
 ``num_envs`` of them (docs/materials.md).
 The baselines are the same presets through ``config.with_ablation`` (``EnvCfg.method``, or the
@@ -32,8 +33,13 @@ FLING_X_RANGE = (-0.20, 0.55)
 """The ``fling`` preset's DMP box in x [m] (world): starts and goals up to 0.55 m ahead of the bases
 (``quick``: 0.35), within the arms' reach below z ~0.6 m. Measured (docs/recipe.md): the one lever of
 those tried that moved the cloth farther out at full coverage in 3,200 episodes."""
+FLING_ITERATIONS = 400
+"""``fling``'s PPO iterations (12,800 episodes): 4x ``quick``'s placed the cloth 0.04-0.05 m farther
+out in the recipe ablation (``long4`` against ``wide-box``, docs/recipe.md)."""
 VARIETY_RESAMPLE_EVERY = 10
 """Episodes between redraws in ``variety``: 100 iterations x 1 step see 10 draws of 32 cloths."""
+VARIETY_ITERATIONS = 100
+"""``variety``'s PPO iterations: the budget its shipped ablation (policies/variety) was trained with."""
 
 
 def env_preset(name: str) -> EnvCfg:
@@ -69,7 +75,8 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
         )
     elif name == "fling":
         quick = train_preset("quick")
-        cfg = replace(quick, env=replace(quick.env, dmp=replace(quick.env.dmp, x_range=FLING_X_RANGE)))
+        env = replace(quick.env, dmp=replace(quick.env.dmp, x_range=FLING_X_RANGE))
+        cfg = replace(quick, env=env, iterations=FLING_ITERATIONS)
     elif name == "variety":
         fling = train_preset("fling")
         env = replace(
@@ -78,7 +85,7 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
             resample_every=VARIETY_RESAMPLE_EVERY,
             material=MaterialCfg(mode="random"),
         )
-        cfg = replace(fling, env=env)
+        cfg = replace(fling, env=env, iterations=VARIETY_ITERATIONS)
     elif name == "paper":
         cfg = TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
     else:
