@@ -2,11 +2,11 @@
 
 ``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop (<= 20 min of training), ``fling`` is
 ``quick`` with the DMP box widened forward and 4x the episodes (the recipe issue 15 measured,
-docs/recipe.md; the shipped policies), ``paper`` is the
-paper's setup (Section V-A: 64 envs x 16 steps, 8 epochs x 8 mini-batches, 16,000 iterations).
-``variety`` is ``fling`` at ``quick``'s 3,200 episodes on cloths of randomised materials (``config.material``), redrawn with new lengths
-every ``resample_every`` episodes (``probe_mode = "resample"``), so training meets many materials, not
-``num_envs`` of them (docs/materials.md).
+docs/recipe.md; the shipped policies), ``paper`` is the paper's setup (Section V-A: 64 envs x 16 steps,
+8 epochs x 8 mini-batches, 16,000 iterations). ``variety`` is ``fling`` at ``quick``'s 3,200 episodes on
+cloths of randomised materials (``config.material``), redrawn with new lengths every ``resample_every``
+episodes (``probe_mode = "resample"``), so training meets many materials, not ``num_envs`` of them
+(docs/materials.md).
 The baselines are the same presets through ``config.with_ablation`` (``EnvCfg.method``, or the
 material mode or observation for single-material and oracle).
 """
