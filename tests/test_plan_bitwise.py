@@ -157,7 +157,8 @@ def _ref_time_scale(xz, vel, track, check, dt, qd_max, qdd_max, retrack):
         getattr(out_tr, name)[idx] = getattr(tr, name)
     last = base.last.clone()
     last[idx] = n
-    return lim.Scaled(out_xz, out_tr, last, last.double() / (t1 - 1), base.requested, check(out_tr))
+    scale = last.double() / (t1 - 1)
+    return lim.Scaled(out_xz, out_tr, last, scale, base.requested, check(out_tr), base.rejected)
 
 
 def _tensors(x, name=""):

@@ -289,8 +289,7 @@ class FlingEnv(VecEnv):
         rc = self.cfg.reward
         terms = rew.terminal_terms(corners, mean_h, rc.x_origin)
         tcp_w = plan.tracking.tcp_w  # (E, J+1, 2, 3) [m]
-        rejected = plan.rejected if plan.rejected is not None else torch.zeros_like(diverged)
-        safety = rew.safety_violation(tcp_w, rc) | rejected
+        safety = rew.safety_violation(tcp_w, rc) | plan.rejected
         total = rew.total(terms, rc) + rew.penalty(safety, rc)
         diverged = diverged | ~torch.isfinite(total)
         total = torch.where(diverged, torch.full_like(total, -rc.divergence_penalty), total)
@@ -322,7 +321,7 @@ class FlingEnv(VecEnv):
             fling=fling,
             fling_margin=fling_margin,
             time_scale=plan.time_scale,
-            rejected=rejected,
+            rejected=plan.rejected,
             requested=plan.requested,
             executed=plan.executed,
         )

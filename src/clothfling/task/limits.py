@@ -217,7 +217,7 @@ class Scaled:
     time_scale: torch.Tensor  # executed / requested motion duration (1 where untouched)
     requested: Feasibility  # check of the requested placement
     executed: Feasibility  # check of what runs
-    rejected: torch.Tensor | None = None  # bool: slowed past ``max_scale``, so the arms stood still
+    rejected: torch.Tensor  # bool: slowed past ``max_scale``, so the arms stood still
 
 
 TrackFn = Callable[[torch.Tensor, torch.Tensor], Tracking]
@@ -233,7 +233,8 @@ def untouched(xz: torch.Tensor, track: TrackFn, check: CheckFn) -> Scaled:
     f = check(tr)
     last = torch.full((e,), t1 - 1, dtype=torch.long, device=xz.device)
     ones = torch.ones(e, dtype=torch.float64, device=xz.device)
-    return Scaled(hold(xz, t1 + HOLD_FRAMES), tr, last, ones, requested=f, executed=f)
+    none = torch.zeros(e, dtype=torch.bool, device=xz.device)
+    return Scaled(hold(xz, t1 + HOLD_FRAMES), tr, last, ones, f, f, none)
 
 
 def time_scale(
@@ -312,7 +313,8 @@ def _warped(xz, base: Scaled, idx, s, knots, q_knots, track, check, dt, tables, 
     if tr is None:
         tr = _held(_retimed(warped, wx, base.tracking), frames)
     if idx.numel() == xz.shape[0]:  # every env re-timed: what runs is the last pass, as checked
-        return Scaled(hold(wx, frames), tr, n, n.double() / (t1 - 1), base.requested, check(tr))
+        scale = n.double() / (t1 - 1)
+        return Scaled(hold(wx, frames), tr, n, scale, base.requested, check(tr), base.rejected)
     out_xz, out_tr = hold(base.xz, frames), _held(base.tracking, frames)
     if out_xz is base.xz:
         out_xz = out_xz.clone()
@@ -322,7 +324,7 @@ def _warped(xz, base: Scaled, idx, s, knots, q_knots, track, check, dt, tables, 
     last, scale = base.last.clone(), base.time_scale.clone()
     last[idx] = n
     scale[idx] = n.double() / (t1 - 1)
-    return Scaled(out_xz, out_tr, last, scale, base.requested, check(out_tr))
+    return Scaled(out_xz, out_tr, last, scale, base.requested, check(out_tr), base.rejected)
 
 
 def reject_slow(plan: Scaled, max_scale: float, also: torch.Tensor, check: CheckFn, t_last: int) -> Scaled:
