@@ -60,6 +60,11 @@ VARIANTS = {
     "long": ("wide-box", "fling, 2x the episodes", lambda c: replace(c, iterations=200)),
     "long4": ("wide-box", "fling, 4x the episodes", lambda c: replace(c, iterations=400)),
     "fling-std1": ("wide-box", "fling preset + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
+    "fling-resample": (
+        "long4",
+        "fling (400 iterations), new cloth lengths every 10 episodes (probe_mode resample; once: 32 lengths)",
+        lambda c: replace(c, env=replace(c.env, probe_mode="resample", resample_every=10)),
+    ),
     "fling-lr1e-3": (
         "wide-box",
         "fling preset, learning rate 1e-3 (3e-4)",
