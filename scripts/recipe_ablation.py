@@ -62,7 +62,7 @@ VARIANTS = {
     "fling-std1": ("wide-box", "fling preset + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
     "fling-resample": (
         "long4",
-        "fling (400 iterations), new cloth lengths every 10 episodes (probe_mode resample; once: 32 lengths)",
+        "long4, new cloth lengths every 10 episodes (probe_mode resample; once keeps 32)",
         lambda c: replace(c, env=replace(c.env, probe_mode="resample", resample_every=10)),
     ),
     "fling-lr1e-3": (
