@@ -68,7 +68,7 @@ def test_fling_flag_definition():
 
 
 def fling_margin(path: torch.Tensor, end: torch.Tensor, band: float) -> torch.Tensor:
-    return fling_measures(path, end, band, FLING_AHEAD, FLING_HEIGHT)[1]
+    return fling_measures(path, end, band)[1]
 
 
 def test_fling_margin_is_the_best_frames_smaller_gap():

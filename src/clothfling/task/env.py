@@ -17,14 +17,7 @@ from clothfling.task import coverage as cov
 from clothfling.task import limits as lim
 from clothfling.task import mesh
 from clothfling.task import rewards as rew
-from clothfling.task.episode import (
-    FLING_AHEAD,
-    FLING_HEIGHT,
-    EpisodeResult,
-    Recording,
-    fling_measures,
-    peak_speed,
-)
+from clothfling.task.episode import EpisodeResult, Recording, fling_measures, peak_speed
 from clothfling.task.observations import build_observation, oracle_features
 
 NUM_ACTIONS = 55
@@ -297,9 +290,7 @@ class FlingEnv(VecEnv):
         tris, cc = self.triangles, self.cfg.coverage
         on_ground = cov.coverage(pos, tris, area, height_aware=True, cell=cc.cell, ground_band=cc.ground_band)
         projected, overlap = cov.projected_coverage_and_overlap(pos, tris, area, cell=cc.cell)  # (E,)
-        fling, fling_margin = fling_measures(
-            corners_path_w, end_at, cc.ground_band, FLING_AHEAD, FLING_HEIGHT
-        )
+        fling, fling_margin = fling_measures(corners_path_w, end_at, cc.ground_band)
         return EpisodeResult(
             terms=terms,
             weighted=rew.weighted(terms, rc),

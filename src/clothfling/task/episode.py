@@ -98,7 +98,11 @@ def fling_flag(
 
 
 def fling_measures(
-    corners_path_w: torch.Tensor, end_frame: torch.Tensor, ground_band: float, ahead: float, height: float
+    corners_path_w: torch.Tensor,
+    end_frame: torch.Tensor,
+    ground_band: float,
+    ahead: float = FLING_AHEAD,
+    height: float = FLING_HEIGHT,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(E,) ``fling_flag`` and (E,) fling margin [m] from one pass over the corner path. The margin says
     how near an episode came to the flag: the best counted frame's smaller gap of ``_fling_gaps``

@@ -233,8 +233,8 @@ def untouched(xz: torch.Tensor, track: TrackFn, check: CheckFn) -> Scaled:
     f = check(tr)
     last = torch.full((e,), t1 - 1, dtype=torch.long, device=xz.device)
     ones = torch.ones(e, dtype=torch.float64, device=xz.device)
-    none = torch.zeros(e, dtype=torch.bool, device=xz.device)
-    return Scaled(hold(xz, t1 + HOLD_FRAMES), tr, last, ones, f, f, none)
+    rejected = torch.zeros(e, dtype=torch.bool, device=xz.device)
+    return Scaled(hold(xz, t1 + HOLD_FRAMES), tr, last, ones, f, f, rejected)
 
 
 def time_scale(
