@@ -2,8 +2,9 @@
 
 For A/B runs across commits, one process each on a quiet machine: ``python scripts/episodes_per_s.py``
 for this checkout, ``PYTHONPATH=OTHER/src python scripts/episodes_per_s.py`` for another checkout
-(``git worktree add OTHER REV``), and JSON overrides of ``env.limits`` or ``sim`` fields, e.g.
-``'{"cpu_impl": "warp"}'`` or ``'{"limits": "off"}'``. Prints one JSON line.
+(``git worktree add OTHER REV``), and JSON overrides of ``env.limits``, ``sim`` or (prefixed)
+``cloth`` fields, e.g. ``'{"cpu_impl": "warp"}'``, ``'{"limits": "off"}'`` or
+``'{"cloth.self_contact": false}'``. Prints one JSON line.
 """
 
 import dataclasses
@@ -24,6 +25,9 @@ def main() -> None:
     extra = json.loads(sys.argv[1]) if len(sys.argv) > 1 else {}
     if "limits" in extra:
         cfg = dataclasses.replace(cfg, limits=extra.pop("limits"))
+    cloth = {k.removeprefix("cloth."): extra.pop(k) for k in list(extra) if k.startswith("cloth.")}
+    if cloth:
+        cfg = dataclasses.replace(cfg, cloth=dataclasses.replace(cfg.cloth, **cloth))
     if extra:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, **extra))
     env = FlingEnv(cfg)

@@ -65,6 +65,11 @@ VARIANTS = {
         "long4, new cloth lengths every 10 episodes (probe_mode resample; once keeps 32)",
         lambda c: replace(c, env=replace(c.env, probe_mode="resample", resample_every=10)),
     ),
+    "fling-std025": (
+        "long4",
+        "long4, initial action std 0.25 (0.5): a finer mean late in training",
+        lambda c: _ppo(c, init_std=0.25),
+    ),
     "fling-lr1e-3": (
         "wide-box",
         "fling preset, learning rate 1e-3 (3e-4)",
