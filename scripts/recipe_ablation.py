@@ -70,6 +70,11 @@ VARIANTS = {
         "long4, initial action std 0.25 (0.5): a finer mean late in training",
         lambda c: _ppo(c, init_std=0.25),
     ),
+    "fling-batch4": (
+        "long4",
+        "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",
+        lambda c: replace(_ppo(c, num_steps_per_env=4), iterations=100),
+    ),
     "fling-lr1e-3": (
         "wide-box",
         "fling preset, learning rate 1e-3 (3e-4)",
