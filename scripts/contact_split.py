@@ -5,7 +5,8 @@
 Wraps the backend's ``step`` and, every 25th frame, re-runs block 0's pair search and its 64
 projections per frame on that frame's state, timing them; the sums, scaled by 25, estimate their
 share of block 0's frame time. What the re-runs write (pair lists, block 0's scratch) is rebuilt at
-the next frame's start, so the episode itself is unchanged.
+the next frame's start, so the episode itself is unchanged. Each re-run is one Python call per lane,
+so the numba dispatch is in the timings: an upper estimate of the kernels' share.
 Prints one JSON line, with the pairs per env and the busiest env of the block.
 """
 
@@ -35,17 +36,20 @@ def time_parts(cl, stamp: int) -> tuple[float, float, np.ndarray]:
     reach, inv, _ = cl._search()
     p = cl._frame_params()
     live = [lan for lan in range(LANES) if rows[lan] > 0]
+    consts = (p[P_THICK], p[P_DT], p[P_MU_SELF])
+    lane_args = [
+        (lan, lan * cl.n_max, count[lan], pairs[0][lan], pairs[1][lan], pairs[2][lan], *consts)
+        for lan in live
+        if count[lan] > 0
+    ]
     t0 = time.perf_counter()
     for lan in live:
         args = (x, lan, lan * cl.n_max, rows[lan], p[P_COLS], geo[0, lan], geo[1, lan], reach, inv)
         find_pairs(*args, pairs[0][lan], pairs[1][lan], pairs[2][lan], tab, stamp + 2 * lan)
     t1 = time.perf_counter()
     for _ in range(p[P_SUBSTEPS] * p[P_ITERATIONS]):
-        for lan in live:
-            if count[lan] > 0:
-                pair = (pairs[0][lan], pairs[1][lan], pairs[2][lan])
-                consts = (p[P_THICK], p[P_DT], p[P_MU_SELF])
-                project_pairs(x, w, xp, v, lan, lan * cl.n_max, count[lan], *pair, *consts)
+        for args in lane_args:
+            project_pairs(x, w, xp, v, *args)
     return t1 - t0, time.perf_counter() - t1, count[:LANES].copy()
 
 
