@@ -60,6 +60,7 @@ VARIANTS = {
     "long": ("wide-box", "fling, 2x the episodes", lambda c: replace(c, iterations=200)),
     "long4": ("wide-box", "fling, 4x the episodes", lambda c: replace(c, iterations=400)),
     "fling-std1": ("wide-box", "fling preset + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
+    "long8": ("long4", "long4, 8x the episodes (long4 resumed)", lambda c: replace(c, iterations=800)),
     "fling-resample": (
         "long4",
         "long4, new cloth lengths every 10 episodes (probe_mode resample; once keeps 32)",
