@@ -1,7 +1,7 @@
 """How much corner-x a placement clear of the fold border gives up: the policy's own placement, moved.
 
     python scripts/fold_border.py policies/full [--move path|goal_x|goal_z] [--lengths LO HI] [--envs 64]
-        [--shifts 0.02 0 ...]
+        [--shifts 0.02 0 ... | --ramp D_SHORT D_LONG] [--eval-cloths N]
 
 For cloths evenly spaced in length (default the short ones, 0.45-0.60 m; the run's material) the run's
 deterministic policy acts once on its probe; then its placement is moved by each shift d [m] and run
@@ -9,7 +9,10 @@ again on the same probed cloths. ``path`` moves the DMP start and goal x both by
 moves by d (the DMP is translation invariant); ``goal_x`` and ``goal_z`` move the goal alone. Per
 shift: mean coverage, the fractions above 80 % and at >= 95 %, corner-x, r_T, and flips (neighbouring
 cloths, one flat and one folded). One JSON line per shift: whether a placement clear of the folds
-exists near the policy's, and what the paper's reward pays for it against the policy's own.
+exists near the policy's, and what the paper's reward pays for it against the policy's own. ``--ramp``
+moves each cloth by a shift linear in its length, ``--eval-cloths N`` runs the first N held-out eval
+cloths (``clothfling eval``'s) instead of the even spacing. A diagnostic of the policy's action, not a
+policy: nothing here trains or ships.
 """
 
 import argparse
@@ -20,12 +23,15 @@ from pathlib import Path
 
 import torch
 
-from clothfling.eval.evaluate import load_policy
+from clothfling.config import EvalCfg
+from clothfling.eval.evaluate import heldout_lengths, load_policy
 from clothfling.motion.dmp import decode_action
 from clothfling.rl.checkpoint import load_config, resolve_checkpoint
 from clothfling.task.env import FlingEnv
 
 FLAT, FOLDED = 0.95, 0.80
+LENGTH_RANGE = (0.45, 0.70)
+"""[m] the cloth lengths' range: --ramp runs its shift linearly from D_SHORT at 0.45 to D_LONG at 0.70."""
 
 
 def encode(p: torch.Tensor, lo: float, hi: float, zero: float) -> torch.Tensor:
@@ -41,7 +47,7 @@ goal (2, 3)."""
 
 
 def shifted(actions: torch.Tensor, d: float, dmp, move: str) -> torch.Tensor:
-    """actions (E, 55) with the decoded DMP entries of ``move`` moved by d [m]."""
+    """actions (E, 55) with the decoded DMP entries of ``move`` moved by d [m] (a float or (E,))."""
     p = decode_action(actions, dmp)
     out = actions.clone()
     for idx, axis in MOVES[move]:
@@ -51,23 +57,43 @@ def shifted(actions: torch.Tensor, d: float, dmp, move: str) -> torch.Tensor:
     return out
 
 
-def row(env: FlingEnv, d: float) -> dict:
-    """The shift's summary over the env's cloths."""
-    r = env.last
-    cov = r.coverage_height_aware.double()  # (E,)
-    flat, folded = cov >= FLAT, cov < FOLDED
-    flips = (flat[:-1] & folded[1:]) | (folded[:-1] & flat[1:])  # lengths are sorted
+def episode(r) -> dict[str, torch.Tensor]:
+    """The per-cloth values a row summarises, from ``env.last``: each (E,)."""
     return {
-        "shift_m": d,
+        "cov": r.coverage_height_aware.double(),
+        "corner_x": r.terms["corner_x"].double(),
+        "total": r.total.double(),
+        "safety": r.safety,
+        "scaled": r.time_scale > 1.0,
+    }
+
+
+def row(ep: dict[str, torch.Tensor], shift) -> dict:
+    """A shift's summary over cloths sorted by length (``episode`` values, concatenated over batches)."""
+    cov = ep["cov"]  # (C,)
+    flat, folded = cov >= FLAT, cov < FOLDED
+    flips = (flat[:-1] & folded[1:]) | (folded[:-1] & flat[1:])
+    return {
+        "shift_m": shift,
+        "cloths": len(cov),
         "coverage": round(float(cov.mean()), 4),
         "above_80": round(float((cov > FOLDED).double().mean()), 4),
         "flat_95": round(float(flat.double().mean()), 4),
-        "corner_x_m": round(float(r.terms["corner_x"].double().mean()), 4),
-        "r_T": round(float(r.total.double().mean()), 3),
+        "corner_x_m": round(float(ep["corner_x"].mean()), 4),
+        "r_T": round(float(ep["total"].mean()), 3),
         "flips": int(flips.sum()),
-        "safety": int(r.safety.sum()),
-        "time_scaled": int((r.time_scale > 1.0).sum()),
+        "safety": int(ep["safety"].sum()),
+        "time_scaled": int(ep["scaled"].sum()),
     }
+
+
+def shifts_of(args, lengths: torch.Tensor) -> list[tuple[object, torch.Tensor]]:
+    """(label, per-cloth shift (C,) [m]) pairs: each --shifts value, or the --ramp line in length."""
+    if args.ramp is None:
+        return [(d, torch.full_like(lengths, d)) for d in args.shifts]
+    lo, hi = LENGTH_RANGE
+    u = (lengths - lo) / (hi - lo)
+    return [(f"ramp {args.ramp[0]} .. {args.ramp[1]}", args.ramp[0] + (args.ramp[1] - args.ramp[0]) * u)]
 
 
 def main() -> None:
@@ -77,17 +103,30 @@ def main() -> None:
     ap.add_argument("--move", choices=sorted(MOVES), default="path")
     ap.add_argument("--lengths", type=float, nargs=2, default=[0.45, 0.60], metavar=("LO", "HI"))
     ap.add_argument("--shifts", type=float, nargs="+", default=[0.02, 0.0, -0.02, -0.04, -0.06, -0.08])
+    ap.add_argument("--ramp", type=float, nargs=2, default=None, metavar=("D_SHORT", "D_LONG"))
+    ap.add_argument("--eval-cloths", type=int, default=0, help="the first N held-out eval cloths instead")
     args = ap.parse_args()
     cfg = load_config(args.run)
-    lengths = torch.linspace(*args.lengths, args.envs, dtype=torch.float64)  # (E,) [m]
-    env = FlingEnv(dataclasses.replace(cfg.env, num_envs=args.envs, probe_mode="once"), lengths=lengths)
-    policy = load_policy(env, cfg, resolve_checkpoint(args.run)[1])
-    with torch.inference_mode():
-        actions = policy(env.get_observations())  # (E, 55)
-        for d in args.shifts:
-            env.step(shifted(actions, d, cfg.env.dmp, args.move))
-            head = {"run": str(args.run), "move": args.move, "lengths": args.lengths}
-            print(json.dumps(head | row(env, d)), flush=True)
+    if args.eval_cloths:
+        lengths = heldout_lengths(cfg, EvalCfg(n_cloths=args.eval_cloths)).double().sort().values  # (C,)
+    else:
+        lengths = torch.linspace(*args.lengths, args.envs, dtype=torch.float64)  # (C,) [m]
+    plan = shifts_of(args, lengths)
+    per: list[list[dict]] = [[] for _ in plan]
+    for start in range(0, len(lengths), args.envs):
+        chunk = lengths[start : start + args.envs]
+        env = FlingEnv(dataclasses.replace(cfg.env, num_envs=len(chunk), probe_mode="once"), lengths=chunk)
+        policy = load_policy(env, cfg, resolve_checkpoint(args.run)[1])
+        with torch.inference_mode():
+            actions = policy(env.get_observations())  # (E, 55)
+            for k, (_, d) in enumerate(plan):
+                env.step(shifted(actions, d[start : start + args.envs].float(), cfg.env.dmp, args.move))
+                per[k].append(episode(env.last))
+    head = {"run": str(args.run), "move": args.move}
+    head |= {"eval_cloths": args.eval_cloths} if args.eval_cloths else {"lengths": args.lengths}
+    for (label, _), eps in zip(plan, per, strict=True):
+        ep = {key: torch.cat([e[key] for e in eps]) for key in eps[0]}
+        print(json.dumps(head | row(ep, label)), flush=True)
 
 
 if __name__ == "__main__":
