@@ -11,7 +11,8 @@ shift: mean coverage, the fractions above 80 % and at >= 95 %, corner-x, r_T, an
 cloths, one flat and one folded). One JSON line per shift: whether a placement clear of the folds
 exists near the policy's, and what the paper's reward pays for it against the policy's own. ``--ramp``
 moves each cloth by a shift linear in its length, ``--eval-cloths N`` runs the first N held-out eval
-cloths (``clothfling eval``'s) instead of the even spacing. A diagnostic of the policy's action, not a
+cloths (``clothfling eval``'s) instead of the even spacing, ``--show-actions`` prints the decoded
+placements instead. A diagnostic of the policy's action, not a
 policy: nothing here trains or ships.
 """
 
@@ -87,6 +88,15 @@ def row(ep: dict[str, torch.Tensor], shift) -> dict:
     }
 
 
+def show(actions: torch.Tensor, lengths: torch.Tensor, dmp) -> None:
+    """One JSON line per cloth: its length and the policy's decoded DMP start, goal [m] and tau [s]."""
+    p = decode_action(actions, dmp)
+    for i, length in enumerate(lengths.tolist()):
+        y0, g = [round(v, 3) for v in p.y0[i].tolist()], [round(v, 3) for v in p.g[i].tolist()]
+        line = {"length": round(length, 4), "y0_xz": y0, "g_xz": g, "tau_s": round(float(p.tau[i]), 3)}
+        print(json.dumps(line), flush=True)
+
+
 def shifts_of(args, lengths: torch.Tensor) -> list[tuple[object, torch.Tensor]]:
     """(label, per-cloth shift (C,) [m]) pairs: each --shifts value, or the --ramp line in length."""
     if args.ramp is None:
@@ -105,6 +115,7 @@ def main() -> None:
     ap.add_argument("--shifts", type=float, nargs="+", default=[0.02, 0.0, -0.02, -0.04, -0.06, -0.08])
     ap.add_argument("--ramp", type=float, nargs=2, default=None, metavar=("D_SHORT", "D_LONG"))
     ap.add_argument("--eval-cloths", type=int, default=0, help="the first N held-out eval cloths instead")
+    ap.add_argument("--show-actions", action="store_true", help="print the decoded placements and stop")
     args = ap.parse_args()
     cfg = load_config(args.run)
     if args.eval_cloths:
@@ -119,9 +130,14 @@ def main() -> None:
         policy = load_policy(env, cfg, resolve_checkpoint(args.run)[1])
         with torch.inference_mode():
             actions = policy(env.get_observations())  # (E, 55)
+            if args.show_actions:
+                show(actions, chunk, cfg.env.dmp)
+                continue
             for k, (_, d) in enumerate(plan):
                 env.step(shifted(actions, d[start : start + args.envs].float(), cfg.env.dmp, args.move))
                 per[k].append(episode(env.last))
+    if args.show_actions:
+        return
     head = {"run": str(args.run), "move": args.move}
     head |= {"eval_cloths": args.eval_cloths} if args.eval_cloths else {"lengths": args.lengths}
     for (label, _), eps in zip(plan, per, strict=True):
