@@ -7,7 +7,7 @@ is a pair of eval cloths whose lengths differ by less than 1 mm, one landing fla
 and the other folded (< 80 %); the eval cloths share one material, so only the length differs. Many
 flips mean the landing is bistable there: a change of length far below anything the policy can act
 on decides between flat and folded. Also the mean reward terms of folded and flat short cloths, to
-show whether the reward prefers the fold.
+show whether the reward prefers the fold, and the fraction above 80 % per 5 cm band of length.
 """
 
 import json
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-SHORT, FLAT, FOLDED, NEAR = 0.60, 0.95, 0.80, 0.001
+SHORT, FLAT, FOLDED, NEAR, BAND = 0.60, 0.95, 0.80, 0.001, 0.05
 TERMS = ("total", "area_weighted", "corner_x_weighted", "direction_weighted", "corner_x_raw")
 
 
@@ -29,12 +29,17 @@ def summary(per_cloth: list[dict]) -> dict:
     near = np.diff(length) < NEAR  # (C - 1,)
     flips = near & ((flat[:-1] & folded[1:]) | (folded[:-1] & flat[1:]))
     short = length < SHORT
+    bands = [(round(lo, 2), round(lo + BAND, 2)) for lo in np.arange(0.45, 0.70 - 1e-9, BAND)]
     out = {
         "short": int(short.sum()),
         "short_flat": int((short & flat).sum()),
         "short_folded": int((short & folded).sum()),
         "folded_median_coverage": float(np.median(cov[short & folded])) if (short & folded).any() else None,
         "flips_within_1mm": int(flips.sum()),
+        "above_80_per_band": {
+            f"{lo:.2f}-{hi:.2f}": round(float((cov[(length >= lo) & (length < hi)] > FOLDED).mean()), 3)
+            for lo, hi in bands
+        },
     }
     for key in TERMS:
         vals = np.array([c[key] for c in rows])

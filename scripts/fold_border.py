@@ -1,7 +1,8 @@
 """How much corner-x a placement clear of the fold border gives up: the policy's own placement, moved.
 
     python scripts/fold_border.py policies/full [--move path|goal_x|goal_z] [--lengths LO HI] [--envs 64]
-        [--shifts 0.02 0 ... | --ramp D_SHORT D_LONG] [--eval-cloths N]
+        [--shifts 0.02 0 ... | --ramp D_SHORT D_LONG] [--eval-cloths N | --train-lengths]
+        [--show-actions] [--sampled K]
 
 For cloths evenly spaced in length (default the short ones, 0.45-0.60 m; the run's material) the run's
 deterministic policy acts once on its probe; then its placement is moved by each shift d [m] and run
@@ -11,9 +12,11 @@ shift: mean coverage, the fractions above 80 % and at >= 95 %, corner-x, r_T, an
 cloths, one flat and one folded). One JSON line per shift: whether a placement clear of the folds
 exists near the policy's, and what the paper's reward pays for it against the policy's own. ``--ramp``
 moves each cloth by a shift linear in its length, ``--eval-cloths N`` runs the first N held-out eval
-cloths (``clothfling eval``'s) instead of the even spacing, ``--show-actions`` prints the decoded
-placements instead. A diagnostic of the policy's action, not a
-policy: nothing here trains or ships.
+cloths (``clothfling eval``'s) and ``--train-lengths`` the run's own 32 training lengths instead of the
+even spacing; ``--show-actions`` prints the decoded placements instead, and ``--sampled K`` adds K
+rows of the policy's stochastic actions (its mean plus its learned noise, as PPO trained it; seeded)
+beside the deterministic one the evaluation runs. A diagnostic of the policy's action, not a policy:
+nothing here trains or ships.
 """
 
 import argparse
@@ -28,7 +31,7 @@ from clothfling.config import EvalCfg
 from clothfling.eval.evaluate import heldout_lengths, load_policy
 from clothfling.motion.dmp import decode_action
 from clothfling.rl.checkpoint import load_config, resolve_checkpoint
-from clothfling.task.env import FlingEnv
+from clothfling.task.env import FlingEnv, draw_lengths
 
 FLAT, FOLDED = 0.95, 0.80
 LENGTH_RANGE = (0.45, 0.70)
@@ -88,6 +91,11 @@ def row(ep: dict[str, torch.Tensor], shift) -> dict:
     }
 
 
+def action_std(checkpoint: Path) -> torch.Tensor:
+    """(55,) the policy's learned action noise (RSL-RL's Gaussian ``distribution.std_param``)."""
+    return torch.load(checkpoint, weights_only=True)["actor_state_dict"]["distribution.std_param"]
+
+
 def show(actions: torch.Tensor, lengths: torch.Tensor, dmp) -> None:
     """One JSON line per cloth: its length and the policy's decoded DMP start, goal [m] and tau [s]."""
     p = decode_action(actions, dmp)
@@ -115,14 +123,22 @@ def main() -> None:
     ap.add_argument("--shifts", type=float, nargs="+", default=[0.02, 0.0, -0.02, -0.04, -0.06, -0.08])
     ap.add_argument("--ramp", type=float, nargs=2, default=None, metavar=("D_SHORT", "D_LONG"))
     ap.add_argument("--eval-cloths", type=int, default=0, help="the first N held-out eval cloths instead")
+    ap.add_argument("--train-lengths", action="store_true", help="the run's own training lengths instead")
     ap.add_argument("--show-actions", action="store_true", help="print the decoded placements and stop")
+    ap.add_argument("--sampled", type=int, default=0, help="also K draws of the policy's own action noise")
     args = ap.parse_args()
     cfg = load_config(args.run)
-    if args.eval_cloths:
+    if args.train_lengths:
+        lengths = draw_lengths(cfg.env, cfg.env.num_envs, torch.Generator().manual_seed(cfg.env.seed))
+        lengths = lengths.double().sort().values  # (C,) [m] the lengths a probe_mode once run trains on
+    elif args.eval_cloths:
         lengths = heldout_lengths(cfg, EvalCfg(n_cloths=args.eval_cloths)).double().sort().values  # (C,)
     else:
         lengths = torch.linspace(*args.lengths, args.envs, dtype=torch.float64)  # (C,) [m]
     plan = shifts_of(args, lengths)
+    plan += [(f"sampled {k}", torch.zeros_like(lengths)) for k in range(args.sampled)]
+    std = action_std(resolve_checkpoint(args.run)[1])  # (55,)
+    noise = torch.Generator().manual_seed(0)
     per: list[list[dict]] = [[] for _ in plan]
     for start in range(0, len(lengths), args.envs):
         chunk = lengths[start : start + args.envs]
@@ -133,13 +149,22 @@ def main() -> None:
             if args.show_actions:
                 show(actions, chunk, cfg.env.dmp)
                 continue
-            for k, (_, d) in enumerate(plan):
-                env.step(shifted(actions, d[start : start + args.envs].float(), cfg.env.dmp, args.move))
+            for k, (label, d) in enumerate(plan):
+                a = actions
+                if str(label).startswith("sampled"):
+                    a = actions + std * torch.randn(actions.shape, generator=noise)  # (E, 55)
+                env.step(shifted(a, d[start : start + args.envs].float(), cfg.env.dmp, args.move))
                 per[k].append(episode(env.last))
     if args.show_actions:
         return
     head = {"run": str(args.run), "move": args.move}
-    head |= {"eval_cloths": args.eval_cloths} if args.eval_cloths else {"lengths": args.lengths}
+    head |= (
+        {"train_lengths": True}
+        if args.train_lengths
+        else {"eval_cloths": args.eval_cloths}
+        if args.eval_cloths
+        else {"lengths": args.lengths}
+    )
     for (label, _), eps in zip(plan, per, strict=True):
         ep = {key: torch.cat([e[key] for e in eps]) for key in eps[0]}
         print(json.dumps(head | row(ep, label)), flush=True)

@@ -60,6 +60,11 @@ VARIANTS = {
     "long": ("wide-box", "fling, 2x the episodes", lambda c: replace(c, iterations=200)),
     "long4": ("wide-box", "fling, 4x the episodes", lambda c: replace(c, iterations=400)),
     "fling-std1": ("wide-box", "fling preset + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
+    "fling-std1-cap3": (
+        "fling-std1",
+        "fling-std1, placements needing > 3x their time rejected (env.max_time_scale 3, safety penalty)",
+        lambda c: replace(c, env=replace(c.env, max_time_scale=3.0)),
+    ),
     "fling-adaptive-kl": (
         "wide-box",
         "wide-box, the paper's adaptive-KL schedule (desired KL 0.01, lr 5e-4 start)",
