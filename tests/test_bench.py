@@ -83,6 +83,10 @@ def test_bench_rejects_unknown_section():
         BenchOpts(envs=0)
     with pytest.raises(ConfigError, match="bench.difficulty_objective"):
         BenchOpts(difficulty_objective="spread")
+    with pytest.raises(ConfigError, match="bench.frontier_population"):
+        BenchOpts(frontier_population=2)
+    with pytest.raises(ConfigError, match="bench.frontier_generations"):
+        BenchOpts(frontier_generations=0)
 
 
 def _motion(cov: list[float], std: float = 0.0) -> dict:

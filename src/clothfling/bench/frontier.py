@@ -46,9 +46,8 @@ BINS = tuple(round(0.3 + 0.05 * k, 2) for k in range(15))
 """Corner-x values [m] at which the frontier is reported (0.3 .. 1.0)."""
 SHORTFALL = 5.0
 """Coverage lost per metre that an episode's corner-x falls short of its search's target."""
-POPULATION = 16
 ELITES = 4
-GENERATIONS = 8
+"""Fewest elites a CEM update keeps (a quarter of the population where that is more)."""
 INIT_STD = 1.5
 """Initial std of the searched raw entries: wide enough that weights reach the 100 tanh map's range."""
 INIT_STD_AROUND_POLICY = 0.5
@@ -160,7 +159,7 @@ def _search(
         ep = _episodes(env, offset + (samples.reshape(-1, d) @ basis).float())  # (S * P, 6)
         score = _objective(ep, target_env, bonus_env).reshape(s, pop)  # (S, P)
         for k in range(s):
-            mean[k], std[k] = cem_update(samples[k], score[k], min(ELITES, pop))
+            mean[k], std[k] = cem_update(samples[k], score[k], min(max(ELITES, pop // 4), pop))
         samples_all.append(samples)
         episodes_all.append(ep.reshape(s, pop, k_ep))
         if state is not None:
@@ -275,7 +274,7 @@ def frontier_section(opts) -> dict:
     bonuses = torch.zeros_like(targets)
     # every flagged episode outscores every unflagged one of its search, whatever its shortfall
     bonuses[len(corner_targets) :] = FLING_BONUS + SHORTFALL * targets[len(corner_targets) :]
-    generations, pop = (1, 2) if opts.quick else (GENERATIONS, POPULATION)
+    generations, pop = (1, 2) if opts.quick else (opts.frontier_generations, opts.frontier_population)
     blocks = opts.frontier_weight_blocks
     cfg = _env_cfg(opts)
     n_l = len(lengths)

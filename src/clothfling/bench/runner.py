@@ -105,6 +105,9 @@ class BenchOpts:
     frontier_fling_targets: tuple[float, ...] = (0.0,)
     """Corner-x targets [m] of its fling searches: each wants the fling flag first, then coverage at
     that corner-x (0: anywhere)."""
+    frontier_generations: int = 8
+    frontier_population: int = 16
+    """CEM generations, and candidates per generation of each (target, length) search."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 
@@ -130,6 +133,8 @@ class BenchOpts:
         check_range("bench.difficulty_weight_blocks", self.difficulty_weight_blocks, 0, 25)
         check_range("bench.frontier_weight_blocks", self.frontier_weight_blocks, 0, 25)
         check_choice("bench.frontier_preset", self.frontier_preset, PRESETS)
+        check_range("bench.frontier_generations", self.frontier_generations, 1, 1000)
+        check_range("bench.frontier_population", self.frontier_population, 4, 4096)
         for x in (*(self.frontier_targets or ()), *self.frontier_fling_targets):
             check_range("bench.frontier_targets", x, 0.0, 1.5)
 
