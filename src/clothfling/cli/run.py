@@ -152,6 +152,8 @@ def bench(
     frontier_init: Path | None = None,
     frontier_targets: tuple[float, ...] | None = None,
     frontier_fling_targets: tuple[float, ...] = (0.0,),
+    frontier_generations: int = 8,
+    frontier_population: int = 16,
     quick: bool = False,
     sections: tuple[str, ...] = (
         "cloth",
@@ -193,6 +195,8 @@ def bench(
         frontier_init=frontier_init,
         frontier_targets=frontier_targets,
         frontier_fling_targets=frontier_fling_targets,
+        frontier_generations=frontier_generations,
+        frontier_population=frontier_population,
         quick=quick,
         sections=sections,
         **scales,
