@@ -71,6 +71,11 @@ VARIANTS = {
         lambda c: _ppo(c, schedule="adaptive", learning_rate=5e-4),
     ),
     "long8": ("long4", "long4, 8x the episodes (long4 resumed)", lambda c: replace(c, iterations=800)),
+    "fling-envs128": (
+        "long4",
+        "long4 with 128 envs (128 lengths per update; 51,200 episodes)",
+        lambda c: replace(c, env=replace(c.env, num_envs=128)),
+    ),
     "fling-resample": (
         "long4",
         "long4, new cloth lengths every 10 episodes (probe_mode resample; once keeps 32)",
