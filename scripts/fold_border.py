@@ -105,13 +105,17 @@ def show(actions: torch.Tensor, lengths: torch.Tensor, dmp) -> None:
         print(json.dumps(line), flush=True)
 
 
-def shifts_of(args, lengths: torch.Tensor) -> list[tuple[object, torch.Tensor]]:
-    """(label, per-cloth shift (C,) [m]) pairs: each --shifts value, or the --ramp line in length."""
+def runs_of(args, lengths: torch.Tensor) -> list[tuple[object, torch.Tensor, bool]]:
+    """(label, per-cloth shift (C,) [m], sampled) per row: each --shifts value or the --ramp line in
+    length, then the --sampled draws (unshifted, with the policy's noise)."""
     if args.ramp is None:
-        return [(d, torch.full_like(lengths, d)) for d in args.shifts]
-    lo, hi = LENGTH_RANGE
-    u = (lengths - lo) / (hi - lo)
-    return [(f"ramp {args.ramp[0]} .. {args.ramp[1]}", args.ramp[0] + (args.ramp[1] - args.ramp[0]) * u)]
+        plan = [(d, torch.full_like(lengths, d), False) for d in args.shifts]
+    else:
+        lo, hi = LENGTH_RANGE
+        u = (lengths - lo) / (hi - lo)
+        ramp = args.ramp[0] + (args.ramp[1] - args.ramp[0]) * u  # (C,) [m]
+        plan = [(f"ramp {args.ramp[0]} .. {args.ramp[1]}", ramp, False)]
+    return plan + [(f"sampled {k}", torch.zeros_like(lengths), True) for k in range(args.sampled)]
 
 
 def main() -> None:
@@ -135,24 +139,24 @@ def main() -> None:
         lengths = heldout_lengths(cfg, EvalCfg(n_cloths=args.eval_cloths)).double().sort().values  # (C,)
     else:
         lengths = torch.linspace(*args.lengths, args.envs, dtype=torch.float64)  # (C,) [m]
-    plan = shifts_of(args, lengths)
-    plan += [(f"sampled {k}", torch.zeros_like(lengths)) for k in range(args.sampled)]
-    std = action_std(resolve_checkpoint(args.run)[1])  # (55,)
+    plan = runs_of(args, lengths)
+    checkpoint = resolve_checkpoint(args.run)[1]
+    std = action_std(checkpoint)  # (55,)
     noise = torch.Generator().manual_seed(0)
     per: list[list[dict]] = [[] for _ in plan]
     for start in range(0, len(lengths), args.envs):
         chunk = lengths[start : start + args.envs]
         env = FlingEnv(dataclasses.replace(cfg.env, num_envs=len(chunk), probe_mode="once"), lengths=chunk)
-        policy = load_policy(env, cfg, resolve_checkpoint(args.run)[1])
+        policy = load_policy(env, cfg, checkpoint)
         with torch.inference_mode():
             actions = policy(env.get_observations())  # (E, 55)
             if args.show_actions:
                 show(actions, chunk, cfg.env.dmp)
                 continue
-            for k, (label, d) in enumerate(plan):
-                a = actions
-                if str(label).startswith("sampled"):
-                    a = actions + std * torch.randn(actions.shape, generator=noise)  # (E, 55)
+            for k, (_, d, sampled) in enumerate(plan):
+                a = actions  # (E, 55)
+                if sampled:
+                    a = actions + std * torch.randn(actions.shape, generator=noise)
                 env.step(shifted(a, d[start : start + args.envs].float(), cfg.env.dmp, args.move))
                 per[k].append(episode(env.last))
     if args.show_actions:
@@ -165,7 +169,7 @@ def main() -> None:
         if args.eval_cloths
         else {"lengths": args.lengths}
     )
-    for (label, _), eps in zip(plan, per, strict=True):
+    for (label, _, _), eps in zip(plan, per, strict=True):
         ep = {key: torch.cat([e[key] for e in eps]) for key in eps[0]}
         print(json.dumps(head | row(ep, label)), flush=True)
 
