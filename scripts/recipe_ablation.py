@@ -86,6 +86,11 @@ VARIANTS = {
         "long4, initial action std 0.25 (0.5): a finer mean late in training",
         lambda c: _ppo(c, init_std=0.25),
     ),
+    "fling-anneal": (
+        "long4",
+        "long4, action std not learned but annealed linearly 0.5 -> 0.05 (ppo.final_std)",
+        lambda c: _ppo(c, final_std=0.05),
+    ),
     "fling-batch4": (
         "long4",
         "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",

@@ -163,3 +163,16 @@ def test_reproduce_writes_report_and_resumes(tmp_path):
     before = (out / "full-s0" / "model_0.pt").stat().st_mtime_ns
     reproduce(cfg, ("full",), out, EV, video=False, progress=False)  # finished runs are reused
     assert (out / "full-s0" / "model_0.pt").stat().st_mtime_ns == before
+
+
+def test_a_fixed_std_schedule_sets_every_iterations_noise(tmp_path):
+    """``ppo.final_std`` > 0: the std is not learned but falls linearly from init_std to final_std,
+    and the saved actor holds the last iteration's value."""
+    cfg = train_preset("ci")
+    cfg = dataclasses.replace(cfg, iterations=3, ppo=dataclasses.replace(cfg.ppo, init_std=0.5, final_std=0.1))
+    last = train(cfg, tmp_path / "sched", progress=False)
+    rows = (tmp_path / "sched" / "metrics.csv").read_text().strip().splitlines()
+    col = rows[0].split(",").index("action_std")
+    assert [float(r.split(",")[col]) for r in rows[1:]] == pytest.approx([0.5, 0.3, 0.1], abs=1e-6)
+    actor = load_checkpoint(last, "cpu")["actor_state_dict"]
+    assert torch.allclose(actor["distribution.std_param"], torch.full((55,), 0.1))

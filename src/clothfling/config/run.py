@@ -21,6 +21,10 @@ class PpoCfg:
     """Actor and critic MLP hidden sizes (ELU)."""
     init_std: float = 0.5
     """Initial action noise std in the policy's raw (pre-squash) action space."""
+    final_std: float = 0.0
+    """0: RSL-RL learns the action std. > 0: a fixed exploration schedule instead, the std falling
+    linearly from init_std at the first iteration to final_std at the last, so that the late updates
+    tune the mean at a noise fine enough to resolve a landing border of a few cm (recipe ablation)."""
     learning_rate: float = 5e-4
     schedule: Literal["adaptive", "fixed"] = "adaptive"
     """RSL-RL learning-rate schedule: adaptive (KL-targeted, the paper's) or fixed."""
@@ -45,6 +49,7 @@ class PpoCfg:
         if not self.hidden_dims or any(h < 1 for h in self.hidden_dims):
             raise ConfigError(f"ppo.hidden_dims = {self.hidden_dims!r}; allowed: non-empty, each >= 1")
         check_range("ppo.init_std", self.init_std, 0.0, 10.0, lo_open=True)
+        check_range("ppo.final_std", self.final_std, 0.0, 10.0)
         check_range("ppo.learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
         check_choice("ppo.schedule", self.schedule, ("adaptive", "fixed"))
         check_range("ppo.desired_kl", self.desired_kl, 0.0, 1.0, lo_open=True)

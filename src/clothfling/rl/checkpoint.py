@@ -28,10 +28,16 @@ CONFIG_NAME = "config.json"
 NEEDED_KEYS = ("actor_state_dict", "critic_state_dict", "optimizer_state_dict", "iter")
 RESUMABLE = ("iterations",)
 """TrainCfg fields a resume may change (extending a run); every other field must match the checkpoint's."""
-ADDED_FIELDS = ("env.observation", "env.material", "env.robot.model", "env.max_time_scale")
+ADDED_FIELDS = (
+    "env.observation",
+    "env.material",
+    "env.robot.model",
+    "env.max_time_scale",
+    "ppo.final_std",
+)
 """Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
-observation, the fixed cloth material, the Panda's limit tables): an older config without them loads
-with the defaults."""
+observation, the fixed cloth material, the Panda's limit tables, the learned std): an older config
+without them loads with the defaults."""
 
 
 class CheckpointError(RuntimeError):

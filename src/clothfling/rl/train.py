@@ -93,6 +93,7 @@ def rsl_rl_cfg(ppo: PpoCfg) -> dict:
                 "class_name": "GaussianDistribution",
                 "init_std": ppo.init_std,
                 "std_type": "scalar",
+                "learn_std": ppo.final_std == 0.0,
             },
         },
         "critic": dict(mlp),
@@ -181,6 +182,12 @@ def prepare_run_dir(
 
 
 # -- the rollout ----------------------------------------------------------------------------------
+
+
+def scheduled_std(ppo: PpoCfg, it: int, iterations: int) -> float:
+    """Iteration ``it``'s action std under ``ppo.final_std``'s linear schedule (> 0 only)."""
+    frac = it / max(iterations - 1, 1)
+    return ppo.init_std + (ppo.final_std - ppo.init_std) * frac
 
 
 def _collect(env, alg, obs, n_steps: int, reward_scale: float):
@@ -307,6 +314,10 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
                 unit="it",
             )
             for it in bar:
+                if cfg.ppo.final_std > 0.0:
+                    alg.get_policy().distribution.std_param.data.fill_(
+                        scheduled_std(cfg.ppo, it, cfg.iterations)
+                    )
                 obs, logs, div_it = _collect(env, alg, obs, cfg.ppo.num_steps_per_env, cfg.ppo.reward_scale)
                 losses = alg.update()
                 before = divergence.clone()
