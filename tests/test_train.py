@@ -169,7 +169,8 @@ def test_a_fixed_std_schedule_sets_every_iterations_noise(tmp_path):
     """``ppo.final_std`` > 0: the std is not learned but falls linearly from init_std to final_std,
     and the saved actor holds the last iteration's value."""
     cfg = train_preset("ci")
-    cfg = dataclasses.replace(cfg, iterations=3, ppo=dataclasses.replace(cfg.ppo, init_std=0.5, final_std=0.1))
+    ppo = dataclasses.replace(cfg.ppo, init_std=0.5, final_std=0.1)
+    cfg = dataclasses.replace(cfg, iterations=3, ppo=ppo)
     last = train(cfg, tmp_path / "sched", progress=False)
     rows = (tmp_path / "sched" / "metrics.csv").read_text().strip().splitlines()
     col = rows[0].split(",").index("action_std")
