@@ -91,6 +91,11 @@ VARIANTS = {
         "long4, action std not learned but annealed linearly 0.5 -> 0.05 (ppo.final_std)",
         lambda c: _ppo(c, final_std=0.05),
     ),
+    "fling-lr-linear": (
+        "long4",
+        "long4, learning rate falling linearly 3e-4 -> 0 (ppo.schedule linear, CleanRL's anneal_lr)",
+        lambda c: _ppo(c, schedule="linear"),
+    ),
     "fling-batch4": (
         "long4",
         "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",

@@ -165,15 +165,18 @@ def test_reproduce_writes_report_and_resumes(tmp_path):
     assert (out / "full-s0" / "model_0.pt").stat().st_mtime_ns == before
 
 
-def test_a_fixed_std_schedule_sets_every_iterations_noise(tmp_path):
+def test_fixed_std_and_lr_schedules_set_every_iteration(tmp_path):
     """``ppo.final_std`` > 0: the std is not learned but falls linearly from init_std to final_std,
-    and the saved actor holds the last iteration's value."""
+    and the saved actor holds the last iteration's value; ``schedule = linear``: the learning rate
+    falls linearly from learning_rate towards 0."""
     cfg = train_preset("ci")
-    ppo = dataclasses.replace(cfg.ppo, init_std=0.5, final_std=0.1)
+    ppo = dataclasses.replace(cfg.ppo, init_std=0.5, final_std=0.1, schedule="linear", learning_rate=3e-4)
     cfg = dataclasses.replace(cfg, iterations=3, ppo=ppo)
     last = train(cfg, tmp_path / "sched", progress=False)
     rows = (tmp_path / "sched" / "metrics.csv").read_text().strip().splitlines()
     col = rows[0].split(",").index("action_std")
     assert [float(r.split(",")[col]) for r in rows[1:]] == pytest.approx([0.5, 0.3, 0.1], abs=1e-6)
+    col = rows[0].split(",").index("learning_rate")
+    assert [float(r.split(",")[col]) for r in rows[1:]] == pytest.approx([3e-4, 2e-4, 1e-4], rel=1e-9)
     actor = load_checkpoint(last, "cpu")["actor_state_dict"]
     assert torch.allclose(actor["distribution.std_param"], torch.full((55,), 0.1))

@@ -26,8 +26,10 @@ class PpoCfg:
     linearly from init_std at the first iteration to final_std at the last, so that the late updates
     tune the mean at a noise fine enough to resolve a landing border of a few cm (recipe ablation)."""
     learning_rate: float = 5e-4
-    schedule: Literal["adaptive", "fixed"] = "adaptive"
-    """RSL-RL learning-rate schedule: adaptive (KL-targeted, the paper's) or fixed."""
+    schedule: Literal["adaptive", "fixed", "linear"] = "adaptive"
+    """Learning-rate schedule: RSL-RL's adaptive (KL-targeted, the paper's) or fixed, or linear: from
+    learning_rate at the first iteration down to 0 after the last (CleanRL's ``anneal_lr``), so that
+    late updates stop moving a placement that sits on a landing border (recipe ablation)."""
     desired_kl: float = 0.01
     """Target KL of the adaptive learning-rate schedule."""
     clip_param: float = 0.2
@@ -51,7 +53,7 @@ class PpoCfg:
         check_range("ppo.init_std", self.init_std, 0.0, 10.0, lo_open=True)
         check_range("ppo.final_std", self.final_std, 0.0, 10.0)
         check_range("ppo.learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
-        check_choice("ppo.schedule", self.schedule, ("adaptive", "fixed"))
+        check_choice("ppo.schedule", self.schedule, ("adaptive", "fixed", "linear"))
         check_range("ppo.desired_kl", self.desired_kl, 0.0, 1.0, lo_open=True)
         check_range("ppo.clip_param", self.clip_param, 0.0, 1.0, lo_open=True)
         check_range("ppo.num_learning_epochs", self.num_learning_epochs, 1, 1000)

@@ -75,7 +75,7 @@ def rsl_rl_cfg(ppo: PpoCfg) -> dict:
         "algorithm": {
             "class_name": "PPO",
             "learning_rate": ppo.learning_rate,
-            "schedule": ppo.schedule,
+            "schedule": "adaptive" if ppo.schedule == "adaptive" else "fixed",  # linear: set per iteration
             "desired_kl": ppo.desired_kl,
             "num_learning_epochs": ppo.num_learning_epochs,
             "num_mini_batches": ppo.num_mini_batches,
@@ -188,6 +188,21 @@ def scheduled_std(ppo: PpoCfg, it: int, iterations: int) -> float:
     """Iteration ``it``'s action std under ``ppo.final_std``'s linear schedule (> 0 only)."""
     frac = it / max(iterations - 1, 1)
     return ppo.init_std + (ppo.final_std - ppo.init_std) * frac
+
+
+def scheduled_lr(ppo: PpoCfg, it: int, iterations: int) -> float:
+    """Iteration ``it``'s learning rate under ``schedule = "linear"``: never 0, as in CleanRL."""
+    return ppo.learning_rate * (1.0 - it / iterations)
+
+
+def _apply_schedules(alg, ppo: PpoCfg, it: int, iterations: int) -> None:
+    """Set this iteration's std and learning rate where the config fixes their schedules."""
+    if ppo.final_std > 0.0:
+        alg.get_policy().distribution.std_param.data.fill_(scheduled_std(ppo, it, iterations))
+    if ppo.schedule == "linear":
+        alg.learning_rate = scheduled_lr(ppo, it, iterations)
+        for group in alg.optimizer.param_groups:
+            group["lr"] = alg.learning_rate
 
 
 def _collect(env, alg, obs, n_steps: int, reward_scale: float):
@@ -314,10 +329,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
                 unit="it",
             )
             for it in bar:
-                if cfg.ppo.final_std > 0.0:
-                    alg.get_policy().distribution.std_param.data.fill_(
-                        scheduled_std(cfg.ppo, it, cfg.iterations)
-                    )
+                _apply_schedules(alg, cfg.ppo, it, cfg.iterations)
                 obs, logs, div_it = _collect(env, alg, obs, cfg.ppo.num_steps_per_env, cfg.ppo.reward_scale)
                 losses = alg.update()
                 before = divergence.clone()
