@@ -21,7 +21,7 @@ import torch
 from clothfling.atomic import atomic_write_text
 from clothfling.config import EvalCfg, TrainCfg
 from clothfling.eval.evaluate import evaluate
-from clothfling.eval.reproduce import train_or_resume
+from clothfling.eval.reproduce import train_or_resume, with_seed
 from clothfling.presets import FLING_X_RANGE, train_preset
 
 ROWS = Path("docs/data/recipe")
@@ -96,6 +96,8 @@ VARIANTS = {
         "long4, learning rate falling linearly 3e-4 -> 0 (ppo.schedule linear, CleanRL's anneal_lr)",
         lambda c: _ppo(c, schedule="linear"),
     ),
+    "fling-lr-linear-s1": ("fling-lr-linear", "fling-lr-linear, seed 1", lambda c: with_seed(c, 1)),
+    "fling-lr-linear-s2": ("fling-lr-linear", "fling-lr-linear, seed 2", lambda c: with_seed(c, 2)),
     "fling-batch4": (
         "long4",
         "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",
