@@ -98,6 +98,11 @@ VARIANTS = {
     ),
     "fling-lr-linear-s1": ("fling-lr-linear", "fling-lr-linear, seed 1", lambda c: with_seed(c, 1)),
     "fling-lr-linear-s2": ("fling-lr-linear", "fling-lr-linear, seed 2", lambda c: with_seed(c, 2)),
+    "fling-oracle": (
+        "long4",
+        "long4 observing the true length (and material) beside the probe (env.observation oracle)",
+        lambda c: replace(c, env=replace(c.env, observation="oracle")),
+    ),
     "fling-batch4": (
         "long4",
         "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",
