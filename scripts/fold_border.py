@@ -12,11 +12,11 @@ shift: mean coverage, the fractions above 80 % and at >= 95 %, corner-x, r_T, an
 cloths, one flat and one folded). One JSON line per shift: whether a placement clear of the folds
 exists near the policy's, and what the paper's reward pays for it against the policy's own. ``--ramp``
 moves each cloth by a shift linear in its length, ``--eval-cloths N`` runs the first N held-out eval
-cloths (``clothfling eval``'s) and ``--train-lengths`` the run's own 32 training lengths instead of the
-even spacing; ``--show-actions`` prints the decoded placements instead, and ``--sampled K`` adds K
-rows of the policy's stochastic actions (its mean plus its learned noise, as PPO trained it; seeded)
-beside the deterministic one the evaluation runs. A diagnostic of the policy's action, not a policy:
-nothing here trains or ships.
+cloths (``clothfling eval``'s) and ``--train-lengths`` the run's own training lengths (from its
+checkpoint) instead of the even spacing; ``--show-actions`` prints the decoded placements instead,
+and ``--sampled K`` adds K rows of the policy's stochastic actions (its mean plus its learned noise,
+as PPO trained it; seeded) beside the deterministic one the evaluation runs. A diagnostic of the
+policy's action, not a policy: nothing here trains or ships.
 """
 
 import argparse
@@ -31,7 +31,7 @@ from clothfling.config import EvalCfg
 from clothfling.eval.evaluate import heldout_lengths, load_policy
 from clothfling.motion.dmp import decode_action
 from clothfling.rl.checkpoint import load_config, resolve_checkpoint
-from clothfling.task.env import FlingEnv, draw_lengths
+from clothfling.task.env import FlingEnv
 
 FLAT, FOLDED = 0.95, 0.80
 LENGTH_RANGE = (0.45, 0.70)
@@ -91,9 +91,11 @@ def row(ep: dict[str, torch.Tensor], shift) -> dict:
     }
 
 
-def action_std(checkpoint: Path) -> torch.Tensor:
-    """(55,) the policy's learned action noise (RSL-RL's Gaussian ``distribution.std_param``)."""
-    return torch.load(checkpoint, weights_only=True)["actor_state_dict"]["distribution.std_param"]
+def saved(checkpoint: Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """(55,) the policy's action noise (RSL-RL's Gaussian ``distribution.std_param``) and (E,) [m] the
+    env's cloth lengths at that iteration (for ``probe_mode = once``, the ones the run trains on)."""
+    data = torch.load(checkpoint, weights_only=True)
+    return data["actor_state_dict"]["distribution.std_param"], data["clothfling"]["env"]["lengths"]
 
 
 def show(actions: torch.Tensor, lengths: torch.Tensor, dmp) -> None:
@@ -132,16 +134,15 @@ def main() -> None:
     ap.add_argument("--sampled", type=int, default=0, help="also K draws of the policy's own action noise")
     args = ap.parse_args()
     cfg = load_config(args.run)
+    checkpoint = resolve_checkpoint(args.run)[1]
+    std, train_lengths = saved(checkpoint)  # (55,), (E,)
     if args.train_lengths:
-        lengths = draw_lengths(cfg.env, cfg.env.num_envs, torch.Generator().manual_seed(cfg.env.seed))
-        lengths = lengths.double().sort().values  # (C,) [m] the lengths a probe_mode once run trains on
+        lengths = train_lengths.double().sort().values  # (C,) [m]
     elif args.eval_cloths:
         lengths = heldout_lengths(cfg, EvalCfg(n_cloths=args.eval_cloths)).double().sort().values  # (C,)
     else:
         lengths = torch.linspace(*args.lengths, args.envs, dtype=torch.float64)  # (C,) [m]
     plan = runs_of(args, lengths)
-    checkpoint = resolve_checkpoint(args.run)[1]
-    std = action_std(checkpoint)  # (55,)
     noise = torch.Generator().manual_seed(0)
     per: list[list[dict]] = [[] for _ in plan]
     for start in range(0, len(lengths), args.envs):
