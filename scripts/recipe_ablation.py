@@ -103,6 +103,16 @@ VARIANTS = {
         "long4 observing the true length (and material) beside the probe (env.observation oracle)",
         lambda c: replace(c, env=replace(c.env, observation="oracle")),
     ),
+    "fling-reach": (
+        "long4",
+        "long4, reach curriculum: the box front edge rising 0.35 -> 0.55 m over iterations 0-299",
+        lambda c: replace(c, curriculum_front=0.35, curriculum_iterations=300),
+    ),
+    "fling-resample-lr-linear": (
+        "fling-resample",
+        "fling-resample with the learning rate falling linearly 3e-4 -> 0 (the two best levers)",
+        lambda c: _ppo(c, schedule="linear"),
+    ),
     "fling-batch4": (
         "long4",
         "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",

@@ -180,3 +180,27 @@ def test_fixed_std_and_lr_schedules_set_every_iteration(tmp_path):
     assert [float(r.split(",")[col]) for r in rows[1:]] == pytest.approx([3e-4, 2e-4, 1e-4], rel=1e-9)
     actor = load_checkpoint(last, "cpu")["actor_state_dict"]
     assert torch.allclose(actor["distribution.std_param"], torch.full((55,), 0.1))
+
+
+def test_reach_curriculum_moves_the_box_front_each_iteration(tmp_path):
+    """``curriculum_front``: the env's DMP box front edge rises linearly to the configured one over
+    curriculum_iterations and then stays; the saved config keeps the full box (what eval uses)."""
+    cfg = train_preset("ci")
+    x0, x1 = cfg.env.dmp.x_range
+    cfg = dataclasses.replace(cfg, iterations=4, curriculum_front=0.15, curriculum_iterations=2)
+    seen = []
+    train(cfg, tmp_path / "cur", progress=False, env_hook=seen.append)
+    rows = (tmp_path / "cur" / "metrics.csv").read_text().strip().splitlines()
+    col = rows[0].split(",").index("curriculum/dmp_front")
+    mid = 0.15 + (x1 - 0.15) / 2
+    assert [float(r.split(",")[col]) for r in rows[1:]] == pytest.approx([0.15, mid, x1, x1], abs=1e-9)
+    assert seen[0].cfg.dmp.x_range == (x0, x1)
+    assert load_config(tmp_path / "cur").env.dmp.x_range == (x0, x1)
+
+
+def test_reach_curriculum_front_must_keep_the_zero_action_inside():
+    cfg = train_preset("ci")
+    with pytest.raises(ConfigError, match="train.curriculum_front"):
+        dataclasses.replace(cfg, curriculum_front=-0.15, curriculum_iterations=2)
+    with pytest.raises(ConfigError, match="train.curriculum_iterations"):
+        dataclasses.replace(cfg, curriculum_front=0.2, curriculum_iterations=0)

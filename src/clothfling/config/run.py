@@ -77,12 +77,23 @@ class TrainCfg:
     """Checkpoint interval [iterations]; a killed run loses at most this many."""
     seed: int = 0
     """Seed for torch (policy init and sampling); the env has its own seed."""
+    curriculum_front: float = 0.0
+    """0: off. Otherwise a reach curriculum [m]: the DMP box's front edge (env.dmp.x_range[1]) starts here
+    and rises linearly to its configured value over the first curriculum_iterations iterations, so that
+    the placement nears the landing's fold border from the flat side (recipe ablation)."""
+    curriculum_iterations: int = 0
+    """Iterations of the reach curriculum's ramp (used only when curriculum_front is not 0)."""
 
     def __post_init__(self) -> None:
         check_range("train.iterations", self.iterations, 1, 10**8)
         check_range("train.save_every", self.save_every, 1, 10**8)
         check_range("train.seed", self.seed, 0, 2**31 - 1)
         check_range("train.env.seed", self.env.seed, 0, 999_999)  # eval seeds are >= 1,000,000
+        if self.curriculum_front != 0.0:
+            dmp = self.env.dmp
+            inner = max(dmp.y0_zero[0], dmp.g_zero[0])  # the zero action stays inside the box
+            check_range("train.curriculum_front", self.curriculum_front, inner, dmp.x_range[1], lo_open=True)
+            check_range("train.curriculum_iterations", self.curriculum_iterations, 1, self.iterations)
         batch = self.env.num_envs * self.ppo.num_steps_per_env
         if batch % self.ppo.num_mini_batches:
             raise ConfigError(

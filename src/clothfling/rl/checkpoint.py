@@ -34,9 +34,12 @@ ADDED_FIELDS = (
     "env.robot.model",
     "env.max_time_scale",
     "ppo.final_std",
+    "curriculum_front",
+    "curriculum_iterations",
 )
 """Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
-observation, the fixed cloth material, the Panda's limit tables, the learned std): an older config
+observation, the fixed cloth material, the Panda's limit tables, the learned std, no curriculum):
+an older config
 without them loads with the defaults."""
 
 

@@ -205,6 +205,26 @@ def _apply_schedules(alg, ppo: PpoCfg, it: int, iterations: int) -> None:
             group["lr"] = alg.learning_rate
 
 
+def scheduled_front(cfg: TrainCfg, it: int) -> float:
+    """Iteration ``it``'s DMP box front edge [m] under the reach curriculum (curriculum_front set only)."""
+    end = cfg.env.dmp.x_range[1]
+    if it >= cfg.curriculum_iterations:
+        return end
+    return cfg.curriculum_front + (end - cfg.curriculum_front) * it / cfg.curriculum_iterations
+
+
+def _apply_curriculum(env, cfg: TrainCfg, it: int) -> dict[str, float]:
+    """Narrow the env's DMP box to this iteration's front edge; returns the value to log (or nothing).
+
+    Only ``decode_action`` reads the box, once per step, so swapping the env's config between
+    iterations moves every later placement and nothing else."""
+    if cfg.curriculum_front == 0.0:
+        return {}
+    dmp, front = cfg.env.dmp, scheduled_front(cfg, it)
+    env.cfg = replace(env.cfg, dmp=replace(dmp, x_range=(dmp.x_range[0], front)))
+    return {"curriculum/dmp_front": front}
+
+
 def _collect(env, alg, obs, n_steps: int, reward_scale: float):
     """One rollout of ``n_steps`` one-step episodes per env.
 
@@ -330,6 +350,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
             )
             for it in bar:
                 _apply_schedules(alg, cfg.ppo, it, cfg.iterations)
+                curriculum = _apply_curriculum(env, cfg, it)
                 obs, logs, div_it = _collect(env, alg, obs, cfg.ppo.num_steps_per_env, cfg.ppo.reward_scale)
                 losses = alg.update()
                 before = divergence.clone()
@@ -341,6 +362,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
                     "action_std": float(alg.get_policy().output_std.detach().mean()),
                     **{f"loss/{k}": float(v) for k, v in losses.items()},
                     **logs,
+                    **curriculum,
                     "diverged/episodes": float(div_it.sum()),
                     "diverged/repeat_envs": float((divergence >= REPEAT_DIVERGENCE).sum()),
                 }
