@@ -208,6 +208,7 @@ def per_frame_episode(c: XpbdCloth, targets, release_at, end_at):
         corners[:, f] = c.positions()[rows, c.corner_indices()]
         done = end_at == f
         final[done], diverged[done] = c.positions()[done], c.diverged()[done]
+        c.freeze(done)
     return final, diverged, corners
 
 

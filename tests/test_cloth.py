@@ -204,6 +204,31 @@ def test_divergence_guard_flags_only_the_poisoned_env():
     assert not bad.diverged().any()
 
 
+@pytest.mark.parametrize("impl", ["warp", "numba"])
+def test_freeze_holds_envs_and_their_divergence_until_restored(impl):
+    """A frozen env stays where it was while the others run on bitwise as without the freeze; a
+    frozen env keeps what diverged() said at the freeze, and restore brings it back to life."""
+    lengths = torch.tensor([0.5, 0.6, 0.7])
+    sim = replace(SIM, cpu_impl=impl)
+    c, ref = (make_cloth(ClothCfg(), sim, lengths, swing(0, 3)) for _ in range(2))
+    snap = c.snapshot()
+    for cloth in (c, ref):
+        cloth.positions()[2, 30, 0] = float("nan")
+        run(cloth, 3, swing(3, 3))
+    held = c.positions()[0].clone()
+    c.freeze(torch.tensor([True, False, True]))
+    for k in range(4, 9):
+        c.step(swing(k, 3))
+        ref.step(swing(k, 3))
+    assert torch.equal(c.positions()[0], held) and not torch.equal(ref.positions()[0], held)
+    assert torch.equal(c.positions()[1], ref.positions()[1])
+    assert c.diverged().tolist() == [False, False, True] == ref.diverged().tolist()
+    for cloth in (c, ref):
+        cloth.restore(snap, torch.ones(3, dtype=torch.bool))
+        run(cloth, 3, swing(3, 3))
+    assert not c.diverged().any() and torch.equal(c.positions(), ref.positions())
+
+
 def test_two_cpu_threads_equal_one():
     lengths = torch.tensor([0.45, 0.5, 0.6, 0.7, 0.55])
     one = XpbdCloth(ClothCfg(), SIM, lengths, swing(0, 5))

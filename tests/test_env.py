@@ -77,6 +77,25 @@ def test_episode_is_deterministic_and_resets(env):
     assert torch.equal(r1, r2)  # each step starts from the same settled snapshot
 
 
+@pytest.mark.parametrize("impl", ["numba", "warp"])
+def test_freezing_finished_envs_changes_no_result(impl, monkeypatch):
+    """Each env is frozen after its end frame: results equal bitwise those of a run that steps every
+    env to the batch's last frame (actions of different durations, so the end frames differ)."""
+    ci = env_preset("ci")
+    env = FlingEnv(replace(ci, num_envs=3, sim=replace(ci.sim, cpu_impl=impl)))
+    a = torch.zeros(3, NUM_ACTIONS)
+    a[:, 54] = torch.tensor([-3.0, 0.0, 3.0])  # tau: short, mid and long placements
+    env.step(a)
+    frozen = env.last
+    monkeypatch.setattr(env.cloth, "freeze", lambda env_mask: None)
+    env.step(a)
+    assert len(set(env.last.end_frame.tolist())) == 3
+    for name in ("total", "coverage_height_aware", "diverged", "fling", "fling_margin", "final_positions"):
+        assert torch.equal(getattr(frozen, name), getattr(env.last, name)), name
+    for key in frozen.terms:
+        assert torch.equal(frozen.terms[key], env.last.terms[key]), key
+
+
 def test_static_start_zeroes_probing():
     env = FlingEnv(_cfg(method="static-start"))
     obs = env.get_observations()["policy"]

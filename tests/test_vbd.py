@@ -71,6 +71,20 @@ def test_restore_is_exact_and_masked(vbd):
     vbd.restore(snap, torch.tensor([True, True]))
 
 
+def test_freeze_keeps_the_divergence_seen_before_it(vbd):
+    """VBD steps a frozen env on (one Newton model), but its divergence stays as at the freeze."""
+    snap = vbd.snapshot()
+    vbd.freeze(torch.tensor([False, True]))
+    vbd.positions()[:, 5, 2] = float("nan")  # a poisoned particle in each env
+    vbd.step(GRASP)
+    assert vbd.diverged().tolist() == [True, False]
+    vbd.restore(snap, torch.tensor([True, True]))
+    vbd.positions()[1, 5, 2] = float("nan")
+    vbd.step(GRASP)
+    assert vbd.diverged().tolist() == [False, True]
+    vbd.restore(snap, torch.tensor([True, True]))
+
+
 def test_release_drops_the_corner(vbd):
     vbd.set_grasped(torch.tensor([[False, True], [True, True]]))
     z0 = vbd.positions()[0, 0, 2].item()

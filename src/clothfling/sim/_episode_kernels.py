@@ -57,7 +57,8 @@ def final_kernel(
     final_x: wp.array(dtype=wp.vec3),  # (E*n_max,) [m] terminal positions
     final_flag: wp.array(dtype=int),  # (E,) divergence at the end frame
 ):
-    """Keep particle ``tid``'s position (and its env's flag) if this is its env's end frame."""
+    """Keep particle ``tid``'s position (and its env's flag) if this is its env's end frame, then
+    freeze the env (flag it: the frame kernels skip it), as FlingEnv's per-frame loop does."""
     i = wp.tid()
     e = i // n_max
     if end_at[e] != frame:
@@ -65,3 +66,4 @@ def final_kernel(
     final_x[i] = x[i]
     if i - e * n_max == 0:
         final_flag[e] = flags[e]
+        flags[e] = 1

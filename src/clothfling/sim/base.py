@@ -65,6 +65,11 @@ class ClothBackend(Protocol):
     def diverged(self) -> torch.Tensor:
         """(E,) bool: NaN/Inf, runaway speed or stretch seen since the env was last restored."""
 
+    def freeze(self, env_mask: torch.Tensor) -> None:
+        """The envs in ``env_mask`` (E,) are done until restored: the backend may stop advancing them.
+
+        What diverged() says of them stays as it was; their state after the freeze is unspecified."""
+
     def snapshot(self) -> ClothState:
         """A deep copy of the current state."""
 

@@ -118,6 +118,8 @@ class XpbdCloth:
         self._mat = wp.zeros(e, dtype=wp.vec4, device=self._wp_device)  # (E,) materials.KERNEL_FIELDS
         self.materials = EnvMaterials.fixed(cloth, e)  # (E,) per field, float64 CPU
         self._inv_mass = torch.zeros(e, self.n_max, device=self.device)  # (E, n_max) [1/kg], free
+        self._frozen = torch.zeros(e, dtype=torch.bool, device=self.device)  # (E,) by freeze()
+        self._frozen_div = torch.zeros_like(self._frozen)  # (E,) diverged() when frozen
         self._alloc_contact()
         self._t = {
             name: wp.to_torch(getattr(self, f"_{name}"))
@@ -274,7 +276,7 @@ class XpbdCloth:
         self._t["g_from3"].copy_(torch.where(m3, g, self._t["g_from3"]))
         held = torch.where(env_mask[:, None], torch.ones_like(self._t["held2"]), self._t["held2"])
         self._t["held2"].copy_(held)
-        self._t["flags"].copy_(torch.where(env_mask, torch.zeros_like(self._t["flags"]), self._t["flags"]))
+        self._clear_flags(env_mask)
         self._sync_inverse_mass()
         self.rows = self._t["rows"].to(torch.int64)
         self._params = self._kernel_params()  # the shortcuts depend on the particle masses
@@ -368,8 +370,22 @@ class XpbdCloth:
         return self._t["held2"].bool()
 
     def diverged(self) -> torch.Tensor:
-        """(E,) bool: flagged since the env was last restored or reshaped."""
-        return self._t["flags"].bool()
+        """(E,) bool: flagged since the env was last restored or reshaped (frozen: before the freeze)."""
+        return torch.where(self._frozen, self._frozen_div, self._t["flags"].bool())
+
+    def freeze(self, env_mask: torch.Tensor) -> None:
+        """Stop advancing the envs in ``env_mask`` (E,) until restored or reshaped, so that an env whose
+        episode is over costs no more frames: every kernel skips a flagged env, as it does a diverged
+        one. Their positions stay; diverged() keeps its value for them."""
+        m = env_mask.to(self.device)
+        self._frozen_div = torch.where(m & ~self._frozen, self.diverged(), self._frozen_div)
+        self._frozen |= m
+        self._t["flags"].masked_fill_(m, 1)
+
+    def _clear_flags(self, env_mask: torch.Tensor) -> None:
+        """Clear the divergence flags and the freeze of the envs in ``env_mask`` (E,)."""
+        self._t["flags"].masked_fill_(env_mask, 0)
+        self._frozen &= ~env_mask
 
     def snapshot(self) -> ClothState:
         """A deep copy of positions, velocities, grasp flags and grasp positions."""
@@ -394,5 +410,5 @@ class XpbdCloth:
         self._t["g_from3"].copy_(torch.where(m3, g, self._t["g_from3"]))
         held = torch.where(m[:, None], state.grasped.to(self.device).int(), self._t["held2"])
         self._t["held2"].copy_(held)
-        self._t["flags"].copy_(torch.where(m, torch.zeros_like(self._t["flags"]), self._t["flags"]))
+        self._clear_flags(m)
         self._sync_inverse_mass()

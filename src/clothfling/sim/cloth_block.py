@@ -200,6 +200,7 @@ class BlockXpbdCloth(XpbdCloth):
         (default ``use_graph``) captures the loop once per (F, kernel params) and replays it with the
         inputs copied in place. The release only opens grippers, where the loop's ``set_grasped`` also
         re-holds envs not yet released: the same for an episode that starts held, as FlingEnv's do.
+        Each env freezes after its end frame, as in the loop (``freeze``), and stays so until restored.
         """
         e, n_frames = self.num_envs, int(targets_w.shape[1])
         if targets_w.shape != (e, n_frames, 2, 3):
@@ -224,6 +225,8 @@ class BlockXpbdCloth(XpbdCloth):
                 self._episode_frame(ep, f, threads=True)
         if n_frames > 1:
             self._t["g_to3"].copy_(targets_w[:, -1])  # as ``step`` leaves it, flagged envs too
+        self._frozen.fill_(True)  # every env froze at its end frame (``final_kernel``)
+        self._frozen_div = ep.t["final_flag"].bool()
         final = ep.t["final_x"].view(e, self.n_max, 3).clone()
         corners = ep.t["corners"].view(n_frames, e, 4, 3).transpose(0, 1)  # (E, F, 4, 3) view
         return final, ep.t["final_flag"].bool(), corners.clone(memory_format=torch.contiguous_format)

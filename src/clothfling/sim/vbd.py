@@ -110,6 +110,7 @@ class VbdCloth:
         self._grasped = torch.ones(self.num_envs, 2, dtype=torch.bool)  # (E, 2)
         self._apply_grasped()
         self._diverged = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)  # (E,)
+        self._frozen = torch.zeros_like(self._diverged)  # (E,) by freeze()
 
     # ----------------------------------------------------------------------------------- build
     def _build(self, grasp_w: torch.Tensor) -> None:
@@ -264,7 +265,7 @@ class VbdCloth:
             wp.copy(self._s0.particle_q, s_in.particle_q)
             wp.copy(self._s0.particle_qd, s_in.particle_qd)
         self._grasp = target.clone()
-        self._diverged |= self._check_divergence()
+        self._diverged |= self._check_divergence() & ~self._frozen
 
     def _pin(self, state, alpha: float) -> None:
         """Held corners at fraction ``alpha`` of the way from the frame's start to its target."""
@@ -314,6 +315,11 @@ class VbdCloth:
         """(E,) bool: NaN/Inf, runaway speed or stretch seen since the env was last restored."""
         return self._diverged.clone()
 
+    def freeze(self, env_mask: torch.Tensor) -> None:
+        """``ClothBackend.freeze``: Newton steps every env as one model, so a frozen env still moves;
+        only its divergence stays as it was."""
+        self._frozen |= env_mask.to(self.device).bool()
+
     # ------------------------------------------------------------------------ snapshot / reset
     def snapshot(self) -> ClothState:
         """A deep copy of the current state."""
@@ -337,6 +343,7 @@ class VbdCloth:
         self._grasped = grasped
         self._apply_grasped()
         self._diverged &= ~m
+        self._frozen &= ~m
         world_mask = wp.from_torch(torch.cat([m, m.new_zeros(1)]).contiguous(), dtype=wp.bool)  # + global
         self._solver.reset(self._s0, world_mask=world_mask, flags=0)
 
@@ -366,3 +373,4 @@ class VbdCloth:
         keep.grasped = self._grasped.to(self.device)
         self.restore(keep, ~m)
         self._diverged &= ~m.to(self.device)
+        self._frozen &= ~m.to(self.device)

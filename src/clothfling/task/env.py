@@ -145,7 +145,9 @@ class FlingEnv(VecEnv):
         and its terminal state is the one after frame end_at[e] (E,); record.
 
         Returns the terminal positions (E, N, 3) (padding collapsed), divergence at each env's end (E,)
-        and the four corners at every frame (E, F, 4, 3) [m] world.
+        and the four corners at every frame (E, F, 4, 3) [m] world. An env is frozen after its end frame
+        (``ClothBackend.freeze``): nothing reads its later frames, and a batch runs as long as its
+        slowest env.
 
         Between two cloth frames it runs one tensor op (the corners' ``take`` into a buffer): right after
         a frame each op costs tens of microseconds, several times its cost in a warm loop. A backend with
@@ -167,6 +169,7 @@ class FlingEnv(VecEnv):
         corners = self.cloth.positions().new_empty(n_frames, take.numel())  # (F, E * 4 * 3)
         final = torch.zeros(e, self.cloth.n_max, 3, device=self.device)  # (E, N, 3)
         diverged = torch.zeros(e, dtype=torch.bool, device=self.device)  # (E,)
+        every = torch.arange(e, device=self.device)  # (E,)
         for f in range(n_frames):
             if f in opens:
                 self.cloth.set_grasped((f < release_at).unsqueeze(1).expand(-1, 2))
@@ -177,6 +180,7 @@ class FlingEnv(VecEnv):
                 done = torch.tensor(ending[f], device=self.device)  # (E_f,)
                 final[done] = self._positions(done).to(final.dtype)
                 diverged[done] = self.cloth.diverged()[done]
+                self.cloth.freeze(torch.isin(every, done))  # its later frames would be wasted
             if self.record_every and f % self.record_every == 0:
                 frames.append(f)
                 kept.append(self._positions())

@@ -46,7 +46,7 @@ class EpisodeResult:
     final_positions: torch.Tensor  # (E, N, 3) [m] world, padding collapsed
     mesh_area_ratio: torch.Tensor  # 3-D area of the final mesh / (W x L): what coverage may reach
     tcp_w: torch.Tensor  # (E, J+1, 2, 3) [m] world TCPs as tracked, held after each env's motion
-    corners_path_w: torch.Tensor  # (E, F, 4, 3) [m] world corners at every frame of the episode
+    corners_path_w: torch.Tensor  # (E, F, 4, 3) [m] world corners per frame (terminal ones after end_frame)
     last_frame: torch.Tensor  # int64: last motion frame (release follows; J where not time-scaled)
     end_frame: torch.Tensor  # int64: frame of the terminal state (last_frame + settle frames)
     peak_tcp_speed: torch.Tensor  # [m/s] fastest TCP, by finite differences of tcp_w at the control rate
