@@ -4,12 +4,14 @@ For A/B runs across commits, one process each on a quiet machine: ``python scrip
 for this checkout, ``PYTHONPATH=OTHER/src python scripts/episodes_per_s.py`` for another checkout
 (``git worktree add OTHER REV``), and JSON overrides of ``env.limits``, ``sim`` or (prefixed)
 ``cloth`` fields, e.g. ``'{"cpu_impl": "warp"}'``, ``'{"limits": "off"}'`` or
-``'{"cloth.self_contact": false}'``. Prints one JSON line.
+``'{"cloth.self_contact": false}'``; ``--repeat N`` times each kind of step N times (the median
+is the figure: one step's wall time on 2 cores varies by up to ~25 %). Prints one JSON line.
 """
 
+import argparse
 import dataclasses
 import json
-import sys
+import statistics
 import time
 
 import torch
@@ -21,8 +23,12 @@ from clothfling.task.env import NUM_ACTIONS, FlingEnv
 
 def main() -> None:
     torch.set_num_threads(1)  # as the CLI does on the CPU
+    ap = argparse.ArgumentParser()
+    ap.add_argument("overrides", nargs="?", default="{}")
+    ap.add_argument("--repeat", type=int, default=1)
+    args = ap.parse_args()
     cfg = env_preset("quick")
-    extra = json.loads(sys.argv[1]) if len(sys.argv) > 1 else {}
+    extra = json.loads(args.overrides)
     if "limits" in extra:
         cfg = dataclasses.replace(cfg, limits=extra.pop("limits"))
     cloth = {k.removeprefix("cloth."): extra.pop(k) for k in list(extra) if k.startswith("cloth.")}
@@ -34,12 +40,18 @@ def main() -> None:
     zero = torch.zeros(cfg.num_envs, NUM_ACTIONS)
     env.step(zero)  # warm-up: kernels compiled or loaded
     rand = 0.5 * torch.randn(cfg.num_envs, NUM_ACTIONS, generator=torch.Generator().manual_seed(0))
-    out = {"src": clothfling.__file__, "overrides": sys.argv[1:]}
+    out = {"src": clothfling.__file__, "overrides": json.loads(args.overrides)}
     for name, actions in (("zero", zero), ("random", rand)):
-        t = time.perf_counter()
-        env.step(actions)
-        wall = time.perf_counter() - t
-        out[name] = {"wall_s": round(wall, 3), "episodes_per_s": round(cfg.num_envs / wall, 3)}
+        walls = []
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            env.step(actions)
+            walls.append(time.perf_counter() - t)
+        wall = statistics.median(walls)
+        out[name] = {
+            "wall_s": [round(w, 3) for w in walls],
+            "episodes_per_s": round(cfg.num_envs / wall, 3),
+        }
     print(json.dumps(out))
 
 
