@@ -113,6 +113,12 @@ VARIANTS = {
         "fling-resample with the learning rate falling linearly 3e-4 -> 0 (the two best levers)",
         lambda c: _ppo(c, schedule="linear"),
     ),
+    "fling-nolimits": (
+        "long4",
+        "long4 with the Panda limits out of the loop (env.limits off): a diagnostic, not a recipe",
+        lambda c: replace(c, env=replace(c.env, limits="off")),
+    ),
+    "fling-nolimits-s1": ("fling-nolimits", "fling-nolimits, seed 1", lambda c: with_seed(c, 1)),
     "fling-batch4": (
         "long4",
         "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",
