@@ -39,8 +39,7 @@ ADDED_FIELDS = (
 )
 """Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
 observation, the fixed cloth material, the Panda's limit tables, the learned std, no curriculum):
-an older config
-without them loads with the defaults."""
+an older config without them loads with the defaults."""
 
 
 class CheckpointError(RuntimeError):
