@@ -119,6 +119,7 @@ VARIANTS = {
         lambda c: replace(c, env=replace(c.env, limits="off")),
     ),
     "fling-nolimits-s1": ("fling-nolimits", "fling-nolimits, seed 1", lambda c: with_seed(c, 1)),
+    "fling-nolimits-s2": ("fling-nolimits", "fling-nolimits, seed 2", lambda c: with_seed(c, 2)),
     "fling-batch4": (
         "long4",
         "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",
