@@ -28,7 +28,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     cfg = env_preset("quick")
-    extra = json.loads(args.overrides)
+    overrides = json.loads(args.overrides)
+    extra = dict(overrides)
     if "limits" in extra:
         cfg = dataclasses.replace(cfg, limits=extra.pop("limits"))
     cloth = {k.removeprefix("cloth."): extra.pop(k) for k in list(extra) if k.startswith("cloth.")}
@@ -40,7 +41,7 @@ def main() -> None:
     zero = torch.zeros(cfg.num_envs, NUM_ACTIONS)
     env.step(zero)  # warm-up: kernels compiled or loaded
     rand = 0.5 * torch.randn(cfg.num_envs, NUM_ACTIONS, generator=torch.Generator().manual_seed(0))
-    out = {"src": clothfling.__file__, "overrides": json.loads(args.overrides)}
+    out = {"src": clothfling.__file__, "overrides": overrides}
     for name, actions in (("zero", zero), ("random", rand)):
         walls = []
         for _ in range(args.repeat):

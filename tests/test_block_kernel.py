@@ -233,6 +233,7 @@ def test_run_episode_equals_the_per_frame_loop_and_replays_fresh_inputs():
             c.restore(start, everyone)
             out = c.run_episode(tg, release_at, end_at, graph=use_graph)
             assert all(torch.equal(a, b) for a, b in zip(out, ref, strict=True)), use_graph
+            assert torch.equal(c.diverged(), ref[1])  # frozen at the end frames, as the loop leaves it
         graph = graph or c._episode.graph
         assert c._episode.graph is graph  # the second inputs replayed the first capture
     with pytest.raises(ConfigError, match="end_at"):

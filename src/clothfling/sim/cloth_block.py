@@ -225,8 +225,8 @@ class BlockXpbdCloth(XpbdCloth):
                 self._episode_frame(ep, f, threads=True)
         if n_frames > 1:
             self._t["g_to3"].copy_(targets_w[:, -1])  # as ``step`` leaves it, flagged envs too
-        self._frozen.fill_(True)  # every env froze at its end frame (``final_kernel``)
-        self._frozen_div = ep.t["final_flag"].bool()
+        self._t["flags"].copy_(ep.t["final_flag"])  # each env as at its end frame, where it froze
+        self.freeze(torch.ones(e, dtype=torch.bool, device=self.device))
         final = ep.t["final_x"].view(e, self.n_max, 3).clone()
         corners = ep.t["corners"].view(n_frames, e, 4, 3).transpose(0, 1)  # (E, F, 4, 3) view
         return final, ep.t["final_flag"].bool(), corners.clone(memory_format=torch.contiguous_format)

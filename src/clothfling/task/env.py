@@ -169,7 +169,6 @@ class FlingEnv(VecEnv):
         corners = self.cloth.positions().new_empty(n_frames, take.numel())  # (F, E * 4 * 3)
         final = torch.zeros(e, self.cloth.n_max, 3, device=self.device)  # (E, N, 3)
         diverged = torch.zeros(e, dtype=torch.bool, device=self.device)  # (E,)
-        every = torch.arange(e, device=self.device)  # (E,)
         for f in range(n_frames):
             if f in opens:
                 self.cloth.set_grasped((f < release_at).unsqueeze(1).expand(-1, 2))
@@ -180,7 +179,7 @@ class FlingEnv(VecEnv):
                 done = torch.tensor(ending[f], device=self.device)  # (E_f,)
                 final[done] = self._positions(done).to(final.dtype)
                 diverged[done] = self.cloth.diverged()[done]
-                self.cloth.freeze(torch.isin(every, done))  # its later frames would be wasted
+                self.cloth.freeze(end_at == f)  # its later frames would be wasted
             if self.record_every and f % self.record_every == 0:
                 frames.append(f)
                 kept.append(self._positions())
