@@ -13,9 +13,9 @@ import numpy as np
 from numba import njit
 
 from clothfling.sim._cpu_contact import find_pairs
-from clothfling.sim._cpu_kernels import F0, F1, JIT, LANES, aero, constraints
+from clothfling.sim._cpu_kernels import F0, F1, JIT, LANES, aero, constraints, live_rows
 from clothfling.sim._cpu_push import project_pairs
-from clothfling.sim._cpu_simd import ground_simd, predict_simd
+from clothfling.sim._cpu_simd import ground_live, ground_simd, predict_live, predict_simd
 
 P_COLS, P_N_MAX, P_SUBSTEPS, P_ITERATIONS, P_AERO_EVERY = 0, 1, 2, 3, 7
 P_DT, P_GRAVITY, P_DRAG, P_LIFT, P_THICK, P_MU_SELF = 8, 9, 11, 12, 13, 14
@@ -26,7 +26,10 @@ P_MAX_SPEED, P_MAX_STRETCH = 15, 16
 @njit(**JIT)
 def predict(x, v, xp, f, w, n_all, dt, gravity, decay, rows, cols):
     """Symplectic Euler prediction of the free particles; xp keeps it (``frame_kernel``)."""
-    for k in range(n_all):
+    full = live_rows(rows) * cols
+    for k in range(full):
+        predict_live(x, v, xp, f, w, rows, k, k // cols, dt, gravity, decay)
+    for k in range(full, n_all):
         predict_simd(x, v, xp, f, w, rows, k, k // cols, dt, gravity, decay)
 
 
@@ -48,7 +51,10 @@ def kinematic(x, v, xp, gf, gt, held, t, frame_t, cols):
 @njit(**JIT)
 def ground_and_velocity(x, v, xp, w, n_all, dt, thickness, mu, rows, cols):
     """``_kernels._ground`` (z >= thickness, Coulomb friction) and v += (x - x_pred) / dt."""
-    for k in range(n_all):
+    full = live_rows(rows) * cols
+    for k in range(full):
+        ground_live(x, v, xp, w, rows, k, k // cols, dt, thickness, mu)
+    for k in range(full, n_all):
         ground_simd(x, v, xp, w, rows, k, k // cols, dt, thickness, mu)
 
 
