@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from clothfling.bench.host import vector_isa
 from clothfling.cli import main
 from clothfling.config import ConfigError
 from clothfling.presets import env_preset
@@ -31,6 +32,7 @@ def test_quick_bench_writes_schema(tmp_path):
     assert main(["bench", "--quick", "--skip-vbd", "--workers", "2", "--json", str(path)]) == 0
     data = json.loads(path.read_text())
     assert data["defaults"]["sim"]["xpbd_shortcuts"] is True and data["defaults"]["cloth"]["friction"] == 0.5
+    assert data["host"]["cores"] >= 1 and data["host"]["vector_isa"] in ("avx512f", "avx2", "sse2", "none")
     xpbd = data["cloth"]["backends"]["xpbd"]
     assert xpbd["device"] == "cpu" and xpbd["envs"] == 2
     for key in KEYS[2:] + ("compile_s", "flat_fraction"):
@@ -309,3 +311,10 @@ def test_the_fling_search_climbs_the_margin_then_coverage():
     assert aimed[1] > aimed[0]
     plain = _objective(ep, torch.zeros(4, dtype=torch.float64), torch.zeros(4, dtype=torch.float64))
     assert torch.equal(plain, ep[:, 0])  # no bonus: coverage alone (target 0 is always met)
+
+
+def test_vector_isa_names_the_widest_enabled_extension():
+    assert vector_isa("+sse2,+avx2,-avx512f,+fma") == "avx2"
+    assert vector_isa("+avx2,+avx512f") == "avx512f"
+    assert vector_isa("-avx2,+sse2") == "sse2"
+    assert vector_isa("-sse2") == "none"

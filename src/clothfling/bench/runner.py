@@ -23,6 +23,7 @@ from clothfling.bench.fidelity import (
     fidelity_section,
     fidelity_summary,
 )
+from clothfling.bench.host import host_info
 from clothfling.bench.scenes import (
     HANG_Z,
     TIME_SCALES,
@@ -383,8 +384,9 @@ def run(opts: BenchOpts, json_path: str | None = None) -> dict:
 
     Warp's start-up output is the CLI's to silence (``cli.errors.quiet_libraries``, ``--verbose``)."""
     opts = opts.resolved()
-    # the defaults every section starts from, so a JSON says which solver settings it measured
-    results: dict = {"defaults": {"sim": asdict(opts.sim("xpbd")), "cloth": asdict(ClothCfg())}}
+    # the host and the defaults every section starts from: what and where a JSON measured
+    results: dict = {"host": host_info()}
+    results["defaults"] = {"sim": asdict(opts.sim("xpbd")), "cloth": asdict(ClothCfg())}
     for name in opts.sections:  # write after every section, so a long run keeps what it finished
         results[name] = SECTIONS[name](opts)
         if json_path:
