@@ -118,7 +118,7 @@ class _Vec:
         Unmasked kernels (``*_live``) skip the compare: callers use them on rows that every live lane
         has (``_cpu_kernels.live_rows``); lanes without rows (padding, frozen or diverged envs) then
         run on, and ``_cpu_frame.store_block`` discards their scratch. The compare and the packing of
-        its 64-bit lanes cost ~20 % of a projection on AVX2 (measured: 39 against 49 us a sweep).
+        its 64-bit lanes cost 8-18 % of a sweep on AVX2 (``scripts/kernel_timings.py``, 2026-12-17).
         """
         if not self.masked:
             return mask
