@@ -154,9 +154,14 @@ def aero(x, v, f, rows_max, cols, k_drag, k_lift, rows):
     for r in range(rows_max - 1):
         for c in range(cols - 1):
             i00 = r * cols + c
-            if r + 1 < full:
-                aero_live(x, v, f, rows, i00, i00 + cols, i00 + cols + 1, r + 1, k_drag, k_lift)
-                aero_live(x, v, f, rows, i00, i00 + cols + 1, i00 + 1, r + 1, k_drag, k_lift)
-            else:
-                aero_simd(x, v, f, rows, i00, i00 + cols, i00 + cols + 1, r + 1, k_drag, k_lift)
-                aero_simd(x, v, f, rows, i00, i00 + cols + 1, i00 + 1, r + 1, k_drag, k_lift)
+            aero_tri(x, v, f, rows, i00, i00 + cols, i00 + cols + 1, r + 1, k_drag, k_lift, full)
+            aero_tri(x, v, f, rows, i00, i00 + cols + 1, i00 + 1, r + 1, k_drag, k_lift, full)
+
+
+@njit(inline="always", **JIT)
+def aero_tri(x, v, f, rows, i0, i1, i2, need, k_drag, k_lift, full):
+    """``aero_simd``, or ``aero_live`` (no row mask) where need < full, as ``project``."""
+    if need < full:
+        aero_live(x, v, f, rows, i0, i1, i2, need, k_drag, k_lift)
+    else:
+        aero_simd(x, v, f, rows, i0, i1, i2, need, k_drag, k_lift)
