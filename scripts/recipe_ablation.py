@@ -4,7 +4,9 @@
     python scripts/recipe_ablation.py --table          # the Markdown table of every finished row
 
 Each variant changes one lever of the ``quick`` preset (or stacks levers on a named parent), never the
-reward, the limits or the metrics. The run folder ``runs/recipe/VARIANT`` resumes if it was killed; the
+reward, the limits or the metrics. The variants before the physics was named ran with the drag-lift
+air model (``cloth.air``), and their root keeps it; the ``paper-*`` variants run in the paper's physics
+(air off, ``presets.PAPER_AIR``). The run folder ``runs/recipe/VARIANT`` resumes if it was killed; the
 row (eval summary on the same unseen cloths as every other row) is written atomically to
 ``docs/data/recipe/VARIANT.json``.
 """
@@ -42,8 +44,12 @@ def _neutral(cfg: TrainCfg) -> TrainCfg:
     return _dmp(cfg, y0_zero=centre, g_zero=centre)
 
 
+def _air(cfg: TrainCfg, air: str) -> TrainCfg:
+    return replace(cfg, env=replace(cfg.env, cloth=replace(cfg.env.cloth, air=air)))
+
+
 VARIANTS = {
-    "quick": ("", "the quick preset as it is", lambda c: c),
+    "quick": ("", "the quick preset as it was, with the drag-lift air model", lambda c: _air(c, "drag-lift")),
     "neutral": ("quick", "neutral zero action (box centre for start and goal)", _neutral),
     "std1": ("quick", "initial action std 1.0 (0.5)", lambda c: _ppo(c, init_std=1.0)),
     "neutral-std1": ("neutral", "neutral zero action + initial std 1.0", lambda c: _ppo(c, init_std=1.0)),
@@ -124,6 +130,17 @@ VARIANTS = {
         "long4",
         "long4 with 4 episodes per env per update (128 samples, 100 updates; 32, 400)",
         lambda c: replace(_ppo(c, num_steps_per_env=4), iterations=100),
+    ),
+    "paper-long4": (
+        "",
+        "the fling preset in the paper's physics (air off, full Panda limits in the loop)",
+        lambda c: train_preset("fling"),
+    ),
+    "paper-limits3": (
+        "paper-long4",
+        "paper-long4, limits curriculum: placements may run 3x as fast as the Panda allows (velocity"
+        " limits x3, acceleration x9), falling linearly to the Panda's own over iterations 0-249",
+        lambda c: replace(c, limits_curriculum_start=3.0, limits_curriculum_iterations=250),
     ),
     "fling-lr1e-3": (
         "wide-box",

@@ -11,7 +11,8 @@ import torch
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
 from clothfling.sim.base import ClothState
-from clothfling.sim.cloth import XpbdCloth, flat_positions, xpbd_shortcuts
+from clothfling.sim.cloth import XpbdCloth, flat_positions
+from clothfling.sim.grid import xpbd_shortcuts
 from clothfling.sim.materials import PAPER_PHYSX
 
 G = 9.81

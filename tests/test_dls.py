@@ -21,7 +21,7 @@ def _ref_so3_log(r: torch.Tensor) -> torch.Tensor:
     v = (r - r.mT).flatten(-2)[..., torch.tensor([7, 2, 3])]
     s2 = v.norm(dim=-1, keepdim=True)
     c2 = r.diagonal(dim1=-2, dim2=-1).sum(-1, keepdim=True) - 1.0
-    theta = torch.atan2(s2, c2)
+    theta = torch.where(c2 > 0, torch.atan(s2 / c2), torch.pi / 2 - torch.atan(c2 / s2))  # atan2(s2, c2)
     return v * torch.where(s2 > 1e-9, theta / s2.clamp_min(1e-12), 0.5)
 
 

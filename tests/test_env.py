@@ -33,7 +33,10 @@ def _cfg(**kw):
 
 @pytest.fixture(scope="module")
 def env():
-    return FlingEnv(_cfg())
+    # with the drag-lift air: in the paper's air-free physics the probe swings the free corners inward
+    # by up to 0.3 m (measured), which the layout checks below would read as a wrong slot
+    base = env_preset("ci")
+    return FlingEnv(_cfg(cloth=dataclasses.replace(base.cloth, air="drag-lift")))
 
 
 def test_vecenv_contract(env):

@@ -28,6 +28,10 @@ from clothfling.config import (
 )
 
 PRESETS: tuple[str, ...] = ("ci", "quick", "fling", "paper", "variety")
+PAPER_AIR = "off"
+"""``cloth.air`` of the paper's task presets (ci, quick, fling, paper): no aerodynamic force, what the
+paper's PhysX particle cloth had unless its authors set drag or lift (docs/physics.md). ``variety``
+keeps the drag-lift model its material ablation was made in: without air, density hardly matters."""
 
 FLING_X_RANGE = (-0.20, 0.55)
 """The ``fling`` preset's DMP box in x [m] (world): starts and goals up to 0.55 m ahead of the bases
@@ -84,10 +88,13 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
             probe_mode="resample",
             resample_every=VARIETY_RESAMPLE_EVERY,
             material=MaterialCfg(mode="random"),
+            cloth=replace(fling.env.cloth, air="drag-lift"),
         )
         cfg = replace(fling, env=env, iterations=VARIETY_ITERATIONS)
     elif name == "paper":
         cfg = TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
     else:
         raise ConfigError(f"preset = {name!r} is not allowed; choose one of {', '.join(PRESETS)}")
+    if name != "variety":
+        cfg = replace(cfg, env=replace(cfg.env, cloth=replace(cfg.env.cloth, air=PAPER_AIR)))
     return replace(cfg, env=with_ablation(cfg.env, method))

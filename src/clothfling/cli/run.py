@@ -14,6 +14,8 @@ from clothfling.config import ConfigError, EvalCfg
 
 PresetName = Literal["ci", "quick", "fling", "paper", "variety"]
 MethodName = Literal["full", "static-start", "single-length", "single-material", "oracle"]
+AirName = Literal["off", "drag-lift"]
+LimitsName = Literal["time-scale", "velocity", "off"]
 
 
 def _resolved(
@@ -25,6 +27,8 @@ def _resolved(
     iterations: int | None = None,
     seed: int | None = None,
     robot: str | None = None,
+    air: str | None = None,
+    limits: str | None = None,
 ):
     """The preset's TrainCfg with CLI overrides applied (each override re-validated by the dataclasses)."""
     from clothfling.presets import train_preset
@@ -39,6 +43,10 @@ def _resolved(
         env = dataclasses.replace(env, seed=seed)
     if robot is not None:
         env = dataclasses.replace(env, robot=dataclasses.replace(env.robot, model=robot))
+    if air is not None:
+        env = dataclasses.replace(env, cloth=dataclasses.replace(env.cloth, air=air))
+    if limits is not None:
+        env = dataclasses.replace(env, limits=limits)
     cfg = dataclasses.replace(cfg, env=env)
     if iterations is not None:
         cfg = dataclasses.replace(cfg, iterations=iterations)
@@ -56,11 +64,15 @@ def _setup_torch(device: str) -> None:
         torch.set_num_threads(1)
 
 
-def config(preset: PresetName = "quick", method: MethodName = "full") -> None:
-    """Print the resolved training config of a preset as JSON."""
-    from clothfling.presets import train_preset
-
-    print(json.dumps(dataclasses.asdict(train_preset(preset, method)), indent=2))
+def config(
+    preset: PresetName = "quick",
+    method: MethodName = "full",
+    air: AirName | None = None,
+    limits: LimitsName | None = None,
+) -> None:
+    """Print the resolved training config of a preset as JSON (with --air / --limits applied)."""
+    cfg = _resolved(preset, method, air=air, limits=limits)
+    print(json.dumps(dataclasses.asdict(cfg), indent=2))
 
 
 def train(
@@ -74,10 +86,14 @@ def train(
     resume: Path | None = None,
     no_progress: bool = False,
     robot: Literal["panda", "fr3"] | None = None,
+    air: AirName | None = None,
+    limits: LimitsName | None = None,
 ) -> None:
     """Train PPO on FlingEnv. Writes checkpoints, config.json, metrics.csv and TensorBoard to --out.
 
     --robot fr3 trains for an FR3: the env keeps placements inside its limit tables, not the Panda's.
+    --air (cloth.air: off, the paper's physics and the default, or drag-lift) and --limits (env.limits:
+    time-scale, the default, velocity or off) name the physics; config.json records both.
 
     --resume RUN_DIR continues a killed run from its last checkpoint with its saved config (an existing
     --out is never overwritten). Default --out: runs/<preset>-<method>-s<seed>.
@@ -93,7 +109,15 @@ def train(
             cfg = dataclasses.replace(cfg, iterations=iterations)
     else:
         cfg = _resolved(
-            preset, method, device=device, envs=envs, iterations=iterations, seed=seed, robot=robot
+            preset,
+            method,
+            device=device,
+            envs=envs,
+            iterations=iterations,
+            seed=seed,
+            robot=robot,
+            air=air,
+            limits=limits,
         )
         out = out or Path("runs") / f"{preset}-{method}-s{seed}"
     last = run_train(cfg, out, resume=resume is not None, progress=not no_progress)
@@ -214,8 +238,12 @@ def reproduce(
     iterations: int | None = None,
     no_video: bool = False,
     no_progress: bool = False,
+    air: AirName | None = None,
+    limits: LimitsName | None = None,
 ) -> None:
     """Train each method, evaluate all on the same unseen cloths, write REPORT.md with Tables I-II, Figs. 2-4.
+
+    --air and --limits name the physics as for train (default: the preset's, the paper's air off).
 
     --seeds 0 1 2 trains every method once per seed (run folders <out>/<method>-s<seed>); the tables then
     give mean ± std over all cloths of all seeds, the s.e. over seeds, and full's gaps to the ablations.
@@ -230,7 +258,9 @@ def reproduce(
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; pass a folder for the report")
     ev = EvalCfg(n_cloths=cloths, batch_envs=max(1, min(cloths, 100)))
-    cfg = _resolved(preset, methods[0], device=device, iterations=iterations, seed=seeds[0])
+    cfg = _resolved(
+        preset, methods[0], device=device, iterations=iterations, seed=seeds[0], air=air, limits=limits
+    )
     path = run_reproduce(cfg, methods, out, ev, seeds=seeds, video=not no_video, progress=not no_progress)
     print(f"clothfling: report written to {path}")
 

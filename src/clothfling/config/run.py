@@ -84,6 +84,14 @@ class TrainCfg:
     curriculum_iterations: int = 0
     """Iterations of the reach curriculum's ramp (used only when curriculum_front is not 0)."""
 
+    limits_curriculum_start: float = 0.0
+    """0: off. Otherwise a limits curriculum: ``env.limits_speedup`` starts here (> 1: placements may
+    run that many times as fast as the Panda allows, where PPO finds flings) and falls linearly to 1
+    (the Panda's own limits) over the first limits_curriculum_iterations iterations; later iterations,
+    the final policy and every evaluation run within the full limits (issue 32 item 4)."""
+    limits_curriculum_iterations: int = 0
+    """Iterations of the limits curriculum's ramp (used only when limits_curriculum_start is not 0)."""
+
     def __post_init__(self) -> None:
         check_range("train.iterations", self.iterations, 1, 10**8)
         check_range("train.save_every", self.save_every, 1, 10**8)
@@ -94,6 +102,11 @@ class TrainCfg:
             inner = max(dmp.y0_zero[0], dmp.g_zero[0])  # the zero action stays inside the box
             check_range("train.curriculum_front", self.curriculum_front, inner, dmp.x_range[1], lo_open=True)
             check_range("train.curriculum_iterations", self.curriculum_iterations, 1, self.iterations)
+        if self.limits_curriculum_start != 0.0:
+            check_range("train.limits_curriculum_start", self.limits_curriculum_start, 1.0, 100.0)
+            check_range(
+                "train.limits_curriculum_iterations", self.limits_curriculum_iterations, 1, self.iterations
+            )
         batch = self.env.num_envs * self.ppo.num_steps_per_env
         if batch % self.ppo.num_mini_batches:
             raise ConfigError(

@@ -7,6 +7,9 @@ from typing import Literal
 
 from clothfling.config.checks import check_choice, check_device, check_range
 
+AirModel = Literal["off", "drag-lift"]
+AIR_MODELS: tuple[str, ...] = ("off", "drag-lift")
+
 
 @dataclass(frozen=True)
 class ClothCfg:
@@ -36,6 +39,12 @@ class ClothCfg:
     """Coulomb friction coefficient against the ground (cloth-on-table is 0.3-0.6)."""
     self_friction: float = 0.5
     """Coulomb friction between cloth layers in self-contact (cotton on cotton is ~0.4-0.6)."""
+    air: AirModel = "drag-lift"
+    """Air model (docs/physics.md, "the paper's physics"). drag-lift: per-triangle drag and lift from
+    ``drag``, ``lift`` and ``air_density`` (the cloth's own default, and what every result before
+    2026-12-22 used). off: no aerodynamic force, as the paper's Isaac Sim cloth most likely flew
+    (PhysX's PBD particle material has drag = lift = 0 unless authored, and the paper sets neither);
+    the presets of the paper's task use it (``presets.PAPER_AIR``)."""
     drag: float = 1.2
     """Aerodynamic drag coefficient on the normal velocity component (flat plate C_d ~ 1.2)."""
     lift: float = 0.3
@@ -50,7 +59,14 @@ class ClothCfg:
     self_contact_pairs: int = 8
     """Pair capacity per particle (point-triangle pairs kept per frame); overflow is counted."""
 
+    def air_coefficients(self) -> tuple[float, float]:
+        """(1/2 rho C_d, 1/2 rho C_l) [kg/m^3] the kernels multiply by area and velocity; 0 with air off."""
+        if self.air == "off":
+            return 0.0, 0.0
+        return 0.5 * self.air_density * self.drag, 0.5 * self.air_density * self.lift
+
     def __post_init__(self) -> None:
+        check_choice("cloth.air", self.air, AIR_MODELS)
         check_range("cloth.width", self.width, 0.0, 5.0, lo_open=True)
         check_range("cloth.length_min", self.length_min, 0.0, 5.0, lo_open=True)
         check_range("cloth.length_max", self.length_max, self.length_min, 5.0)
@@ -123,7 +139,7 @@ class SimCfg:
     or Warp's scalar CPU kernels, the reference. Why numba by default: ~6x Warp's speed per core on
     AVX-512 (``clothfling bench --sections env`` runs both). CUDA always runs Warp."""
     xpbd_shortcuts: bool = True
-    """Skip the sweeps that cannot matter (``sim.cloth.xpbd_shortcuts``): bending only in a substep's
+    """Skip the sweeps that cannot matter (``sim.grid.xpbd_shortcuts``): bending only in a substep's
     first sweep when it is very soft, no multiplier on near-rigid structural edges. False runs every
     constraint with its multiplier in every sweep, the reference the shortcuts are tested against."""
     aero_every: int = 4

@@ -73,8 +73,8 @@ class CoverageCfg:
 
 Method = Literal["full", "static-start", "single-length"]
 METHODS: tuple[str, ...] = ("full", "static-start", "single-length")
-LimitsMode = Literal["time-scale", "off"]
-LIMITS_MODES: tuple[str, ...] = ("time-scale", "off")
+LimitsMode = Literal["time-scale", "velocity", "off"]
+LIMITS_MODES: tuple[str, ...] = ("time-scale", "velocity", "off")
 Observation = Literal["probe", "oracle"]
 
 
@@ -100,10 +100,18 @@ class EnvCfg:
     ``robot.feasibility`` (joint position, velocity, acceleration at the control rate) and an
     infeasible one is slowed down where it is too fast until it passes; the path is kept, each env's
     episode grows by its added time (3.0 s commanded: median 4.4-4.6 s, longest 5.8-7.7 s on 512 random
-    actions; a batch runs as long as its longest env, ~1.6x the frames for 8 envs). off: the paper's
-    behaviour, the DMP runs as commanded whatever the arms could do. Chosen by measurement: the zero
+    actions; a batch runs as long as its longest env, ~1.6x the frames for 8 envs). velocity: the same
+    with joint position and velocity only (acceleration unbounded), what a PhysX articulation enforces
+    (a maximum joint velocity, no acceleration limit: docs/physics.md); its placements may break the
+    real Panda's acceleration limit, which eval and export report. off: the DMP runs as commanded
+    whatever the arms could do. Chosen by measurement: the zero
     action and 512 of 512 random actions (std 0.5 and 1) break the limits (zero action: velocity 2.9x,
     acceleration 7.6x), so a rejection penalty would give every early action the same reward."""
+    limits_speedup: float = 1.0
+    """With limits = time-scale or velocity: let placements run this many times as fast as the robot's
+    limits (joint velocity limits x it, acceleration x its square). 1: the robot's own limits, which
+    evaluation and export always check. > 1 only as a training curriculum's relaxation
+    (``TrainCfg.limits_curriculum_start``), which ends at 1."""
     max_time_scale: float = 0.0
     """With limits = time-scale: reject every placement that would run more than this many times as
     long as commanded (0: never). A rejected placement is not run: the arms stand still for the
@@ -134,6 +142,7 @@ class EnvCfg:
         check_range("env.episode_s", self.episode_s, 0.0, 30.0, lo_open=True)
         check_range("env.settle_s", self.settle_s, 0.0, 10.0)
         check_choice("env.limits", self.limits, LIMITS_MODES)
+        check_range("env.limits_speedup", self.limits_speedup, 1.0, 100.0)
         if self.max_time_scale != 0.0:
             check_range("env.max_time_scale", self.max_time_scale, 1.0, 100.0)
         check_range("env.seed", self.seed, 0, 2**31 - 1)

@@ -14,9 +14,10 @@ import json
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
 
 from clothfling.atomic import atomic_write_text
-from clothfling.config import MATERIAL_FIELDS, EvalCfg, TrainCfg, ablation_of
+from clothfling.config import MATERIAL_FIELDS, EnvCfg, EvalCfg, TrainCfg, ablation_of
 from clothfling.rl.checkpoint import (
     load_checkpoint,
     load_config,
@@ -91,8 +92,15 @@ def run_policy(
     policy = load_policy(env, cfg, checkpoint)
     env.record_every = record_every
     with torch.inference_mode():
-        env.step(policy(env.get_observations()))
+        env.step(per_env_actions(policy, env.get_observations()))
     return env
+
+
+def per_env_actions(policy, obs: TensorDict) -> torch.Tensor:
+    """(E, 55) deterministic actions, one env at a time: a batched GEMM rounds each row differently
+    for different batch sizes (torch 2.13 CPU, measured), and an env's action must not depend on its
+    batch. E small MLP passes cost milliseconds against the episode's seconds."""
+    return torch.cat([policy(obs[i : i + 1]) for i in range(obs.batch_size[0])])
 
 
 def rollout_cloths(
@@ -189,11 +197,30 @@ def _motion_diagnostics(col: dict[str, list]) -> dict:
     }
 
 
-def summarise(rows: list[dict], *, method: str, checkpoint: str | None, seed: int, limits: str) -> dict:
+EVAL_VERSION = 2
+"""Version of the evaluation code an eval JSON came from; 2: batch-invariant episodes and policy calls
+(issue 32), the physics recorded. ``reproduce.eval_or_reuse`` redoes any other."""
+
+
+def physics_of(env: EnvCfg) -> dict[str, str]:
+    """The named physics a result depends on (DESIGN.md convention 12): air model, limits, robot."""
+    return {"air": env.cloth.air, "limits": env.limits, "robot": env.robot.model}
+
+
+def summarise(
+    rows: list[dict],
+    *,
+    method: str,
+    checkpoint: str | None,
+    seed: int,
+    limits: str,
+    physics: dict[str, str] | None = None,
+) -> dict:
     """The eval JSON (schema in README): Table I, Table II, diagnostics and per-cloth rows.
 
-    ``limits`` is the env's limits mode (``EnvCfg.limits``). Rows without the motion keys (rows kept
-    from before they existed, or a test's minimal row) give the diagnostics without motion summaries.
+    ``limits`` is the env's limits mode (``EnvCfg.limits``), ``physics`` its ``physics_of``. Rows
+    without the motion keys (rows kept from before they existed, or a test's minimal row) give the
+    diagnostics without motion summaries.
     """
     col = {k: [r[k] for r in rows] for k in rows[0]}
     rewards = {k: {"raw": _stats(col[f"{k}_raw"]), "weighted": _stats(col[f"{k}_weighted"])} for k in TERMS}
@@ -204,6 +231,8 @@ def summarise(rows: list[dict], *, method: str, checkpoint: str | None, seed: in
         "checkpoint": checkpoint,
         "seed": seed,
         "limits": limits,
+        "physics": physics or {"limits": limits},
+        "eval_version": EVAL_VERSION,
         "coverage": {
             "height_aware": _coverage_stats(col["coverage_height_aware"]),
             "projected": _coverage_stats(col["coverage_projected"]),
@@ -234,6 +263,7 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
         checkpoint=None if checkpoint is None else str(checkpoint),
         seed=ev.seed,
         limits=cfg.env.limits,
+        physics=physics_of(cfg.env),
     )
 
 

@@ -151,6 +151,12 @@ def motion_summary(result: dict) -> str:
     )
 
 
+def physics_line(result: dict) -> str:
+    """The named physics of an eval JSON or pooled entry, as one line (older JSON: what it says)."""
+    p = result.get("physics") or {"limits": result.get("limits")}
+    return "Physics: " + ", ".join(f"{k} `{v}`" for k, v in p.items()) + " (docs/physics.md)."
+
+
 def eval_markdown(result: dict) -> str:
     """One method's evaluation as Markdown."""
     method = result["method"]
@@ -159,6 +165,7 @@ def eval_markdown(result: dict) -> str:
             [
                 f"# Evaluation: {method} on {result['n_cloths']} unseen cloths (seed {result['seed']})",
                 f"Checkpoint: `{result['checkpoint']}`",
+                physics_line(result),
                 "## Table I — rewards (mean ± std)",
                 table_i({method: result}),
                 "## Table II — coverage",

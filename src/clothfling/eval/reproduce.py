@@ -17,7 +17,7 @@ import torch
 
 from clothfling.atomic import atomic_write_text
 from clothfling.config import ABLATIONS, ConfigError, EvalCfg, TrainCfg, ablation_of, with_ablation
-from clothfling.eval.evaluate import evaluate, run_policy, write_results
+from clothfling.eval.evaluate import EVAL_VERSION, evaluate, physics_of, run_policy, write_results
 from clothfling.eval.report import length_table, table_i, table_ii
 from clothfling.eval.seeds import comparisons, pool
 from clothfling.eval.tables import comparison_table, ordering_lines, per_seed_table, seeds_caption
@@ -69,6 +69,7 @@ def eval_or_reuse(run_dir: Path, ev: EvalCfg) -> dict:
         and (saved.get("n_cloths"), saved.get("seed")) == (ev.n_cloths, ev.seed)
         and Path(str(saved.get("checkpoint"))).name == latest.name
         and "per_cloth" in saved
+        and saved.get("eval_version") == EVAL_VERSION
     ):
         return saved
     result = evaluate(run_dir, ev)
@@ -150,9 +151,11 @@ def _runs_lines(runs: Runs, ev: EvalCfg) -> str:
     for method, by_seed in runs.items():
         cfg = load_config(next(iter(by_seed.values())))
         folders = ", ".join(f"`{d}`" for d in by_seed.values())
+        physics = ", ".join(f"{k} `{v}`" for k, v in physics_of(cfg.env).items())
         lines.append(
             f"- {method}: {cfg.iterations} PPO iterations x {cfg.env.num_envs} envs x "
-            f"{cfg.ppo.num_steps_per_env} steps, training seeds {', '.join(map(str, by_seed))} ({folders})"
+            f"{cfg.ppo.num_steps_per_env} steps, training seeds {', '.join(map(str, by_seed))} ({folders}); "
+            f"physics: {physics}"
         )
     same = "the same for every method and seed"
     return "\n".join(lines) + f"\n\nEvaluated on {ev.n_cloths} unseen cloths (eval seed {ev.seed}), {same}."

@@ -76,7 +76,12 @@ def pool(evals: dict[int, dict]) -> dict:
         _same_cloths(first, evals[s], f"{first['method']} seeds {seeds[0]} and {s}")
     rows = [row for s in seeds for row in evals[s]["per_cloth"]]
     pooled = summarise(
-        rows, method=first["method"], checkpoint=None, seed=first["seed"], limits=first["limits"]
+        rows,
+        method=first["method"],
+        checkpoint=None,
+        seed=first["seed"],
+        limits=first["limits"],
+        physics=first.get("physics"),
     )
     del pooled["per_cloth"], pooled["checkpoint"]
     per_seed = {s: {k: v for k, v in evals[s].items() if k != "per_cloth"} for s in seeds}

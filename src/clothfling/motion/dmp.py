@@ -201,7 +201,13 @@ def check_action(a: torch.Tensor, cfg: DmpCfg) -> None:
 def _box(raw: torch.Tensor, lo: float, hi: float, zero: float | None = None) -> torch.Tensor:
     """Map an unbounded raw value into [lo, hi]; 0 gives ``zero`` (default the midpoint), clamped."""
     u = 0.5 if zero is None else (zero - lo) / (hi - lo)
-    return (lo + (hi - lo) * torch.sigmoid(raw + math.log(u / (1.0 - u)))).clamp(lo, hi)
+    return (lo + (hi - lo) * _sigmoid(raw + math.log(u / (1.0 - u)))).clamp(lo, hi)
+
+
+def _sigmoid(x: torch.Tensor) -> torch.Tensor:
+    """1 / (1 + exp(-x)): torch's CPU sigmoid rounds differently in its vector loop and its scalar tail
+    (torch 2.13, measured), so one env's action would depend on the batch's size; exp does not."""
+    return torch.exp(-x).add_(1.0).reciprocal_()
 
 
 def decode_action(a: torch.Tensor, cfg: DmpCfg) -> DmpParams:

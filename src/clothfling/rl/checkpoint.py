@@ -33,12 +33,17 @@ ADDED_FIELDS = (
     "env.material",
     "env.robot.model",
     "env.max_time_scale",
+    "env.cloth.air",
+    "env.limits_speedup",
+    "limits_curriculum_start",
+    "limits_curriculum_iterations",
     "ppo.final_std",
     "curriculum_front",
     "curriculum_iterations",
 )
 """Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
-observation, the fixed cloth material, the Panda's limit tables, the learned std, no curriculum):
+observation, the fixed cloth material, the Panda's limit tables, the air model they flew with, the
+learned std, no curriculum):
 an older config without them loads with the defaults."""
 
 

@@ -225,6 +225,24 @@ def _apply_curriculum(env, cfg: TrainCfg, it: int) -> dict[str, float]:
     return {"curriculum/dmp_front": front}
 
 
+def scheduled_speedup(cfg: TrainCfg, it: int) -> float:
+    """Iteration ``it``'s ``env.limits_speedup`` under the limits curriculum (1 after its ramp)."""
+    if cfg.limits_curriculum_start == 0.0 or it >= cfg.limits_curriculum_iterations:
+        return cfg.env.limits_speedup
+    start, end = cfg.limits_curriculum_start, cfg.env.limits_speedup
+    return start + (end - start) * it / cfg.limits_curriculum_iterations
+
+
+def _apply_limits_curriculum(env, cfg: TrainCfg, it: int) -> dict[str, float]:
+    """Set the env's limits relaxation for iteration ``it``; returns the value to log (or nothing).
+    Only ``FlingEnv._plan`` reads it, once per step, as the reach curriculum's box."""
+    if cfg.limits_curriculum_start == 0.0:
+        return {}
+    speedup = scheduled_speedup(cfg, it)
+    env.cfg = replace(env.cfg, limits_speedup=speedup)
+    return {"curriculum/limits_speedup": speedup}
+
+
 def _collect(env, alg, obs, n_steps: int, reward_scale: float):
     """One rollout of ``n_steps`` one-step episodes per env.
 
@@ -350,7 +368,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
             )
             for it in bar:
                 _apply_schedules(alg, cfg.ppo, it, cfg.iterations)
-                curriculum = _apply_curriculum(env, cfg, it)
+                curriculum = _apply_curriculum(env, cfg, it) | _apply_limits_curriculum(env, cfg, it)
                 obs, logs, div_it = _collect(env, alg, obs, cfg.ppo.num_steps_per_env, cfg.ppo.reward_scale)
                 losses = alg.update()
                 before = divergence.clone()

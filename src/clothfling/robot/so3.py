@@ -21,6 +21,13 @@ def _constants(like: torch.Tensor) -> tuple[torch.Tensor, ...]:
     return _CONSTANTS[key]
 
 
+def _angle(s: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    """atan2(s, c) for s >= 0, from ``atan`` alone: torch's CPU atan2 rounds differently in its vector
+    loop and its scalar tail, so an env's angle would depend on its place in the batch (measured on torch
+    2.13, AVX2); atan is the same either way. Agrees with atan2 to 4.5e-16 in float64."""
+    return torch.where(c > 0, torch.atan(s / c), torch.pi / 2 - torch.atan(c / s))
+
+
 def so3_log(r: torch.Tensor) -> torch.Tensor:
     """Rotation matrices (..., 3, 3) -> axis-angle vectors (..., 3) [rad], for angles below pi.
 
@@ -32,7 +39,7 @@ def so3_log(r: torch.Tensor) -> torch.Tensor:
     v = pairs[..., :3] - pairs[..., 3:]  # (..., 3) = 2 sin(theta) axis
     s2 = torch.linalg.vector_norm(v, dim=-1, keepdim=True)  # 2 sin(theta)
     c2 = r.diagonal(dim1=-2, dim2=-1).sum(-1, keepdim=True) - one  # 2 cos(theta)
-    theta = torch.atan2(s2, c2)
+    theta = _angle(s2, c2)
     # theta / (2 sin theta) -> 1/2 as theta -> 0.
     return v * torch.where(s2 > tiny, theta / s2, half)
 

@@ -15,9 +15,11 @@ def make_cloth(
     lengths: torch.Tensor,
     grasp_w: torch.Tensor,
     materials: EnvMaterials | None = None,
+    span: EnvMaterials | None = None,
 ) -> ClothBackend:
     """Build the backend named by ``sim.backend`` for lengths (E,) [m] hanging from grasp_w (E, 2, 3) [m],
-    with per-env ``materials`` (default: every env ``cloth``'s material).
+    with per-env ``materials`` (default: every env ``cloth``'s material) and the ``span`` (lo, hi) of
+    materials any env may have (the XPBD shortcuts hold for all of it, so no env depends on its batch).
 
     Heavy imports stay inside the branches, so importing ``clothfling.sim`` loads no kernels.
     """
@@ -28,14 +30,14 @@ def make_cloth(
     if sim.xpbd_kernel == "block":  # the block-per-env Warp kernel, chosen explicitly on any device
         from clothfling.sim.cloth_block import BlockXpbdCloth
 
-        return BlockXpbdCloth(cloth, sim, lengths, grasp_w, materials)
+        return BlockXpbdCloth(cloth, sim, lengths, grasp_w, materials, span)
     if sim.device == "cpu" and sim.cpu_impl == "numba":  # the vectorised CPU path (sim.xpbd_cpu)
         from clothfling.sim.xpbd_cpu import XpbdCpuCloth
 
-        return XpbdCpuCloth(cloth, sim, lengths, grasp_w, materials)
+        return XpbdCpuCloth(cloth, sim, lengths, grasp_w, materials, span)
     from clothfling.sim.cloth import XpbdCloth
 
-    return XpbdCloth(cloth, sim, lengths, grasp_w, materials)
+    return XpbdCloth(cloth, sim, lengths, grasp_w, materials, span)
 
 
 __all__ = [

@@ -161,7 +161,7 @@ def constraints_env(
     stretch, s per sim-s per env at 8 envs, same process): all row-major 4.0 %, 0.061; all colours
     5.5 %, 0.052; all colours + a second structural pass 3.1 %, 0.067; this hybrid 3.9 %, 0.055.
     ``stretch_passes`` repeats the structural sweep. ``bend_once`` projects bending in the first
-    sweep only and ``stretch_rigid`` keeps no structural multiplier (``xpbd_shortcuts`` in cloth.py).
+    sweep only and ``stretch_rigid`` keeps no structural multiplier (``sim.grid.xpbd_shortcuts``).
     """
     mode = LAM_ACC
     if sweep == 0:

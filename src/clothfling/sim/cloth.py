@@ -18,33 +18,8 @@ from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import _kernels as K
 from clothfling.sim import contact
 from clothfling.sim.base import ClothState, split_ranges
-from clothfling.sim.materials import EnvMaterials, kernel_table
-
-
-def rows_for_length(length: float, spacing: float) -> int:
-    """Rows of a cloth of ``length`` [m] at target ``spacing`` [m] (>= 3 so bending exists)."""
-    return max(3, round(length / spacing) + 1)
-
-
-NEAR_RIGID = 1.0e-3
-"""alpha-tilde / (w_i + w_j) below which a constraint keeps no multiplier: its compliant equilibrium
-offset alpha-tilde * lambda is then < 0.1 % of any residual the sweep corrects (cotton's 1e-6 m/N
-stretch at 16 substeps: 4.5e-4 at the heaviest particle)."""
-SOFT = 20.0
-"""alpha-tilde / (w_i + w_j) above which a constraint is projected in a substep's first sweep only:
-XPBD answers a later sweep's residual with gain (w_i + w_j) / (w_i + w_j + alpha-tilde) < 5 %, and
-the first sweep already meets its own equation (cotton's 1 m/N bend at 16 substeps: >= 112)."""
-
-
-def xpbd_shortcuts(a_stretch: float, a_bend, w_min: float, w_max) -> tuple[int, int]:
-    """(bend_once, stretch_rigid) flags for alpha-tildes ``a_*`` and free inverse masses in [w_min, w_max].
-
-    A pair's w_i + w_j lies in [w_min, 2 w_max] (one end may be held, w = 0). ``a_bend`` and ``w_max``
-    may be per env (E,): the flags are batch-wide, so bending runs once only if every env is soft.
-    """
-    a_bend = torch.as_tensor(a_bend, dtype=torch.float64)
-    w_max = torch.as_tensor(w_max, dtype=torch.float64)
-    return int(bool((a_bend >= SOFT * 2.0 * w_max).all())), int(a_stretch <= NEAR_RIGID * w_min)
+from clothfling.sim.grid import rows_for_length, span_shortcuts, xpbd_shortcuts
+from clothfling.sim.materials import EnvMaterials, MaterialRanges, kernel_table, material_span
 
 
 def _voronoi_weights(rows: int, cols: int) -> torch.Tensor:
@@ -88,11 +63,17 @@ class XpbdCloth:
         lengths: torch.Tensor,
         grasp_w: torch.Tensor,
         materials: EnvMaterials | None = None,
+        span: EnvMaterials | None = None,
     ):
         """lengths (E,) [m] in [cloth.length_min, cloth.length_max]; grasp_w (E, 2, 3) [m] world;
-        materials per env (default: ``cloth``'s material in every env)."""
+        materials per env (default: ``cloth``'s material in every env); ``span`` the materials every env
+        may have (``span_shortcuts``; default: ``cloth``'s alone without ``materials``, else its hull
+        with every named material's, ``MaterialRanges()``)."""
         wp.init()
         self.cloth, self.sim = cloth, sim
+        if span is None:
+            span = material_span(cloth, None if materials is None else MaterialRanges())
+        self.span = span
         self.device = sim.device
         self._wp_device = wp.get_device(sim.device)
         self.num_envs = int(lengths.shape[0])
@@ -177,17 +158,22 @@ class XpbdCloth:
 
     def _kernel_params(self) -> tuple:
         """Scalar kernel arguments; compliances become alpha-tilde = alpha / dt_sub^2. Also writes the
-        per-env kernel materials (``materials.kernel_table``) and the batch's shortcuts."""
+        per-env kernel materials (``materials.kernel_table``) and checks every env against the shortcuts."""
         c, s = self.cloth, self.sim
         dt = s.frame_dt / s.substeps
         table, a_bend = kernel_table(self.materials, dt)  # (E, 4) float32, (E,) float64
         self._t["mat"].copy_(table.to(self.device))
         a_stretch = c.stretch_compliance / dt**2
-        self.shortcuts = (0, 0)  # (bend_once, stretch_rigid) of this batch
-        if s.xpbd_shortcuts:
-            inv = self._inv_mass.cpu()  # (E, n_max) [1/kg]
-            w_min = float(inv[inv > 0].min())  # free inverse masses of all envs
-            self.shortcuts = xpbd_shortcuts(a_stretch, a_bend, w_min, inv.amax(1))
+        self.shortcuts = span_shortcuts(c, s, self.span) if s.xpbd_shortcuts else (0, 0)
+        inv = self._inv_mass.cpu()  # (E, n_max) [1/kg]
+        w_min = torch.where(inv > 0, inv, torch.inf).amin(1)  # (E,) free inverse masses per env
+        own = xpbd_shortcuts(a_stretch, a_bend, w_min, inv.amax(1))
+        if any(f > o for f, o in zip(self.shortcuts, own, strict=True)):
+            raise ConfigError(
+                "materials lie outside the span (lo, hi) the XPBD shortcuts were chosen for: pass it "
+                f"as span (areal_density {self.span.areal_density.tolist()} kg/m^2 now) or set "
+                "sim.xpbd_shortcuts = False"
+            )
         return (
             self.cols,
             self.n_max,
@@ -199,8 +185,7 @@ class XpbdCloth:
             dt,
             s.gravity,
             a_stretch,
-            0.5 * c.air_density * c.drag,
-            0.5 * c.air_density * c.lift,
+            *c.air_coefficients(),
             c.thickness,
             c.self_friction,
         )

@@ -46,10 +46,11 @@ class BlockXpbdCloth(XpbdCloth):
         lengths: torch.Tensor,
         grasp_w: torch.Tensor,
         materials: EnvMaterials | None = None,
+        span: EnvMaterials | None = None,
         block_dim: int | None = None,
     ):
         """As ``XpbdCloth``; ``block_dim`` lanes per env (CUDA; default CUDA_BLOCK_DIM, 1 on the CPU)."""
-        super().__init__(cloth, sim, lengths, grasp_w, materials)
+        super().__init__(cloth, sim, lengths, grasp_w, materials, span)
         cpu = self._wp_device.is_cpu
         self.block_dim = block_dim or (1 if cpu else CUDA_BLOCK_DIM)
         top = 1 if cpu and not wp.config.enable_cpu_blocks else 1024  # Warp runs one CPU lane by default

@@ -146,6 +146,18 @@ class EnvMaterials:
         hi.of(base, 0)
 
 
+def material_span(cloth: ClothCfg, ranges: MaterialRanges | None = None) -> EnvMaterials:
+    """(2,) the lowest and highest value per field of ``cloth``'s material, with ``ranges`` if given:
+    the materials a batch may hold, from which the solver's batch-wide choices are made (so they never
+    depend on the batch itself, ``sim.grid.span_shortcuts``)."""
+    out = {}
+    for k in MATERIAL_FIELDS:
+        c = float(getattr(cloth, k))
+        lo, hi = getattr(ranges, k) if ranges is not None else (c, c)
+        out[k] = torch.tensor([min(lo, c), max(hi, c)], dtype=torch.float64)
+    return EnvMaterials(**out)
+
+
 def draw_materials(ranges: MaterialRanges, n: int, generator: torch.Generator) -> EnvMaterials:
     """``n`` materials drawn independently per field from ``ranges`` (log-uniform compliances)."""
     u = torch.rand(n, len(MATERIAL_FIELDS), generator=generator, dtype=torch.float64)  # (n, 5)

@@ -239,8 +239,7 @@ class VbdCloth:
         self._p_to.assign(wp.from_torch(target.reshape(-1, 3).contiguous(), dtype=wp.vec3))
         dt = self.sim.frame_dt / self.substeps
         cloth = self.cloth
-        k_drag = 0.5 * cloth.air_density * cloth.drag
-        k_lift = 0.5 * cloth.air_density * cloth.lift
+        k_drag, k_lift = cloth.air_coefficients()
         s_in, s_out = self._s0, self._s1
         for s in range(self.substeps):
             self._pin(s_in, s / self.substeps)

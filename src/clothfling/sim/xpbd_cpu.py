@@ -43,13 +43,14 @@ class XpbdCpuCloth(XpbdCloth):
         lengths: torch.Tensor,
         grasp_w: torch.Tensor,
         materials: EnvMaterials | None = None,
+        span: EnvMaterials | None = None,
     ):
         """lengths (E,) [m]; grasp_w (E, 2, 3) [m] world; materials as ``XpbdCloth``'s. CPU only."""
         if sim.device != "cpu":
             raise ConfigError(
                 f"sim.device = {sim.device!r} is not allowed with sim.cpu_impl = 'numba'; use cpu"
             )
-        super().__init__(cloth, sim, lengths, grasp_w, materials)
+        super().__init__(cloth, sim, lengths, grasp_w, materials, span)
         self._frames = 0
         self._frame_cache: tuple = (None, ())  # (the _params it was made from, _frame_params)
         self._alloc_blocks()

@@ -13,6 +13,7 @@ from clothfling.robot.dual_arm import Tracking, make_scene, start_posture, track
 from clothfling.robot.feasibility import Feasibility, feasibility
 from clothfling.sim import EnvMaterials, draw_materials, make_cloth
 from clothfling.sim.base import collapse_padding, grid_triangles
+from clothfling.sim.materials import material_span
 from clothfling.task import coverage as cov
 from clothfling.task import limits as lim
 from clothfling.task import mesh
@@ -45,6 +46,13 @@ def env_materials(cfg: EnvCfg, n: int, generator: torch.Generator) -> EnvMateria
     return draw_materials(cfg.material.ranges, n, generator)
 
 
+def env_span(cfg: EnvCfg) -> EnvMaterials:
+    """(2,) the lowest and highest material any env of ``cfg`` may have: ``cfg.cloth``'s alone when
+    fixed, else its hull with ``cfg.material.ranges`` (single trains on one material and is evaluated
+    on the ranges). The cloth's batch-wide solver choices come from it, not from the batch."""
+    return material_span(cfg.cloth, None if cfg.material.mode == "fixed" else cfg.material.ranges)
+
+
 class FlingEnv(VecEnv):
     """Dynamic bimanual cloth placement (paper Sections IV-D to IV-G).
 
@@ -56,12 +64,12 @@ class FlingEnv(VecEnv):
     ``step(actions)``: check actions -> DMP placement trajectory (E, T+1, 2) -> dual-arm IK -> limits
     (``cfg.limits``: "time-scale" checks every placement with ``robot.feasibility`` and slows the
     infeasible ones down where they are too fast, ``task.limits``, so env e's motion lasts J_e >= T frames;
-    "off" runs the paper's commanded motion) -> restore the start snapshot -> J_e frames with the grasped
-    corners on the TCPs -> release env e at its own frame and settle ``settle_s`` -> terminal state of env
-    e at its own end frame -> rewards, safety penalty, coverage, fling flag, diagnostics -> divergence
-    handling (reward ``-divergence_penalty``; the next restore resets the env) -> probe_mode
-    ``resample``: every ``resample_every`` episodes all envs get new lengths and materials, settle and
-    re-probe.
+    "velocity" does so for joint position and velocity alone; "off" runs the commanded motion) ->
+    restore the start snapshot -> J_e frames with the grasped corners on the TCPs -> release env e at its
+    own frame and settle ``settle_s`` -> terminal state of env e at its own end frame -> rewards, safety
+    penalty, coverage, fling flag, diagnostics -> divergence handling (reward ``-divergence_penalty``; the
+    next restore resets the env) -> probe_mode ``resample``: every ``resample_every`` episodes all envs
+    get new lengths and materials, settle and re-probe.
     Limits: time-scaling, not a rejection penalty, because the zero action and 512 of 512 random actions
     break the Panda's joint velocity (2.9x for the zero action) and acceleration (7.6x) limits as
     commanded: rejecting them would give PPO one reward for every action it starts from, while slowing
@@ -97,7 +105,8 @@ class FlingEnv(VecEnv):
         self.q0 = start_posture(self._start_xz, cfg.robot, self._scene)  # (E, 14) [rad]
         tcp0_w = self._track(self._start_xz.unsqueeze(1)).tcp_w[:, 0]  # (E, 2, 3) [m]
         self._tcp0_w = tcp0_w.to(torch.float32)
-        self.cloth = make_cloth(cfg.cloth, cfg.sim, self.lengths, tcp0_w, self.materials)
+        span = env_span(cfg)
+        self.cloth = make_cloth(cfg.cloth, cfg.sim, self.lengths, tcp0_w, self.materials, span)
         self.triangles = grid_triangles(  # (F, 3) shared by all envs (padding collapsed)
             self.cloth.n_max // self.cloth.cols, self.cloth.cols, self.device
         )
@@ -131,7 +140,17 @@ class FlingEnv(VecEnv):
             return lim.untouched(abs_xz, self._track, self._check)
         model = self.cfg.robot.model
         cap = self.cfg.max_time_scale
-        return lim.time_scale(abs_xz, vel, self._track, self._check, self._frame_dt, model, max_scale=cap)
+        return lim.time_scale(
+            abs_xz,
+            vel,
+            self._track,
+            self._check,
+            self._frame_dt,
+            model,
+            max_scale=cap,
+            velocity_only=self.cfg.limits == "velocity",
+            speedup=self.cfg.limits_speedup,
+        )
 
     def _hold(self, grasp_w: torch.Tensor, seconds: float) -> None:
         """Step the cloth ``seconds`` with the grasp fixed at ``grasp_w`` (E, 2, 3)."""

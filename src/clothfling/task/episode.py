@@ -7,6 +7,7 @@ imports the four it uses, so ``from clothfling.task.env import EpisodeResult`` k
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -56,6 +57,28 @@ class EpisodeResult:
     rejected: torch.Tensor  # bool: needed more than env.max_time_scale, so the arms stood still
     requested: Feasibility  # limit ratios of the placement as the policy commanded it
     executed: Feasibility  # limit ratios of what ran (equal to requested where not time-scaled)
+
+    def of_env(self, i: int) -> dict[str, torch.Tensor]:
+        """Env ``i``'s fields by dotted name (``terms.area``, ``executed.worst.qd.ratio``, ...), the paths
+        cut to its own frames: a batch pads them to its longest env, and what env i ran must not
+        depend on that (tests/test_batch_invariance.py)."""
+        n_motion, n_end = int(self.last_frame[i]) + 1, int(self.end_frame[i]) + 1
+        own = {"abs_xz": n_motion, "tcp_w": n_motion, "corners_path_w": n_end}
+        out = _flat_row(self, i, "")
+        return {k: v[: own[k]] if k in own else v for k, v in out.items()}
+
+
+def _flat_row(x, i: int, prefix: str) -> dict[str, torch.Tensor]:
+    """Row ``i`` of every tensor in the nest of dataclasses and dicts ``x``, by dotted name."""
+    if isinstance(x, torch.Tensor):
+        return {prefix[:-1]: x[i]}
+    items = (
+        x.items() if isinstance(x, dict) else ((f.name, getattr(x, f.name)) for f in dataclasses.fields(x))
+    )
+    out: dict[str, torch.Tensor] = {}
+    for k, v in items:
+        out |= _flat_row(v, i, f"{prefix}{k}.")
+    return out
 
 
 def peak_speed(tcp_w: torch.Tensor, dt: float) -> torch.Tensor:

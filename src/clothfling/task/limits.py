@@ -246,6 +246,8 @@ def time_scale(
     model: str,
     retrack: bool = False,
     max_scale: float = 0.0,
+    velocity_only: bool = False,
+    speedup: float = 1.0,
 ) -> Scaled:
     """Slow the infeasible placements xz (E, T+1, 2) [m] (velocities vel, [m/s]) down into the limits.
 
@@ -259,14 +261,21 @@ def time_scale(
 
     ``max_scale`` > 0 rejects every placement that would run more than that many times as long as
     commanded (``reject_slow``); the ones whose first factors already say so are not warped at all.
+    ``velocity_only`` (``env.limits = "velocity"``) slows down for joint position and velocity alone;
+    ``speedup`` >= 1 lets placements run that many times as fast as the limits allow (velocity limits
+    x speedup, acceleration x speedup^2: ``env.limits_speedup``, a training curriculum's relaxation).
     """
     base = untouched(xz, track, check)
-    todo = ~within_limits(base.requested)  # (E,)
+    req = base.requested
+    qdd = torch.zeros_like(req.qdd_ratio) if velocity_only else req.qdd_ratio / speedup**2
+    todo = ~_within(req.q_excess, req.qd_ratio / speedup, qdd)  # (E,)
     if not bool(todo.any()):
         return base
     t1, joints = xz.shape[1], base.tracking.q
     idx = todo.nonzero().squeeze(1)  # (E',)
     tables = panda.limits(xz.device, joints.dtype, model)
+    qdd_max = torch.full_like(tables.qdd_max, torch.inf) if velocity_only else tables.qdd_max * speedup**2
+    tables = dataclasses.replace(tables, qd_max=tables.qd_max * speedup, qdd_max=qdd_max)
     qd_max, qdd_max = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
     knots = _path_knots(xz[idx], vel[idx], dt)  # (E', T+1, 2) the path's, the same every pass
     retime = not retrack and base.tracking.scene is not None
