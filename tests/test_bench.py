@@ -264,23 +264,40 @@ def test_speed_ceiling_is_feasible_and_beats_every_sampled_joint_motion():
     assert sampled.max() > 0.95 * v  # the sampled 1-D null space gets close to the optimum
 
 
-def test_a_killed_frontier_resumes_from_its_saved_generations(tmp_path):
+@pytest.mark.parametrize("method", ["cem", "cmaes"])
+def test_a_killed_frontier_resumes_from_its_saved_generations(tmp_path, method):
     from clothfling.bench.frontier import _search
     from clothfling.task.env import FlingEnv
 
     lengths = torch.tensor([0.5, 0.5, 0.6, 0.6], dtype=torch.float64)  # 2 lengths x 2 members
     env = FlingEnv(replace(env_preset("ci"), num_envs=4), lengths=lengths)
     basis = torch.eye(55, dtype=torch.float64)[:3]  # (3, 55): start x, start z, goal x
-    args = (env, basis, 2, 2)  # (env, basis, n_l, generations) then pop, targets, bonuses
-    rest = (2, torch.tensor([0.5]), torch.tensor([0.0]), torch.zeros(4, 55), 1.5)
-    whole = _search(*args[:3], torch.Generator().manual_seed(0), args[3], *rest)
+    head = (env, basis, 2)  # env, basis, n_l; then generations
+    rest = (2, torch.tensor([0.5]), torch.tensor([0.0]), torch.zeros(4, 55), 1.5, method, 3)
+    whole = _search(*head, 2, *rest)
     state = tmp_path / "state.pt"
-    _search(*args[:3], torch.Generator().manual_seed(0), 1, *rest, state)  # "killed" after generation 1
-    resumed = _search(*args[:3], torch.Generator().manual_seed(0), 2, *rest, state)
-    assert torch.equal(resumed[0], whole[0])  # the same samples: the CEM state and the RNG carried over
+    _search(*head, 1, *rest, state)  # "killed" after generation 1
+    resumed = _search(*head, 2, *rest, state)
+    assert torch.equal(resumed[0], whole[0])  # the same samples: the search replayed to where it was
     assert torch.equal(resumed[1], whole[1])
     with pytest.raises(ConfigError, match="frontier_state.*another search"):
-        _search(*args[:3], torch.Generator().manual_seed(0), 2, 2, torch.tensor([0.7]), *rest[2:], state)
+        _search(*head, 2, 2, torch.tensor([0.7]), *rest[2:], state)
+    other_seed = _search(*head, 1, *rest[:-1], 4)
+    assert not torch.equal(other_seed[0][0], whole[0][0])
+
+
+def test_cmaes_and_cem_find_a_quadratic_optimum():
+    from clothfling.bench.search import make_search
+
+    c = torch.tensor([0.7, -1.2, 0.3], dtype=torch.float64)
+    for method in ("cem", "cmaes"):
+        search = make_search(method, 2, 3, 16, 1.0, 0)  # two searches, the second after -c
+        for _ in range(40):
+            x = search.ask()  # (2, 16, 3)
+            target = torch.stack([c, -c]).unsqueeze(1)
+            search.tell(x, -((x - target) ** 2).sum(-1))
+        best = search.ask().mean(1)
+        assert torch.allclose(best, torch.stack([c, -c]), atol=0.05), method
 
 
 def test_the_fling_search_climbs_the_margin_then_coverage():

@@ -34,8 +34,9 @@ from pathlib import Path
 import torch
 
 from clothfling.atomic import atomic_torch_save
-from clothfling.bench.difficulty import NEAR, cem_update, near_lengths, search_basis
+from clothfling.bench.difficulty import NEAR, near_lengths, search_basis
 from clothfling.bench.scenes import SUITE_LENGTHS
+from clothfling.bench.search import make_search, replay
 from clothfling.config import ConfigError, EnvCfg
 from clothfling.presets import env_preset
 from clothfling.task.env import FlingEnv
@@ -46,8 +47,6 @@ BINS = tuple(round(0.3 + 0.05 * k, 2) for k in range(15))
 """Corner-x values [m] at which the frontier is reported (0.3 .. 1.0)."""
 SHORTFALL = 5.0
 """Coverage lost per metre that an episode's corner-x falls short of its search's target."""
-ELITES = 4
-"""Fewest elites a CEM update keeps (a quarter of the population where that is more)."""
 INIT_STD = 1.5
 """Initial std of the searched raw entries: wide enough that weights reach the 100 tanh map's range."""
 INIT_STD_AROUND_POLICY = 0.5
@@ -86,7 +85,11 @@ def _env_cfg(opts) -> EnvCfg:
     else:
         preset = env_preset(opts.frontier_preset)
     sim = dataclasses.replace(preset.sim, device=opts.device)
-    return dataclasses.replace(preset, sim=sim, max_time_scale=MAX_TIME_SCALE, probe_mode="once")
+    cloth = dataclasses.replace(preset.cloth, air=opts.frontier_air or preset.cloth.air)
+    limits = opts.frontier_limits or preset.limits
+    return dataclasses.replace(
+        preset, sim=sim, cloth=cloth, limits=limits, max_time_scale=MAX_TIME_SCALE, probe_mode="once"
+    )
 
 
 def _episodes(env: FlingEnv, actions: torch.Tensor) -> torch.Tensor:
@@ -130,53 +133,55 @@ def _search(
     env: FlingEnv,
     basis: torch.Tensor,
     n_l: int,
-    gen: torch.Generator,
     generations: int,
     pop: int,
     targets: torch.Tensor,
     bonuses: torch.Tensor,
     offset: torch.Tensor,
     init_std: float,
+    method: str = "cem",
+    seed: int = 0,
     state: Path | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """All searches at once: env (t, l, p) at (t * n_l + l) * pop + p, search t aiming at corner-x
-    targets[t] with fling bonus bonuses[t]; env e runs offset[e] (E, 55) + its sample @ basis. Returns
-    every sample (G, S, P, D) and its episode (G, S, P, 6), S = targets x lengths. With ``state``,
-    every finished generation is saved there (atomically) and a re-run continues from the last one
-    (``_resume``)."""
+    targets[t] with fling bonus bonuses[t]; env e runs offset[e] (E, 55) + its sample @ basis. ``method``
+    is ``bench.search``'s cem or cmaes, drawn from ``seed``. Returns every sample (G, S, P, D) and its
+    episode (G, S, P, 6), S = targets x lengths. With ``state``, every finished generation is saved
+    there (atomically) and a re-run continues from the last one (the search replayed to it)."""
     d, s, k_ep = len(basis), len(targets) * n_l, len(EPISODE_KEYS)
-    mean = torch.zeros(s, d, dtype=torch.float64)  # (S, D)
-    std = torch.full((s, d), init_std, dtype=torch.float64)
     target_env = targets.repeat_interleave(n_l * pop)  # (S * P,)
     bonus_env = bonuses.repeat_interleave(n_l * pop)  # (S * P,)
+    search = make_search(method, s, d, pop, init_std, seed)
     samples_all, episodes_all = [], []
     key = {"targets": targets.tolist(), "bonuses": bonuses.tolist(), "n_l": n_l, "pop": pop, "d": d}
     key |= {"max_time_scale": env.cfg.max_time_scale, "offset": offset.tolist(), "init_std": init_std}
+    key |= {"method": method, "seed": seed, "air": env.cfg.cloth.air, "limits": env.cfg.limits}
+
+    def scores(ep: torch.Tensor) -> torch.Tensor:  # (S, P) of episodes (S * P, 6)
+        return _objective(ep, target_env, bonus_env).reshape(s, pop)
+
     if state is not None and state.is_file():
-        mean, std, samples_all, episodes_all = _resume(state, key, gen)
+        samples_all, episodes_all = _resume(state, key)
+        replay(search, samples_all, [scores(e.reshape(-1, k_ep)) for e in episodes_all])
     for _ in range(len(samples_all), generations):
-        samples = mean.unsqueeze(1) + std.unsqueeze(1) * torch.randn(s, pop, d, generator=gen)  # (S, P, D)
+        samples = search.ask()  # (S, P, D)
         ep = _episodes(env, offset + (samples.reshape(-1, d) @ basis).float())  # (S * P, 6)
-        score = _objective(ep, target_env, bonus_env).reshape(s, pop)  # (S, P)
-        for k in range(s):
-            mean[k], std[k] = cem_update(samples[k], score[k], min(max(ELITES, pop // 4), pop))
+        search.tell(samples, scores(ep))
         samples_all.append(samples)
         episodes_all.append(ep.reshape(s, pop, k_ep))
         if state is not None:
-            saved = {"key": key, "mean": mean, "std": std, "rng": gen.get_state()}
-            atomic_torch_save(state, saved | {"samples": samples_all, "episodes": episodes_all})
+            atomic_torch_save(state, {"key": key, "samples": samples_all, "episodes": episodes_all})
     return torch.stack(samples_all), torch.stack(episodes_all)
 
 
-def _resume(state: Path, key: dict, gen: torch.Generator) -> tuple:
-    """CEM mean, std, samples and episodes of the generations saved in ``state``; ``gen`` continues."""
+def _resume(state: Path, key: dict) -> tuple[list, list]:
+    """The samples and episodes of the generations saved in ``state`` by the same search."""
     saved = torch.load(state, weights_only=True)
-    if saved["key"] != key:
+    if saved.get("key") != key:
         raise ConfigError(
-            f"bench.frontier_state = {state} was saved by another search ({saved['key']}); move it away"
+            f"bench.frontier_state = {state} was saved by another search ({saved.get('key')}); move it away"
         )
-    gen.set_state(saved["rng"])
-    return saved["mean"], saved["std"], list(saved["samples"]), list(saved["episodes"])
+    return list(saved["samples"]), list(saved["episodes"])
 
 
 def _by_length(x: torch.Tensor, n_l: int) -> list[torch.Tensor]:
@@ -282,11 +287,21 @@ def frontier_section(opts) -> dict:
     env = FlingEnv(dataclasses.replace(cfg, num_envs=len(env_lengths)), lengths=env_lengths)
     basis = search_basis(blocks, cfg.dmp.n_weights)  # (D, 55)
     t0 = time.perf_counter()
-    gen = torch.Generator().manual_seed(0)
     offset = policy_offset(env, opts.frontier_init)  # (E, 55)
     init_std = INIT_STD if opts.frontier_init is None else INIT_STD_AROUND_POLICY
     samples, episodes = _search(
-        env, basis, n_l, gen, generations, pop, targets, bonuses, offset, init_std, opts.frontier_state
+        env,
+        basis,
+        n_l,
+        generations,
+        pop,
+        targets,
+        bonuses,
+        offset,
+        init_std,
+        opts.frontier_search,
+        opts.frontier_seed,
+        opts.frontier_state,
     )
     bins = torch.tensor(BINS, dtype=torch.float64)
     per_sample, per_episode = _by_length(samples, n_l), _by_length(episodes, n_l)
@@ -317,6 +332,9 @@ def frontier_section(opts) -> dict:
         "population": pop,
         "generations": generations,
         "limits": cfg.limits,
+        "physics": {"air": cfg.cloth.air, "limits": cfg.limits, "robot": cfg.robot.model},
+        "search": opts.frontier_search,
+        "search_seed": opts.frontier_seed,
         "max_time_scale": cfg.max_time_scale,
         "episodes": samples[..., 0].numel()
         + sum(len(NEAR) * (len(p["winners"]) + ("policy" in p)) for p in per_length),

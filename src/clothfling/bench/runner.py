@@ -108,7 +108,14 @@ class BenchOpts:
     that corner-x (0: anywhere)."""
     frontier_generations: int = 8
     frontier_population: int = 16
-    """CEM generations, and candidates per generation of each (target, length) search."""
+    """Generations, and candidates per generation of each (target, length) search."""
+    frontier_search: Literal["cem", "cmaes"] = "cem"
+    """The ``frontier``'s search: cross-entropy (cem) or CMA-ES (cmaes, the ``cmaes`` library)."""
+    frontier_seed: int = 0
+    """Seed of the ``frontier``'s search draws (two seeds say how much of a frontier is luck)."""
+    frontier_air: Literal["off", "drag-lift"] | None = None
+    frontier_limits: Literal["time-scale", "velocity", "off"] | None = None
+    """The ``frontier``'s physics, overriding its preset's ``cloth.air`` and ``env.limits`` (None: keep)."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 
@@ -136,6 +143,8 @@ class BenchOpts:
         check_choice("bench.frontier_preset", self.frontier_preset, PRESETS)
         check_range("bench.frontier_generations", self.frontier_generations, 1, 1000)
         check_range("bench.frontier_population", self.frontier_population, 4, 4096)
+        check_choice("bench.frontier_search", self.frontier_search, ("cem", "cmaes"))
+        check_range("bench.frontier_seed", self.frontier_seed, 0, 2**31 - 1)
         for x in (*(self.frontier_targets or ()), *self.frontier_fling_targets):
             check_range("bench.frontier_targets", x, 0.0, 1.5)
 
