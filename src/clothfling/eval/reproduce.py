@@ -20,6 +20,7 @@ from clothfling.config import ABLATIONS, ConfigError, EvalCfg, TrainCfg, ablatio
 from clothfling.eval.evaluate import EVAL_VERSION, evaluate, physics_of, run_policy, write_results
 from clothfling.eval.report import length_table, table_i, table_ii
 from clothfling.eval.seeds import comparisons, pool
+from clothfling.eval.showcase import SHIPPED_FULL, showcase_lines
 from clothfling.eval.tables import comparison_table, ordering_lines, per_seed_table, seeds_caption
 from clothfling.rl.checkpoint import checkpoints, load_config, resolve_checkpoint
 from clothfling.rl.train import train
@@ -99,7 +100,9 @@ def record_rollout(cfg: TrainCfg, run_dir: Path):
     return run_policy(cfg, lengths, checkpoints(run_dir)[-1][1], RECORD_EVERY)
 
 
-def write_figures(out: Path, runs: dict[str, Path], pooled: dict[str, dict], video: bool) -> list[str]:
+def write_figures(
+    out: Path, runs: dict[str, Path], pooled: dict[str, dict], video: bool, showcase: Path | None = None
+) -> list[str]:
     """Figs. 2-4, coverage vs length and (optionally) a video; returns Markdown lines that show them.
 
     ``runs``: one run folder per method (its first seed); Fig. 2 skips a folder without metrics.csv.
@@ -142,7 +145,9 @@ def write_figures(out: Path, runs: dict[str, Path], pooled: dict[str, dict], vid
     if video:
         render_rollout(env.recording, cfg.env.robot, out / "rollout.mp4", envs=(0, 3), triangles=tris)
         lines.append("Video of the shortest and longest cloth: [rollout.mp4](rollout.mp4)")
-    return lines
+    rows = pooled[method]["per_cloth"]
+    fling_frac = sum(bool(r.get("fling")) for r in rows) / len(rows)
+    return lines + showcase_lines(out, runs[method], showcase, fling_frac, video)
 
 
 def _runs_lines(runs: Runs, ev: EvalCfg) -> str:
@@ -161,11 +166,14 @@ def _runs_lines(runs: Runs, ev: EvalCfg) -> str:
     return "\n".join(lines) + f"\n\nEvaluated on {ev.n_cloths} unseen cloths (eval seed {ev.seed}), {same}."
 
 
-def write_report(out: Path, runs: Runs, ev: EvalCfg, *, video: bool = True) -> Path:
+def write_report(
+    out: Path, runs: Runs, ev: EvalCfg, *, video: bool = True, showcase: Path | None = None
+) -> Path:
     """Evaluate (or reuse) every run, write results.json and REPORT.md in ``out``; returns REPORT.md.
 
     results.json maps each method to ``seeds.pool`` of its seeds; ``full`` also holds ``versus``,
-    its differences from every other method (``seeds.comparisons``).
+    its differences from every other method (``seeds.comparisons``). ``showcase``: a shipped run whose
+    fling the report also shows when the report's own full run flings none (``eval.showcase``).
     """
     out.mkdir(parents=True, exist_ok=True)
     evals = {m: {s: eval_or_reuse(d, ev) for s, d in by_seed.items()} for m, by_seed in runs.items()}
@@ -202,7 +210,7 @@ def write_report(out: Path, runs: Runs, ev: EvalCfg, *, video: bool = True) -> P
         "## Coverage vs cloth length (all seeds pooled)",
         *[f"### {m}\n\n{length_table(r)}" for m, r in rows.items()],
         "## Figures",
-        *write_figures(out, {m: next(iter(d.values())) for m, d in runs.items()}, rows, video),
+        *write_figures(out, {m: next(iter(d.values())) for m, d in runs.items()}, rows, video, showcase),
     ]
     path = out / "REPORT.md"
     atomic_write_text(path, "\n\n".join(report) + "\n")
@@ -218,6 +226,7 @@ def reproduce(
     seeds: tuple[int, ...] | None = None,
     video: bool = True,
     progress: bool = True,
+    showcase: Path | None = SHIPPED_FULL,
 ) -> Path:
     """Train every method in ``methods`` for each seed (default: ``cfg.seed`` alone) as run folders
     ``{method}-s{seed}`` in ``out``, then ``write_report``; returns the path of REPORT.md."""
@@ -228,4 +237,4 @@ def reproduce(
             seeded = cfg if seeds is None else with_seed(cfg, seed)
             train_or_resume(cfg_for(seeded, method), run_dir, progress)
             runs.setdefault(method, {})[seed] = run_dir
-    return write_report(out, runs, ev, video=video)
+    return write_report(out, runs, ev, video=video, showcase=showcase)
