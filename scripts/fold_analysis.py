@@ -1,6 +1,6 @@
 """Where a policy's folds are: flat and folded landings of short cloths, and flips between near lengths.
 
-    python scripts/fold_analysis.py policies/full policies/full-s1 policies/full-s2
+    python scripts/fold_analysis.py policies/with-air/full policies/with-air/full-s1 policies/with-air/full-s2
 
 Reads each run folder's ``eval.json`` (per-cloth results). Short cloths are those below 0.60 m. A flip
 is a pair of eval cloths whose lengths differ by less than 1 mm, one landing flat (coverage >= 95 %)

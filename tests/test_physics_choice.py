@@ -34,7 +34,7 @@ def test_the_paper_presets_fly_without_air_and_old_runs_load_with_it():
     data = json.loads(config_json(train_preset("ci")))
     del data["env"]["cloth"]["air"]  # a run folder saved before the field existed
     assert parse_config(json.dumps(data)).env.cloth.air == "drag-lift"
-    assert load_config(Path("policies/full")).env.cloth.air == "drag-lift"
+    assert load_config(Path("policies/with-air/full")).env.cloth.air == "drag-lift"
     cfg = _resolved("ci", "full", air="drag-lift", limits="velocity")  # clothfling train --air --limits
     assert (cfg.env.cloth.air, cfg.env.limits) == ("drag-lift", "velocity")
     assert '"air": "drag-lift"' in config_json(cfg)
