@@ -142,6 +142,12 @@ VARIANTS = {
         " limits x3, acceleration x9), falling linearly to the Panda's own over iterations 0-249",
         lambda c: replace(c, limits_curriculum_start=3.0, limits_curriculum_iterations=250),
     ),
+    "paper-velocity3": (
+        "paper-limits3",
+        "paper-limits3 with joint position and velocity limits only in the loop (env.limits velocity,"
+        " what a PhysX articulation enforces; acceleration unbounded)",
+        lambda c: replace(c, env=replace(c.env, limits="velocity")),
+    ),
     "fling-lr1e-3": (
         "wide-box",
         "fling preset, learning rate 1e-3 (3e-4)",
