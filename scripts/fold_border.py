@@ -1,6 +1,7 @@
 """How much corner-x a placement clear of the fold border gives up: the policy's own placement, moved.
 
-    python scripts/fold_border.py policies/with-air/full [--move path|goal_x|goal_z] [--lengths LO HI] [--envs 64]
+    python scripts/fold_border.py policies/with-air/full [--move path|goal_x|goal_z]
+        [--lengths LO HI] [--envs 64]
         [--shifts 0.02 0 ... | --ramp D_SHORT D_LONG] [--eval-cloths N | --train-lengths]
         [--show-actions] [--sampled K]
 

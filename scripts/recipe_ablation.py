@@ -133,8 +133,8 @@ VARIANTS = {
     ),
     "paper-long4": (
         "",
-        "the fling preset in the paper's physics (air off, full Panda limits in the loop), no curriculum",
-        lambda c: replace(train_preset("fling"), limits_curriculum_start=0.0),
+        "the fling preset in the paper's physics (air off, full Panda limits in the loop)",
+        lambda c: train_preset("fling"),
     ),
     "paper-limits3": (
         "paper-long4",

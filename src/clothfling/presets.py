@@ -1,12 +1,13 @@
 """Named presets: values of the config dataclasses, never copies of code.
 
 ``ci`` runs in seconds for tests, ``quick`` fits a 2-core laptop (<= 20 min of training), ``fling`` is
-``quick`` with the DMP box widened forward, 4x the episodes and a limits curriculum (the recipe issues
-15 and 32 measured, docs/recipe.md), ``paper`` is the paper's setup (Section V-A: 64 envs x 16 steps,
-8 epochs x 8 mini-batches, 16,000 iterations). ``variety`` is ``fling`` at ``quick``'s 3,200 episodes on
-cloths of randomised materials (``config.material``), redrawn with new lengths every ``resample_every``
-episodes (``probe_mode = "resample"``), so training meets many materials, not ``num_envs`` of them
-(docs/materials.md).
+``quick`` with the DMP box widened forward and 4x the episodes (the recipe issue 15 measured,
+docs/recipe.md; a limits curriculum, ``TrainCfg.limits_curriculum_start``, is an option, not part of it:
+under the full Panda limits it did not keep its fling, issue 32), ``paper`` is the paper's setup
+(Section V-A: 64 envs x 16 steps, 8 epochs x 8 mini-batches, 16,000 iterations). ``variety`` is
+``fling`` at ``quick``'s 3,200 episodes on cloths of randomised materials (``config.material``), redrawn
+with new lengths every ``resample_every`` episodes (``probe_mode = "resample"``), so training meets many
+materials, not ``num_envs`` of them (docs/materials.md).
 The baselines are the same presets through ``config.with_ablation`` (``EnvCfg.method``, or the
 material mode or observation for single-material and oracle).
 """
@@ -40,13 +41,6 @@ those tried that moved the cloth farther out at full coverage in 3,200 episodes.
 FLING_ITERATIONS = 400
 """``fling``'s PPO iterations (12,800 episodes): 4x ``quick``'s placed the cloth 0.04-0.05 m farther
 out in the recipe ablation (``long4`` against ``wide-box``, docs/recipe.md)."""
-FLING_LIMITS_START = 3.0
-FLING_LIMITS_RAMP = 250
-"""``fling``'s limits curriculum (``TrainCfg.limits_curriculum_start`` / ``_iterations``): placements may
-first run 3x as fast as the Panda allows (velocity limits x3, acceleration x9), relaxing to the Panda's
-own by iteration 250 of 400. Measured (docs/recipe.md, ``paper-limits3``): in the paper's physics the
-same preset without it learns a lay-down (fling flag on 0 % of cloths); with it PPO finds the fling
-while it is easy and keeps it within the full limits."""
 VARIETY_RESAMPLE_EVERY = 10
 """Episodes between redraws in ``variety``: 100 iterations x 1 step see 10 draws of 32 cloths."""
 VARIETY_ITERATIONS = 100
@@ -87,13 +81,7 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
     elif name == "fling":
         quick = train_preset("quick")
         env = replace(quick.env, dmp=replace(quick.env.dmp, x_range=FLING_X_RANGE))
-        cfg = replace(
-            quick,
-            env=env,
-            iterations=FLING_ITERATIONS,
-            limits_curriculum_start=FLING_LIMITS_START,
-            limits_curriculum_iterations=FLING_LIMITS_RAMP,
-        )
+        cfg = replace(quick, env=env, iterations=FLING_ITERATIONS)
     elif name == "variety":
         fling = train_preset("fling")
         env = replace(
@@ -103,7 +91,7 @@ def train_preset(name: str, method: str = "full") -> TrainCfg:
             material=MaterialCfg(mode="random"),
             cloth=replace(fling.env.cloth, air="drag-lift"),
         )
-        cfg = replace(fling, env=env, iterations=VARIETY_ITERATIONS, limits_curriculum_start=0.0)
+        cfg = replace(fling, env=env, iterations=VARIETY_ITERATIONS)
     elif name == "paper":
         cfg = TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
     else:
