@@ -240,10 +240,13 @@ def reproduce(
     no_progress: bool = False,
     air: AirName | None = None,
     limits: LimitsName | None = None,
+    showcase: Path | None = Path("policies/full"),
 ) -> None:
     """Train each method, evaluate all on the same unseen cloths, write REPORT.md with Tables I-II, Figs. 2-4.
 
     --air and --limits name the physics as for train (default: the preset's, the paper's air off).
+    --showcase DIR: when the run's full policy flings no cloth and DIR is a run in the same physics
+    whose rollout flings, the report also shows DIR's rollout, labelled as the shipped policy's.
 
     --seeds 0 1 2 trains every method once per seed (run folders <out>/<method>-s<seed>); the tables then
     give mean ± std over all cloths of all seeds, the s.e. over seeds, and full's gaps to the ablations.
@@ -261,7 +264,9 @@ def reproduce(
     cfg = _resolved(
         preset, methods[0], device=device, iterations=iterations, seed=seeds[0], air=air, limits=limits
     )
-    path = run_reproduce(cfg, methods, out, ev, seeds=seeds, video=not no_video, progress=not no_progress)
+    path = run_reproduce(
+        cfg, methods, out, ev, seeds=seeds, video=not no_video, progress=not no_progress, showcase=showcase
+    )
     print(f"clothfling: report written to {path}")
 
 
