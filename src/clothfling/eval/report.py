@@ -151,10 +151,15 @@ def motion_summary(result: dict) -> str:
     )
 
 
+def physics_text(physics: dict[str, str]) -> str:
+    """``evaluate.physics_of``'s dict as Markdown: air `off`, limits `time-scale`, robot `panda`."""
+    return ", ".join(f"{k} `{v}`" for k, v in physics.items())
+
+
 def physics_line(result: dict) -> str:
     """The named physics of an eval JSON or pooled entry, as one line (older JSON: what it says)."""
     p = result.get("physics") or {"limits": result.get("limits")}
-    return "Physics: " + ", ".join(f"{k} `{v}`" for k, v in p.items()) + " (docs/physics.md)."
+    return f"Physics: {physics_text(p)} (docs/physics.md)."
 
 
 def eval_markdown(result: dict) -> str:

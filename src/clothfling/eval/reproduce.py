@@ -18,7 +18,7 @@ import torch
 from clothfling.atomic import atomic_write_text
 from clothfling.config import ABLATIONS, ConfigError, EvalCfg, TrainCfg, ablation_of, with_ablation
 from clothfling.eval.evaluate import EVAL_VERSION, evaluate, physics_of, run_policy, write_results
-from clothfling.eval.report import length_table, table_i, table_ii
+from clothfling.eval.report import length_table, physics_text, table_i, table_ii
 from clothfling.eval.seeds import comparisons, pool
 from clothfling.eval.showcase import SHIPPED_FULL, showcase_lines
 from clothfling.eval.tables import comparison_table, ordering_lines, per_seed_table, seeds_caption
@@ -156,7 +156,7 @@ def _runs_lines(runs: Runs, ev: EvalCfg) -> str:
     for method, by_seed in runs.items():
         cfg = load_config(next(iter(by_seed.values())))
         folders = ", ".join(f"`{d}`" for d in by_seed.values())
-        physics = ", ".join(f"{k} `{v}`" for k, v in physics_of(cfg.env).items())
+        physics = physics_text(physics_of(cfg.env))
         lines.append(
             f"- {method}: {cfg.iterations} PPO iterations x {cfg.env.num_envs} envs x "
             f"{cfg.ppo.num_steps_per_env} steps, training seeds {', '.join(map(str, by_seed))} ({folders}); "
