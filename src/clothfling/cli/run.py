@@ -10,6 +10,7 @@ from typing import Annotated, Literal
 import tyro
 
 from clothfling.cli import errors as errs
+from clothfling.cli.overrides import Overrides, apply, pending
 from clothfling.config import ConfigError, EvalCfg
 
 PresetName = Literal["ci", "quick", "fling", "paper", "variety"]
@@ -33,7 +34,7 @@ def _resolved(
     """The preset's TrainCfg with CLI overrides applied (each override re-validated by the dataclasses)."""
     from clothfling.presets import train_preset
 
-    cfg = train_preset(preset, method)
+    cfg = apply(train_preset(preset, method), pending())
     env = cfg.env
     if device is not None:
         env = dataclasses.replace(env, sim=dataclasses.replace(env.sim, device=device))
@@ -101,6 +102,8 @@ def train(
     from clothfling.rl.train import train as run_train
 
     if resume is not None:
+        if pending() != Overrides():
+            raise ConfigError("--resume keeps the run's saved config; drop --config and the --FIELD flags")
         _setup_torch(device)
         from clothfling.rl.checkpoint import load_config
 
@@ -178,6 +181,10 @@ def bench(
     frontier_fling_targets: tuple[float, ...] = (0.0,),
     frontier_generations: int = 8,
     frontier_population: int = 16,
+    frontier_search: Literal["cem", "cmaes"] = "cem",
+    frontier_seed: int = 0,
+    frontier_air: AirName | None = None,
+    frontier_limits: LimitsName | None = None,
     quick: bool = False,
     sections: tuple[str, ...] = (
         "cloth",
@@ -221,6 +228,10 @@ def bench(
         frontier_fling_targets=frontier_fling_targets,
         frontier_generations=frontier_generations,
         frontier_population=frontier_population,
+        frontier_search=frontier_search,
+        frontier_seed=frontier_seed,
+        frontier_air=frontier_air,
+        frontier_limits=frontier_limits,
         quick=quick,
         sections=sections,
         **scales,

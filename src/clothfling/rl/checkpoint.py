@@ -11,10 +11,7 @@ file and the field, so the CLI can print it and exit 2. Writes go through ``clot
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
 import re
-import typing
 from pathlib import Path
 from typing import Any
 
@@ -22,136 +19,19 @@ import torch
 
 from clothfling.atomic import atomic_write_text
 from clothfling.config import ConfigError, TrainCfg
+from clothfling.config.io import config_json, parse_config
+from clothfling.errors import CheckpointError
 
 _CKPT = re.compile(r"^model_(\d+)\.pt$")
 CONFIG_NAME = "config.json"
 NEEDED_KEYS = ("actor_state_dict", "critic_state_dict", "optimizer_state_dict", "iter")
 RESUMABLE = ("iterations",)
 """TrainCfg fields a resume may change (extending a run); every other field must match the checkpoint's."""
-ADDED_FIELDS = (
-    "env.observation",
-    "env.material",
-    "env.robot.model",
-    "env.max_time_scale",
-    "env.cloth.air",
-    "env.limits_speedup",
-    "limits_curriculum_start",
-    "limits_curriculum_iterations",
-    "ppo.final_std",
-    "curriculum_front",
-    "curriculum_iterations",
-)
-"""Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
-observation, the fixed cloth material, the Panda's limit tables, the air model they flew with, the
-learned std, no curriculum):
-an older config without them loads with the defaults."""
-
-
-class CheckpointError(RuntimeError):
-    """A missing, corrupt, unsafe or mismatched checkpoint or run folder; the message is one line."""
-
-
 # -- configs -----------------------------------------------------------------------------------------
-
-
-def config_json(cfg: TrainCfg) -> str:
-    """The canonical JSON text of a config (what ``config.json`` and checkpoints hold)."""
-    return json.dumps(dataclasses.asdict(cfg), indent=2, allow_nan=False)
 
 
 def save_config(run_dir: Path, cfg: TrainCfg) -> None:
     atomic_write_text(run_dir / CONFIG_NAME, config_json(cfg))
-
-
-def _type_name(hint: Any) -> str:
-    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
-
-
-def _coerce(name: str, value: Any, hint: Any) -> Any:
-    """``value`` as a value of type ``hint`` (JSON lists become tuples), or a ConfigError naming ``name``.
-
-    Checked by type and not only by the dataclasses' ranges because a string "4" or a bool where a count
-    belongs would otherwise surface as an obscure error far from the file, or not at all.
-    """
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if dataclasses.is_dataclass(hint):
-        if not isinstance(value, dict):
-            raise ConfigError(f"{name} = {value!r} has the wrong type; expected an object ({hint.__name__})")
-        return _build(hint, value, f"{name}.")
-    if origin is typing.Literal:
-        if value not in args:
-            raise ConfigError(f"{name} = {value!r} is not allowed; choose one of {', '.join(map(str, args))}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list):
-            raise ConfigError(f"{name} = {value!r} has the wrong type; expected a list ({_type_name(hint)})")
-        ellipsis = len(args) == 2 and args[1] is Ellipsis
-        if not ellipsis and len(value) != len(args):
-            raise ConfigError(f"{name} = {value!r} has {len(value)} items; expected {len(args)}")
-        elem = [args[0]] * len(value) if ellipsis else list(args)
-        return tuple(_coerce(f"{name}[{i}]", v, h) for i, (v, h) in enumerate(zip(value, elem, strict=True)))
-    return _scalar(name, value, hint)
-
-
-def _scalar(name: str, value: Any, hint: Any) -> Any:
-    """A bool, int, float or str field; ints are accepted where floats belong, NaN and inf nowhere."""
-    ok = {
-        bool: isinstance(value, bool),
-        int: isinstance(value, int) and not isinstance(value, bool),
-        float: isinstance(value, (int, float)) and not isinstance(value, bool),
-        str: isinstance(value, str),
-    }.get(hint)
-    if ok is None:
-        raise ConfigError(f"{name}: unsupported config type {_type_name(hint)}")
-    if not ok:
-        raise ConfigError(f"{name} = {value!r} has the wrong type; expected {_type_name(hint)}")
-    if hint is float:
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{name} = {value!r} is not a finite number; allowed finite reals")
-    return value
-
-
-def _build(cls: type, data: dict, prefix: str = "") -> Any:
-    """Rebuild a (nested) config dataclass from ``asdict`` output: every field present, none unknown."""
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        raise ConfigError(
-            f"unknown field {prefix}{unknown[0]}; allowed fields of {cls.__name__}: {', '.join(names)}"
-        )
-    missing = [
-        f for f in dataclasses.fields(cls) if f.name not in data and prefix + f.name not in ADDED_FIELDS
-    ]
-    if missing:
-        f = missing[0]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        shown = default if not dataclasses.is_dataclass(default) else f"{type(default).__name__}()"
-        raise ConfigError(
-            f"field {prefix}{f.name} is missing; a run's config lists every field "
-            f"(from an older clothfling? its default is {shown!r})"
-        )
-    kwargs = {n: _coerce(f"{prefix}{n}", data[n], hints[n]) for n in names if n in data}
-    return cls(**kwargs)
-
-
-def parse_config(text: str, source: str = "config") -> TrainCfg:
-    """A TrainCfg from JSON text; every problem is a ConfigError naming ``source`` and the field."""
-    if not text.strip():
-        raise ConfigError(f"{source} is empty; expected the run's JSON config")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ConfigError(
-            f"{source} is not valid JSON (line {err.lineno} column {err.colno}: {err.msg})"
-        ) from err
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source} must hold a JSON object (the run's TrainCfg), not {type(data).__name__}")
-    try:
-        return _build(TrainCfg, data)
-    except ConfigError as err:
-        raise ConfigError(f"{source}: {err}") from err
 
 
 def load_config(run_dir: Path) -> TrainCfg:

@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from clothfling.atomic import failpoint
 from clothfling.config import ConfigError, PpoCfg, TrainCfg
+from clothfling.errors import TrainingInterrupted
 from clothfling.rl.checkpoint import (
     CONFIG_NAME,
     CheckpointError,
@@ -48,16 +49,6 @@ from clothfling.rl.runlog import (
     rewrite_metrics,
 )
 from clothfling.rl.state import capture, restore, seed_everything
-
-
-class TrainingInterrupted(Exception):
-    """SIGTERM or Ctrl-C stopped training; ``checkpoint`` holds the last finished iteration (or None)."""
-
-    def __init__(self, signum: int, checkpoint: Path | None, out: Path):
-        self.signum, self.checkpoint, self.out = signum, checkpoint, out
-        name = signal.Signals(signum).name
-        saved = f"final checkpoint {checkpoint}" if checkpoint else "no iteration had finished"
-        super().__init__(f"{name}: training stopped; {saved}; continue with --resume {out}")
 
 
 def rsl_rl_cfg(ppo: PpoCfg) -> dict:
