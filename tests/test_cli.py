@@ -36,3 +36,23 @@ def test_warp_start_up_output_only_with_verbose(verbose):
     assert r.returncode == 0, r.stderr
     assert ("Warp " in r.stdout and "initialized" in r.stdout) == verbose, r.stdout[-500:]
     assert '"num_envs": 4' in r.stdout
+
+
+def test_eval_never_replaces_an_eval_json_unasked(tmp_path, capsys):
+    """The shipped 500-cloth eval.json must survive a casual ``clothfling eval``: refused, bytes unchanged."""
+    import hashlib
+
+    from clothfling.presets import train_preset
+    from clothfling.rl.checkpoint import save_config
+
+    run = tmp_path / "run"
+    run.mkdir()
+    save_config(run, train_preset("ci"))
+    path = run / "eval_untrained.json"
+    path.write_text('{"kept": true}')
+    before = hashlib.sha256(path.read_bytes()).hexdigest()
+    assert main(["eval", str(run), "--untrained", "--cloths", "1", "--no-progress"]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == before
+    assert main(["eval", str(run), "--untrained", "--cloths", "1", "--no-progress", "--force"]) == 0
+    assert "kept" not in path.read_text() and '"env_sha256"' in path.read_text()

@@ -6,6 +6,7 @@ without any simulation; one end-to-end test runs ``reproduce`` and ``report`` on
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -151,20 +152,33 @@ def test_group_runs_by_config_method_and_seed(tmp_path):
         rep.group_runs([*runs, _run_folder(tmp_path / "b", "full", 0)])
 
 
-def test_eval_json_is_reused_only_for_the_latest_checkpoint_on_the_same_cloths(tmp_path, monkeypatch):
+def test_eval_json_is_reused_only_for_the_same_checkpoint_bytes_env_and_cloths(tmp_path, monkeypatch):
     run = _run_folder(tmp_path / "full", "full", 0)
     calls = []
     monkeypatch.setattr(rep, "evaluate", lambda d, ev: calls.append(ev) or FULL[0])
     ev = EvalCfg(n_cloths=2, seed=EVAL_SEED)
-    (run / "eval.json").write_text(json.dumps(FULL[0] | {"checkpoint": "elsewhere/model_1.pt"}))
+    made = rep.provenance(rep.load_config(run), run / "model_1.pt")
+    stored = FULL[0] | {"checkpoint": "elsewhere/model_1.pt"} | made
+    (run / "eval.json").write_text(json.dumps(stored))
     assert rep.eval_or_reuse(run, ev)["checkpoint"] == "elsewhere/model_1.pt" and not calls
     for stale in (EvalCfg(n_cloths=3, seed=EVAL_SEED), EvalCfg(n_cloths=2, seed=EVAL_SEED + 1)):
         rep.eval_or_reuse(run, stale)
-    (run / "model_2.pt").write_bytes(b"x")  # a newer checkpoint than the eval's
+    (run / "eval.json").write_text(json.dumps(stored))
+    (run / "model_1.pt").write_bytes(b"y")  # retrained under the same name
     rep.eval_or_reuse(run, ev)
+    (run / "model_1.pt").write_bytes(b"x")
+    (run / "eval.json").write_text(json.dumps(stored))
+    cfg = rep.load_config(run)
+    save_config(run, dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, limits="velocity")))
+    rep.eval_or_reuse(run, ev)  # another env config
+    save_config(run, cfg)
+    (run / "eval.json").write_text(json.dumps({k: v for k, v in stored.items() if k != "env_sha256"}))
+    rep.eval_or_reuse(run, ev)  # an eval that does not say what it was made from
     (run / "eval.json").write_text("{not json")
     rep.eval_or_reuse(run, ev)
-    assert len(calls) == 4
+    assert len(calls) == 6
+    (run / "eval.json").write_text(json.dumps(stored))
+    assert rep.eval_or_reuse(run, ev) == stored and len(calls) == 6
 
 
 def test_reproduce_two_seeds_then_report_from_shipped_folders(tmp_path):

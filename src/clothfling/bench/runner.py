@@ -16,6 +16,7 @@ from typing import Literal
 
 import torch
 
+from clothfling import progress
 from clothfling.atomic import atomic_write_text
 from clothfling.bench.fidelity import (
     convergence_section,
@@ -34,6 +35,7 @@ from clothfling.bench.scenes import (
     swing_mid,
     swing_schedule,
 )
+from clothfling.bench.startup import startup_section
 from clothfling.config import (
     ClothCfg,
     ConfigError,
@@ -306,6 +308,7 @@ SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {
     "fidelity": fidelity_section,
     "convergence": convergence_section,
     "features": features_section,
+    "startup": startup_section,
     **_task_sections(),
 }
 
@@ -333,6 +336,8 @@ def summary(results: dict) -> str:
         lines.append(f"xpbd  {big['envs']:5d} envs  {big['env_frames_per_s']:.0f} env-frames/s")
         if "speedup_xpbd_vs_vbd" in cloth:
             lines.append(f"speed-up xpbd vs vbd: {cloth['speedup_xpbd_vs_vbd']:.1f}x")
+    for args, r in results.get("startup", {}).get("commands", {}).items():
+        lines.append(f"clothfling {args}: {r['median_s']:.2f} s (median), {r['max_s']:.2f} s (max)")
     if results.get("fidelity"):
         lines += fidelity_summary(results["fidelity"])
     if results.get("convergence"):
@@ -396,8 +401,11 @@ def run(opts: BenchOpts, json_path: str | None = None) -> dict:
     # the host and the defaults every section starts from: what and where a JSON measured
     results: dict = {"host": host_info()}
     results["defaults"] = {"sim": asdict(opts.sim("xpbd")), "cloth": asdict(ClothCfg())}
+    shown = progress.bar(len(opts.sections), "bench", "section")
     for name in opts.sections:  # write after every section, so a long run keeps what it finished
+        shown.set_postfix_str(name)
         results[name] = SECTIONS[name](opts)
+        shown.update()
         if json_path:
             atomic_write_text(Path(json_path), json.dumps(results, indent=2))
             if name == "frontier":
@@ -405,5 +413,6 @@ def run(opts: BenchOpts, json_path: str | None = None) -> dict:
 
                 png = plot_frontier(results[name], Path(json_path).with_suffix(".frontier.png"))
                 print(f"clothfling: wrote {png}")
-        print(summary({name: results[name]}), flush=True)
+        shown.write(summary({name: results[name]}))
+    shown.close()
     return results

@@ -13,6 +13,7 @@ import contextlib
 import errno
 import os
 import re
+import sys
 from pathlib import Path
 
 from clothfling.config import ConfigError
@@ -38,6 +39,30 @@ def quiet_libraries(verbose: bool) -> None:
         os.environ["CLOTHFLING_VERBOSE"] = "1"
     else:
         os.environ.pop("CLOTHFLING_VERBOSE", None)
+        with _native_stderr_hidden():  # the "no CUDA driver" line is a C fprintf, past the log level
+            wp.init()
+
+
+@contextlib.contextmanager
+def _native_stderr_hidden():
+    """File descriptor 2 to /dev/null for the block (native code writes there, not to sys.stderr)."""
+    sys.stderr.flush()
+    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 2)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+def compile_notice(device: str) -> None:
+    """One line before a first run's kernel compile, which would otherwise look like a hang."""
+    from clothfling.sim.xpbd_cpu import kernels_on_disk
+
+    if device == "cpu" and not kernels_on_disk():
+        print("clothfling: compiling the cloth kernels, first run only (about a minute) ...", file=sys.stderr)
 
 
 def split_verbose(argv: list[str]) -> tuple[list[str], bool]:

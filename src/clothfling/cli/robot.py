@@ -9,7 +9,7 @@ from typing import Annotated, Literal
 import tyro
 
 from clothfling.cli import errors as errs
-from clothfling.cli.run import MethodName, PresetName, _resolved, _setup_torch
+from clothfling.cli.run import MethodName, PresetName, _prepare_run, _resolved
 from clothfling.config import ConfigError, EvalCfg, check_range
 
 
@@ -40,7 +40,7 @@ def play(
 
         errs.check_output(rrd, "--rrd", (".rrd",))
         require_rerun()  # before the rollout, not after it
-    _setup_torch("cpu")
+    _prepare_run("cpu")
     if target is not None:
         run_dir, ckpt = resolve_checkpoint(target)
         cfg = load_config(run_dir)
@@ -76,7 +76,7 @@ def plot_motion(
 
     check_range("--scale", scale, 0.0, 100.0, lo_open=True)
     errs.check_output(out, "--out", (".png", ".pdf", ".svg"))
-    _setup_torch("cpu")
+    _prepare_run("cpu")
     cfg = EnvCfg(num_envs=1)
     a = torch.zeros(1, 55)
     if action_seed is not None:
@@ -98,6 +98,7 @@ def export(
     allow_violations: bool = False,
     robot: Literal["panda", "fr3"] | None = None,
     batch_envs: int = 10,
+    no_progress: bool = False,
 ) -> None:
     """Export 1 kHz joint trajectories (NPZ + CSV) of a run's policy on unseen cloths, with report.json.
 
@@ -112,7 +113,7 @@ def export(
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; pass a folder for the trajectories")
     errs.check_output(out / "report.json", "--out")
-    _setup_torch("cpu")
+    _prepare_run("cpu", progress=not no_progress)
     res = export_trajectories(
         target, out, ev, placement_only=placement_only, allow_violations=allow_violations, robot=robot
     )
@@ -139,7 +140,7 @@ def export_policy(
     for path, flag, suffix in ((onnx, "--onnx", ".onnx"), (jit, "--jit", ".pt")):
         if path is not None and (path.suffix != suffix or path.is_dir()):
             raise ConfigError(f"{flag} {path} must be a file path ending in {suffix}")
-    _setup_torch("cpu")
+    _prepare_run("cpu")
     print(f"clothfling: wrote {', '.join(str(p) for p in run_export(target, onnx, jit))}")
 
 

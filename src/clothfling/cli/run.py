@@ -53,16 +53,21 @@ def _resolved(
         cfg = dataclasses.replace(cfg, iterations=iterations)
     if seed is not None:
         cfg = dataclasses.replace(cfg, seed=seed)
-    _setup_torch(cfg.env.sim.device)
     return cfg
 
 
-def _setup_torch(device: str) -> None:
-    """One torch thread on the CPU: the cloth kernels own the cores; torch small ops lose to contention."""
+def _prepare_run(device: str, progress: bool = True) -> None:
+    """Before a command simulates: one torch thread on the CPU (the cloth kernels own the cores; torch
+    small ops lose to contention), progress bars on or off, and a line if the kernels are about to be
+    compiled."""
     import torch
 
+    from clothfling import progress as bars
+
+    bars.set_enabled(progress)
     if device == "cpu":
         torch.set_num_threads(1)
+    errs.compile_notice(device)
 
 
 def config(
@@ -104,7 +109,7 @@ def train(
     if resume is not None:
         if pending() != Overrides():
             raise ConfigError("--resume keeps the run's saved config; drop --config and the --FIELD flags")
-        _setup_torch(device)
+        _prepare_run(device)
         from clothfling.rl.checkpoint import load_config
 
         cfg, out = load_config(resume), resume
@@ -123,6 +128,7 @@ def train(
             limits=limits,
         )
         out = out or Path("runs") / f"{preset}-{method}-s{seed}"
+        _prepare_run(cfg.env.sim.device)
     last = run_train(cfg, out, resume=resume is not None, progress=not no_progress)
     print(f"clothfling: trained {cfg.iterations} iterations; last checkpoint {last}")
 
@@ -134,10 +140,13 @@ def evaluate(
     json: Path | None = None,
     batch_envs: int = 100,
     untrained: bool = False,
+    no_progress: bool = False,
+    force: bool = False,
 ) -> None:
     """Evaluate a run folder (its latest checkpoint) or a checkpoint file on unseen cloths.
 
-    Writes Tables I and II as JSON (--json, default <run>/eval.json) and Markdown beside it.
+    Writes Tables I and II as JSON (--json, default <run>/eval.json) and Markdown beside it; an existing
+    file is never replaced unless --force (pass a new --json path to keep both).
     --untrained evaluates the run's freshly initialised policy instead (the learning baseline).
     """
     from clothfling.eval.evaluate import evaluate as run_eval
@@ -147,7 +156,9 @@ def evaluate(
     run_dir = target if target.is_dir() else target.parent
     path = json or run_dir / ("eval_untrained.json" if untrained else "eval.json")
     errs.check_output(path, "--json", (".json",))
-    _setup_torch("cpu")
+    if path.exists() and not force:
+        raise ConfigError(f"--json {path} exists; pass --force to replace it, or another --json path")
+    _prepare_run("cpu", progress=not no_progress)
     result = run_eval(target, ev, untrained=untrained)
     write_results(result, path)
     cov = result["coverage"]["height_aware"]
@@ -186,7 +197,9 @@ def bench(
     frontier_air: AirName | None = None,
     frontier_limits: LimitsName | None = None,
     quick: bool = False,
+    no_progress: bool = False,
     sections: tuple[str, ...] = (
+        "startup",
         "cloth",
         "features",
         "motion",
@@ -204,7 +217,7 @@ def bench(
     """
     from clothfling.bench import BenchOpts, run
 
-    _setup_torch(device)
+    _prepare_run(device, progress=not no_progress)
     scales = {} if time_scales is None else {"time_scales": time_scales}  # default: TIME_SCALES
     opts = BenchOpts(
         device=device,
@@ -275,6 +288,7 @@ def reproduce(
     cfg = _resolved(
         preset, methods[0], device=device, iterations=iterations, seed=seeds[0], air=air, limits=limits
     )
+    _prepare_run(device, progress=not no_progress)
     path = run_reproduce(
         cfg, methods, out, ev, seeds=seeds, video=not no_video, progress=not no_progress, showcase=showcase
     )
@@ -288,6 +302,7 @@ def report(
     out: Path = Path("results/report"),
     batch_envs: int = 100,
     no_video: bool = False,
+    no_progress: bool = False,
 ) -> None:
     """REPORT.md and results.json (as reproduce writes them) from run folders trained before.
 
@@ -302,6 +317,6 @@ def report(
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; pass a folder for the report")
     ev = EvalCfg(n_cloths=cloths, seed=seed, batch_envs=batch_envs)
-    _setup_torch("cpu")
+    _prepare_run("cpu", progress=not no_progress)
     path = write_report(out, group_runs(list(runs)), ev, video=not no_video)
     print(f"clothfling: report written to {path}")

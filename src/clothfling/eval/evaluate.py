@@ -10,12 +10,14 @@ eval seed, the same for every method trained on the same ranges.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
+from clothfling import progress
 from clothfling.atomic import atomic_write_text
 from clothfling.config import MATERIAL_FIELDS, EnvCfg, EvalCfg, TrainCfg, ablation_of
 from clothfling.rl.checkpoint import (
@@ -115,10 +117,12 @@ def rollout_cloths(
     if materials is None:
         materials = EnvMaterials.fixed(cfg.env.cloth, len(lengths))
     rows: list[dict] = []
+    shown = progress.bar(len(lengths), f"eval {ablation_of(cfg.env)}", "cloth")
     for start in range(0, len(lengths), batch_envs):
         chunk = lengths[start : start + batch_envs]
         mats = EnvMaterials(**{k: getattr(materials, k)[start : start + batch_envs] for k in MATERIAL_FIELDS})
         r = run_policy(cfg, chunk, checkpoint, materials=mats).last
+        shown.update(len(chunk))
         for i, length in enumerate(chunk.tolist()):
             row = {
                 "length": length,
@@ -134,6 +138,7 @@ def rollout_cloths(
             row |= {f"{k}_raw": float(r.terms[k][i]) for k in TERMS}
             row |= {f"{k}_weighted": float(r.weighted[k][i]) for k in TERMS}
             rows.append(row | _motion_row(r, i))
+    shown.close()
     return rows
 
 
@@ -249,6 +254,24 @@ def summarise(
     }
 
 
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes (a checkpoint retrained under the same name differs)."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def env_sha256(cfg: TrainCfg) -> str:
+    """The SHA-256 of the resolved env config's canonical JSON: the physics, robot and task evaluated."""
+    return hashlib.sha256(json.dumps(dataclasses.asdict(cfg.env), sort_keys=True).encode()).hexdigest()
+
+
+def provenance(cfg: TrainCfg, checkpoint: Path | None) -> dict[str, str | None]:
+    """What an eval was made from, so a stored eval is reused only for exactly that checkpoint and env."""
+    return {
+        "checkpoint_sha256": None if checkpoint is None else file_sha256(checkpoint),
+        "env_sha256": env_sha256(cfg),
+    }
+
+
 def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
     """Evaluate a run folder (latest checkpoint) or a checkpoint file on ``ev.n_cloths`` unseen cloths."""
     run_dir, checkpoint = resolve_checkpoint(target) if not untrained else (target, None)
@@ -264,7 +287,7 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
         seed=ev.seed,
         limits=cfg.env.limits,
         physics=physics_of(cfg.env),
-    )
+    ) | provenance(cfg, checkpoint)
 
 
 def write_results(result: dict, json_path: Path) -> None:

@@ -11,13 +11,21 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import torch
 
 from clothfling.atomic import atomic_write_text
 from clothfling.config import ABLATIONS, ConfigError, EvalCfg, TrainCfg, ablation_of, with_ablation
-from clothfling.eval.evaluate import EVAL_VERSION, evaluate, physics_of, run_policy, write_results
+from clothfling.eval.evaluate import (
+    EVAL_VERSION,
+    evaluate,
+    physics_of,
+    provenance,
+    run_policy,
+    write_results,
+)
 from clothfling.eval.report import length_table, physics_text, table_i, table_ii
 from clothfling.eval.seeds import comparisons, pool
 from clothfling.eval.showcase import SHIPPED_FULL, showcase_lines
@@ -52,27 +60,38 @@ def cfg_for(cfg: TrainCfg, method: str) -> TrainCfg:
     return dataclasses.replace(cfg, env=with_ablation(cfg.env, method))
 
 
-def eval_or_reuse(run_dir: Path, ev: EvalCfg) -> dict:
-    """``run_dir``'s eval.json when it holds the run's latest checkpoint on ``ev``'s cloths, else a new one.
+def stale_reason(saved, run_dir: Path, ev: EvalCfg) -> str | None:
+    """Why a stored eval is not ``run_dir``'s latest checkpoint on ``ev``'s cloths, or None if it is.
 
-    Matched on the checkpoint's file name (not its path, so a moved or cloned folder still matches), the
-    number of cloths and the eval seed; anything else (a stale, partial or unreadable file) is redone.
-    The file sits beside the checkpoints, where ``checkpoints`` and ``load_config`` never look.
-    """
+    Matched on the checkpoint's SHA-256 (not its name: a retrained ``model_399.pt`` differs) and the
+    run's resolved env config's, the cloth count, the eval seed and the eval version."""
+    if not isinstance(saved, dict) or "per_cloth" not in saved:
+        return "no readable eval"
+    if saved.get("eval_version") != EVAL_VERSION:
+        return f"eval version {saved.get('eval_version')}, not {EVAL_VERSION}"
+    if (saved.get("n_cloths"), saved.get("seed")) != (ev.n_cloths, ev.seed):
+        return f"{saved.get('n_cloths')} cloths of seed {saved.get('seed')}, not {ev.n_cloths} of {ev.seed}"
+    want = provenance(load_config(run_dir), resolve_checkpoint(run_dir)[1])
+    for key, value in want.items():
+        if saved.get(key) != value:
+            return f"another {key.removesuffix('_sha256')} (SHA-256 differs or is not recorded)"
+    return None
+
+
+def eval_or_reuse(run_dir: Path, ev: EvalCfg) -> dict:
+    """``run_dir``'s eval.json when it is exactly the run's latest checkpoint and env on ``ev``'s cloths
+    (``stale_reason``), else a new evaluation, written there; says which when it re-evaluates a file.
+    The file sits beside the checkpoints, where ``checkpoints`` and ``load_config`` never look."""
     path = run_dir / EVAL_NAME
-    latest = resolve_checkpoint(run_dir)[1]
     try:
         saved = json.loads(path.read_text()) if path.is_file() else None
     except (json.JSONDecodeError, UnicodeDecodeError):
         saved = None
-    if (
-        isinstance(saved, dict)
-        and (saved.get("n_cloths"), saved.get("seed")) == (ev.n_cloths, ev.seed)
-        and Path(str(saved.get("checkpoint"))).name == latest.name
-        and "per_cloth" in saved
-        and saved.get("eval_version") == EVAL_VERSION
-    ):
+    reason = stale_reason(saved, run_dir, ev)
+    if reason is None:
         return saved
+    if path.exists():
+        print(f"clothfling: {path}: {reason}; evaluating again", file=sys.stderr)
     result = evaluate(run_dir, ev)
     write_results(result, path)
     return result

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from clothfling import progress
 from clothfling.atomic import atomic_write_bytes, atomic_write_text
 from clothfling.config import ConfigError, EvalCfg
 from clothfling.eval.evaluate import heldout_lengths, run_policy
@@ -122,7 +123,9 @@ def export_trajectories(
     dt = cfg.env.sim.frame_dt
     cloths, lines, broken = [], [], []
     episodes = _episodes(cfg, heldout_lengths(cfg, ev), checkpoint, placement_only, ev.batch_envs)
+    shown = progress.bar(ev.n_cloths, "export", "cloth")
     for i, (length, coverage, samples) in enumerate(episodes):
+        shown.update()
         name = f"cloth_{i:03d}"
         ex = export_episode(samples, dt, scene)
         entry = _entry(ex, length, coverage)
@@ -136,6 +139,7 @@ def export_trajectories(
         cloths.append(entry)
         lines.append(summary_line(name, entry))
         broken += bad
+    shown.close()
     report = {
         "source": str(checkpoint),
         "seed": ev.seed,

@@ -13,6 +13,7 @@ FlingEnv step on this path and on the Warp kernels side by side, in one process)
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -26,6 +27,15 @@ from clothfling.sim._cpu_kernels import LANES
 from clothfling.sim.base import split_ranges
 from clothfling.sim.cloth import XpbdCloth
 from clothfling.sim.materials import EnvMaterials
+
+
+def kernels_on_disk() -> bool:
+    """Whether numba's disk cache holds the frame kernel, so this run loads it instead of compiling
+    (~1 min on 2 cores); True when numba's cache layout is not the one known here (say nothing)."""
+    try:
+        return os.path.exists(frame_blocks._cache._cache_file._index_path)
+    except AttributeError:
+        return True
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
