@@ -47,12 +47,15 @@ def test_onnx_and_torchscript_match_the_pytorch_policy(exported):
     session = ort.InferenceSession(str(root / "out" / "policy.onnx"), providers=["CPUExecutionProvider"])
     assert [i.name for i in session.get_inputs()] == ["obs"]
     assert [o.name for o in session.get_outputs()] == ["actions"]
-    onnx_out = np.concatenate([session.run(None, {"obs": o[None].numpy()})[0] for o in obs])  # traced at 1
+    onnx_one = np.concatenate([session.run(None, {"obs": o[None].numpy()})[0] for o in obs])  # batch 1
+    onnx_out = session.run(None, {"obs": obs[:64].numpy()})[0]  # (64, 55): the batch is dynamic
     jit = torch.jit.load(str(root / "out" / "policy.pt"))
     with torch.no_grad():
         jit_out = jit(obs).numpy()
     assert ref.shape == (100, 55) and np.abs(ref).max() > 1e-3
-    assert np.abs(onnx_out - ref).max() < 1e-5
+    assert onnx_out.shape == (64, 55)
+    assert np.abs(onnx_one - ref).max() < 1e-5
+    assert np.abs(onnx_out - jit_out[:64]).max() < 1e-5
     assert np.abs(jit_out - ref).max() < 1e-5
     # the normaliser is really in the files: feeding normalised inputs gives other actions
     with torch.no_grad():

@@ -14,6 +14,7 @@ import errno
 import os
 import re
 import sys
+import warnings
 from pathlib import Path
 
 from clothfling.config import ConfigError
@@ -26,7 +27,8 @@ class UsageError(ConfigError):
 
 
 def quiet_libraries(verbose: bool) -> None:
-    """Warp's init banner and module-load lines, and RSL-RL's printout, only with ``--verbose``.
+    """Warp's init banner, module-load lines and no-CUDA-driver line, RSL-RL's printout, and torch's
+    deprecation and exporter chatter, only with ``--verbose``.
 
     Must run before Warp is first initialised (``wp.init`` in the cloth backend or coverage).
     """
@@ -39,6 +41,9 @@ def quiet_libraries(verbose: bool) -> None:
         os.environ["CLOTHFLING_VERBOSE"] = "1"
     else:
         os.environ.pop("CLOTHFLING_VERBOSE", None)
+        for category in (FutureWarning, DeprecationWarning):  # torch's and onnx's, not the user's to fix
+            warnings.filterwarnings("ignore", category=category)
+        os.environ.setdefault("TORCH_LOGS", "-onnx")  # "torchvision is not installed" (read at torch import)
         with _native_stderr_hidden():  # the "no CUDA driver" line is a C fprintf, past the log level
             wp.init()
 

@@ -2,9 +2,9 @@
 
 The exported networks are RSL-RL's ``_OnnxMLPModel`` / ``_TorchMLPModel``: the observation normaliser
 (``EmpiricalNormalization``, running mean and std frozen at export) followed by the actor MLP and the
-Gaussian's deterministic output (its mean). Input: the raw observation (``obs``, float32, the ONNX
-graph is traced at batch 1): 92 dims, 98 where the run's ``EnvCfg.observation`` is "oracle" (the spec
-gives the run's size and layout); output: the raw, unbounded 55-D action (``actions``). Turning an
+Gaussian's deterministic output (its mean). Input: the raw observation (``obs``, float32, any batch:
+the ONNX graph's first dimension is dynamic, ``batch``): 92 dims, 98 where the run's
+``EnvCfg.observation`` is "oracle" (the spec gives the run's size and layout); output: the raw, unbounded 55-D action (``actions``). Turning an
 action into a motion needs ``motion.dmp.decode_action`` and the DMP constants, which the decode spec
 beside each file holds (``<file stem>.decode.json``), so a robot computer needs no clothfling config.
 """
@@ -12,6 +12,7 @@ beside each file holds (``<file stem>.decode.json``), so a robot computer needs 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import tempfile
 from pathlib import Path
@@ -99,6 +100,28 @@ def _onnx_bytes(path: Path) -> bytes:
     return onnx.load(str(path)).SerializeToString()  # loads the external data into the model
 
 
+def _export_onnx(runner, folder: str, filename: str) -> None:
+    """RSL-RL's ONNX model of the policy (``as_onnx``), exported as its runner does but with a dynamic
+    batch dimension: its ``export_policy_to_onnx`` traces at batch 1, and a robot or a batched
+    evaluator should not need one session call per observation."""
+    import torch
+
+    model = runner.alg.get_policy().as_onnx(verbose=False)
+    model.to("cpu").eval()
+    batch = torch.export.Dim("batch")
+    torch.onnx.export(
+        model,
+        model.get_dummy_inputs(),
+        str(Path(folder) / filename),
+        export_params=True,
+        opset_version=18,
+        verbose=False,
+        input_names=model.input_names,
+        output_names=model.output_names,
+        dynamic_shapes=tuple({0: batch} for _ in model.input_names),
+    )
+
+
 def _write_via(export, path: Path, onnx_file: bool) -> None:
     """Run an RSL-RL exporter (which writes in place) into a temporary folder, then write atomically."""
     with tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.name}.") as tmp:
@@ -116,7 +139,8 @@ def export_policy(target: Path, onnx: Path | None, jit: Path | None) -> list[Pat
     runner = _runner(cfg, checkpoint)
     spec = json.dumps(decode_spec(cfg, checkpoint), indent=2, allow_nan=False)
     written: list[Path] = []  # a shared spec path (same stem and folder) is listed once
-    for path, export in ((onnx, runner.export_policy_to_onnx), (jit, runner.export_policy_to_jit)):
+    onnx_export = functools.partial(_export_onnx, runner)
+    for path, export in ((onnx, onnx_export), (jit, runner.export_policy_to_jit)):
         if path is None:
             continue
         path.parent.mkdir(parents=True, exist_ok=True)
