@@ -1,12 +1,13 @@
-"""Policy export: ONNX and TorchScript through RSL-RL's own exporters, plus the decode spec as JSON.
+"""Policy export: ONNX and TorchScript of RSL-RL's export models, plus the decode spec as JSON.
 
 The exported networks are RSL-RL's ``_OnnxMLPModel`` / ``_TorchMLPModel``: the observation normaliser
 (``EmpiricalNormalization``, running mean and std frozen at export) followed by the actor MLP and the
 Gaussian's deterministic output (its mean). Input: the raw observation (``obs``, float32, any batch:
 the ONNX graph's first dimension is dynamic, ``batch``): 92 dims, 98 where the run's
-``EnvCfg.observation`` is "oracle" (the spec gives the run's size and layout); output: the raw, unbounded 55-D action (``actions``). Turning an
-action into a motion needs ``motion.dmp.decode_action`` and the DMP constants, which the decode spec
-beside each file holds (``<file stem>.decode.json``), so a robot computer needs no clothfling config.
+``EnvCfg.observation`` is "oracle" (the spec gives the run's size and layout); output: the raw,
+unbounded 55-D action (``actions``). Turning an action into a motion needs
+``motion.dmp.decode_action`` and the DMP constants, which the decode spec beside each file holds
+(``<file stem>.decode.json``), so a robot computer needs no clothfling config.
 """
 
 from __future__ import annotations
