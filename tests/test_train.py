@@ -204,3 +204,16 @@ def test_reach_curriculum_front_must_keep_the_zero_action_inside():
         dataclasses.replace(cfg, curriculum_front=-0.15, curriculum_iterations=2)
     with pytest.raises(ConfigError, match="train.curriculum_iterations"):
         dataclasses.replace(cfg, curriculum_front=0.2, curriculum_iterations=0)
+
+
+def test_wandb_logger_writes_an_offline_run(tmp_path, monkeypatch):
+    """--logger wandb: RSL-RL's W&B writer gets the scalars (offline here), TensorBoard and CSV still."""
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_DIR", str(tmp_path))
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    out = tmp_path / "run"
+    train(dataclasses.replace(train_preset("ci"), iterations=1), out, progress=False, logger="wandb")
+    runs = list((tmp_path / "wandb").glob("offline-run-*/run-*.wandb"))
+    assert len(runs) == 1 and runs[0].stat().st_size > 0
+    assert list((out / "tb").glob("events.*")) and (out / "metrics.csv").read_text().count("\n") == 2

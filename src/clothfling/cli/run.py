@@ -94,12 +94,14 @@ def train(
     robot: Literal["panda", "fr3"] | None = None,
     air: AirName | None = None,
     limits: LimitsName | None = None,
+    logger: Literal["tensorboard", "wandb"] = "tensorboard",
 ) -> None:
     """Train PPO on FlingEnv. Writes checkpoints, config.json, metrics.csv and TensorBoard to --out.
 
     --robot fr3 trains for an FR3: the env keeps placements inside its limit tables, not the Panda's.
     --air (cloth.air: off, the paper's physics and the default, or drag-lift) and --limits (env.limits:
     time-scale, the default, velocity or off) name the physics; config.json records both.
+    --logger wandb also logs to Weights & Biases (RSL-RL's writer; $WANDB_PROJECT, WANDB_MODE=offline).
 
     --resume RUN_DIR continues a killed run from its last checkpoint with its saved config (an existing
     --out is never overwritten). Default --out: runs/<preset>-<method>-s<seed>.
@@ -129,7 +131,7 @@ def train(
         )
         out = out or Path("runs") / f"{preset}-{method}-s{seed}"
         _prepare_run(cfg.env.sim.device)
-    last = run_train(cfg, out, resume=resume is not None, progress=not no_progress)
+    last = run_train(cfg, out, resume=resume is not None, progress=not no_progress, logger=logger)
     print(f"clothfling: trained {cfg.iterations} iterations; last checkpoint {last}")
 
 

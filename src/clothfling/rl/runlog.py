@@ -12,6 +12,7 @@ import csv
 import io
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import torch
 from tqdm import tqdm
 
 from clothfling.atomic import atomic_torch_save, atomic_write_text
+from clothfling.config import ConfigError, check_choice
 
 METRICS_NAME = "metrics.csv"
 DIVERGENCE_NAME = "divergence.json"
@@ -80,18 +82,35 @@ class MetricsCsv:
             f.write(buf.getvalue())  # one write: a kill leaves whole rows or a cut last row, never mixed
 
 
+LOGGERS = ("tensorboard", "wandb")
+"""Where training scalars go besides metrics.csv: TensorBoard events, or those and Weights & Biases."""
+
+
+def make_writer(log_dir: Path, start: int, logger: str):
+    """A TensorBoard ``SummaryWriter`` for ``log_dir``, or RSL-RL's W&B writer (one of them, TensorBoard
+    too); a missing ``wandb`` package is a one-line ConfigError before any iteration runs."""
+    check_choice("--logger", logger, LOGGERS)
+    if logger == "wandb":
+        from rsl_rl.utils.wandb_log_writer import WandbLogWriter, wandb
+
+        if wandb is None:
+            raise ConfigError("--logger wandb needs the wandb package: pip install wandb")
+        return WandbLogWriter(str(log_dir), os.environ.get("WANDB_PROJECT", "clothfling"))
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(log_dir=str(log_dir), purge_step=start)
+
+
 class RunLog:
     """Rank 0's side effects: CSV row, TensorBoard scalars, atomic checkpoints, divergence report."""
 
-    def __init__(self, out: Path, start: int):
-        from torch.utils.tensorboard import SummaryWriter
-
+    def __init__(self, out: Path, start: int, logger: str = "tensorboard"):
         for leftover in out.glob(".*.tmp"):  # temporary files of writes that a kill cut short
             leftover.unlink(missing_ok=True)
         rewrite_metrics(out / METRICS_NAME, start)
         self.out = out
         self.metrics = MetricsCsv(out / METRICS_NAME)
-        self.writer = SummaryWriter(log_dir=str(out / "tb"), purge_step=start)
+        self.writer = make_writer(out / "tb", start, logger)
         self.saved_it = start - 1
 
     def row(self, it: int, row: dict[str, float]) -> None:
@@ -112,6 +131,8 @@ class RunLog:
 
     def close(self) -> None:
         self.writer.close()
+        if hasattr(self.writer, "stop"):  # RSL-RL's W&B writer: finish the W&B run
+            self.writer.stop()
 
 
 def divergence_json(it: int, counts: torch.Tensor, lengths: torch.Tensor) -> str:

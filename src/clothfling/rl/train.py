@@ -312,8 +312,21 @@ def _install_update_failpoint(alg) -> None:
         alg.optimizer.register_step_post_hook(lambda *_: failpoint("update"))
 
 
-def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = True, env_hook=None) -> Path:
+def train(
+    cfg: TrainCfg,
+    out: Path,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    env_hook=None,
+    logger: str = "tensorboard",
+) -> Path:
     """Train (or resume) a run in ``out``; returns the path of the last checkpoint.
+
+    ``logger`` "wandb" also sends the scalars to Weights & Biases through RSL-RL's ``WandbLogWriter``
+    (project ``$WANDB_PROJECT``, default "clothfling"; ``WANDB_MODE=offline`` keeps them local); the
+    TensorBoard events and metrics.csv are written either way. It is not part of the config: where
+    scalars go does not change a run, and a resume may log elsewhere.
 
     ``env_hook(env)`` runs once after the env is built (tests use it to poison the cloth backend).
     Raises ``TrainingInterrupted`` after saving when SIGTERM or Ctrl-C arrives.
@@ -342,7 +355,7 @@ def train(cfg: TrainCfg, out: Path, *, resume: bool = False, progress: bool = Tr
     if runner.is_distributed:
         alg.broadcast_parameters()
     _install_update_failpoint(alg)
-    log = RunLog(out, start) if main else None
+    log = RunLog(out, start, logger) if main else None
     alg.train_mode()
     obs = env.get_observations().to(env.device)
     state = capture(start - 1, alg, env, run_cfg, divergence)
