@@ -76,7 +76,11 @@ def _dispatch(argv: list[str]) -> None:
     try:
         with errs.one_line_parse_errors():
             tyro.extras.subcommand_cli_from_dict(
-                SUBCOMMANDS, args=argv, prog="clothfling", description=DESCRIPTION
+                SUBCOMMANDS,
+                args=argv,
+                prog="clothfling",
+                description=DESCRIPTION,
+                config=(tyro.conf.FlagCreatePairsOff,),  # --no-progress, not also --no-no-progress
             )
     except SystemExit as done:
         if done.code in (0, None) and shortcuts is not None and _wants_help(argv):

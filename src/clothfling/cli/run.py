@@ -76,7 +76,16 @@ def config(
     air: AirName | None = None,
     limits: LimitsName | None = None,
 ) -> None:
-    """Print the resolved training config of a preset as JSON (with --air / --limits applied)."""
+    """Print the resolved training config of a preset as JSON (with every flag applied).
+
+    Args:
+        preset: Named preset: ci (seconds, tests), quick (a 2-core laptop), fling (the paper's fling
+            box, 4x the episodes), paper (Section V-A), variety (randomised materials).
+        method: Full, or an ablation: static-start (no probing), single-length (0.7 x 0.7 only),
+            single-material, oracle (true length and material observed).
+        air: cloth.air: off (the paper's PhysX default) or drag-lift (None: the preset's).
+        limits: env.limits: time-scale, velocity or off (None: the preset's).
+    """
     cfg = _resolved(preset, method, air=air, limits=limits)
     print(json.dumps(dataclasses.asdict(cfg), indent=2))
 
@@ -98,13 +107,20 @@ def train(
 ) -> None:
     """Train PPO on FlingEnv. Writes checkpoints, config.json, metrics.csv and TensorBoard to --out.
 
-    --robot fr3 trains for an FR3: the env keeps placements inside its limit tables, not the Panda's.
-    --air (cloth.air: off, the paper's physics and the default, or drag-lift) and --limits (env.limits:
-    time-scale, the default, velocity or off) name the physics; config.json records both.
-    --logger wandb also logs to Weights & Biases (RSL-RL's writer; $WANDB_PROJECT, WANDB_MODE=offline).
-
-    --resume RUN_DIR continues a killed run from its last checkpoint with its saved config (an existing
-    --out is never overwritten). Default --out: runs/<preset>-<method>-s<seed>.
+    Args:
+        preset: Named preset: ci, quick, fling, paper or variety (clothfling config --preset P shows it).
+        method: Full, or an ablation: static-start, single-length, single-material, oracle.
+        out: Run folder (default runs/<preset>-<method>-s<seed>); an existing one is never overwritten.
+        seed: Training seed (cloth draws, network init, PPO sampling).
+        device: cpu, or cuda / cuda:N.
+        envs: Parallel envs, env.num_envs (None: the preset's).
+        iterations: PPO iterations (None: the preset's); with --resume, extends the run.
+        resume: A killed or finished run folder to continue from its last checkpoint, with its config.
+        no_progress: No progress bar.
+        robot: panda or fr3: the limit tables the env keeps placements inside (None: the preset's).
+        air: cloth.air: off (the paper's physics) or drag-lift; recorded in config.json.
+        limits: env.limits: time-scale, velocity or off; recorded in config.json.
+        logger: tensorboard, or wandb too (RSL-RL's writer; $WANDB_PROJECT, WANDB_MODE=offline).
     """
     from clothfling.rl.train import train as run_train
 
@@ -147,9 +163,17 @@ def evaluate(
 ) -> None:
     """Evaluate a run folder (its latest checkpoint) or a checkpoint file on unseen cloths.
 
-    Writes Tables I and II as JSON (--json, default <run>/eval.json) and Markdown beside it; an existing
-    file is never replaced unless --force (pass a new --json path to keep both).
-    --untrained evaluates the run's freshly initialised policy instead (the learning baseline).
+    Writes Tables I and II as JSON and Markdown beside it.
+
+    Args:
+        target: A run folder (its latest checkpoint) or a model_<it>.pt.
+        cloths: Unseen cloths to evaluate on.
+        seed: Eval seed of the cloth draw (the paper-style tables use 1000003).
+        json: Output JSON (default <run>/eval.json, or eval_untrained.json).
+        batch_envs: Cloths simulated at once (results do not depend on it).
+        untrained: Evaluate the run's freshly initialised policy (the learning baseline).
+        no_progress: No progress bar.
+        force: Replace an existing JSON (otherwise refused; a new --json path keeps both).
     """
     from clothfling.eval.evaluate import evaluate as run_eval
     from clothfling.eval.evaluate import write_results
@@ -270,13 +294,22 @@ def reproduce(
 ) -> None:
     """Train each method, evaluate all on the same unseen cloths, write REPORT.md with Tables I-II, Figs. 2-4.
 
-    --air and --limits name the physics as for train (default: the preset's, the paper's air off).
-    --showcase DIR: when the run's full policy flings no cloth and DIR is a run in the same physics
-    whose rollout flings, the report also shows DIR's rollout, labelled as the shipped policy's.
-
-    --seeds 0 1 2 trains every method once per seed (run folders <out>/<method>-s<seed>); the tables then
-    give mean ± std over all cloths of all seeds, the s.e. over seeds, and full's gaps to the ablations.
     Re-running the same command resumes: finished runs and evaluations are reused, partial runs resumed.
+
+    Args:
+        preset: Named preset: ci, quick, fling, paper or variety.
+        methods: Methods to train: full, static-start, single-length (single-material, oracle).
+        out: Report folder; run folders go to <out>/<method>-s<seed>.
+        seeds: Training seeds; several give mean +- std over all cloths and the s.e. over seeds.
+        device: cpu, or cuda / cuda:N.
+        cloths: Unseen cloths every method is evaluated on (the same for all).
+        iterations: PPO iterations per run (None: the preset's).
+        no_video: No rollout.mp4.
+        no_progress: No progress bars.
+        air: cloth.air: off (the paper's physics) or drag-lift (None: the preset's).
+        limits: env.limits: time-scale, velocity or off (None: the preset's).
+        showcase: A shipped run in the same physics whose rollout the report shows, labelled, when the
+            run's own full policy flings no cloth.
     """
     from clothfling.eval.reproduce import reproduce as run_reproduce
 
@@ -308,9 +341,17 @@ def report(
 ) -> None:
     """REPORT.md and results.json (as reproduce writes them) from run folders trained before.
 
-    Each RUN folder (config.json + model_<it>.pt, e.g. policies/full policies/full-s1) is grouped by its
-    config's method and seed, evaluated on --cloths unseen cloths of eval seed --seed (its eval.json is
-    reused when it holds the latest checkpoint on the same cloths) and reported with the multi-seed tables.
+    Args:
+        runs: Run folders (config.json + model_<it>.pt), grouped by their config's method and seed.
+        cloths: Unseen cloths each run is evaluated on.
+        seed: Eval seed of the cloth draw.
+        out: Report folder.
+        batch_envs: Cloths simulated at once (results do not depend on it).
+        no_video: No rollout.mp4.
+        no_progress: No progress bars.
+
+    A run's eval.json is reused only when it records the SHA-256 of the run's latest checkpoint and of
+    its env config, on the same cloths; otherwise the run is evaluated again and the report says why.
     """
     from clothfling.eval.reproduce import group_runs, write_report
 
