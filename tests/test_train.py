@@ -138,18 +138,6 @@ def test_bad_checkpoints_give_clear_errors(run, tmp_path):
     assert main(["eval", str(tmp_path / "nope")]) == 2
 
 
-def test_torchrun_ranks_get_their_own_gpu_and_cloths(monkeypatch):
-    from clothfling.rl.train import _per_rank
-
-    cfg = train_preset("ci")
-    assert _per_rank(cfg) == (cfg, True)
-    monkeypatch.setenv("WORLD_SIZE", "2")
-    monkeypatch.setenv("RANK", "1")
-    monkeypatch.setenv("LOCAL_RANK", "1")
-    ranked, main = _per_rank(cfg)
-    assert not main and ranked.env.sim.device == "cuda:1" and ranked.env.seed == cfg.env.seed + 1
-
-
 def test_reproduce_writes_report_and_resumes(tmp_path):
     from clothfling.eval.reproduce import reproduce
 

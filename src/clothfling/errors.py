@@ -22,3 +22,7 @@ class TrainingInterrupted(Exception):
         name = signal.Signals(signum).name
         saved = f"final checkpoint {checkpoint}" if checkpoint else "no iteration had finished"
         super().__init__(f"{name}: training stopped; {saved}; continue with --resume {out}")
+
+
+class RankLost(RuntimeError):
+    """A distributed run stopped because another rank died, stalled or went out of sync; one line."""

@@ -7,6 +7,7 @@ export-policy and replay; ``errors`` turns bad input into one line on stderr and
 from __future__ import annotations
 
 import inspect
+import os
 import sys
 
 import tyro
@@ -16,7 +17,7 @@ from clothfling.cli import overrides as ov
 from clothfling.cli.robot import export, export_policy, play, plot_motion, replay
 from clothfling.cli.run import bench, config, evaluate, report, reproduce, train
 from clothfling.config import ConfigError
-from clothfling.errors import CheckpointError, TrainingInterrupted
+from clothfling.errors import CheckpointError, RankLost, TrainingInterrupted
 
 SUBCOMMANDS = {
     "config": config,
@@ -101,6 +102,12 @@ def main(argv: list[str] | None = None) -> int:
         return 128 + err.signum
     except (ConfigError, CheckpointError) as err:
         return _fail(str(err))
+    except RankLost as err:  # distributed training: the last checkpoint on disk is whole
+        print(
+            f"clothfling: error: rank {os.environ.get('RANK', '0')}: {err}; resume with --resume",
+            file=sys.stderr,
+        )
+        return 1
     except OSError as err:
         if verbose:
             raise

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -148,7 +149,8 @@ def train(
         out = out or Path("runs") / f"{preset}-{method}-s{seed}"
         _prepare_run(cfg.env.sim.device)
     last = run_train(cfg, out, resume=resume is not None, progress=not no_progress, logger=logger)
-    print(f"clothfling: trained {cfg.iterations} iterations; last checkpoint {last}")
+    if os.environ.get("RANK", "0") == "0":  # under torchrun, rank 0 speaks for the job
+        print(f"clothfling: trained {cfg.iterations} iterations; last checkpoint {last}")
 
 
 def evaluate(

@@ -14,6 +14,7 @@ from tqdm import tqdm
 
 from clothfling.config import TrainCfg
 from clothfling.rl.checkpoint import CheckpointError, config_json, load_weights
+from clothfling.rl.distributed import Ranks, rank_state
 
 CHECKPOINT_FORMAT = 2
 
@@ -86,8 +87,9 @@ def capture(it: int, alg, env, cfg: TrainCfg, divergence: torch.Tensor) -> dict:
     )
 
 
-def restore(data: dict, path: Path, alg, env, divergence: torch.Tensor) -> None:
-    """Put a checkpoint's full state back (weights, optimiser, lr, RNGs, env, divergence counts)."""
+def restore(data: dict, path: Path, alg, env, divergence: torch.Tensor, ranks: Ranks | None = None) -> None:
+    """Put a checkpoint's full state back (weights, optimiser, lr, RNGs, env, divergence counts); a
+    distributed run's checkpoint gives each rank its own RNG, env and divergence state."""
     from clothfling.task.env_state import load_env_state
 
     load_weights(alg, data, path)
@@ -95,6 +97,7 @@ def restore(data: dict, path: Path, alg, env, divergence: torch.Tensor) -> None:
     if not isinstance(extra, dict):
         tqdm.write(f"clothfling: warning: {path} has no RNG or env state; the resume is not bit-exact")
         return
+    extra = rank_state(extra, ranks or Ranks(), path)
     try:
         load_env_state(env, extra["env"])
         set_rng_state(extra["rng"], env.device)

@@ -41,6 +41,19 @@ from clothfling.rl.checkpoint import (
     load_config,
     save_config,
 )
+from clothfling.rl.distributed import (
+    Runner,
+    check_in_sync,
+    collective,
+    init_process_group,
+    leave,
+    mean_over_ranks,
+    rank_config,
+    ranks_from_env,
+    sum_over_ranks,
+    with_rank_states,
+    write_ranks,
+)
 from clothfling.rl.runlog import (
     METRICS_NAME,
     REPEAT_DIVERGENCE,
@@ -97,11 +110,9 @@ def make_runner(env, ppo: PpoCfg):
     RSL-RL prints the networks on construction; that goes to stdout only with ``CLOTHFLING_VERBOSE=1``
     (``clothfling --verbose``) so that errors and results are not buried.
     """
-    from rsl_rl.runners import OnPolicyRunner
-
     quiet = os.environ.get("CLOTHFLING_VERBOSE") != "1"
     with contextlib.redirect_stdout(io.StringIO()) if quiet else contextlib.nullcontext():
-        return OnPolicyRunner(env, rsl_rl_cfg(ppo), log_dir=None, device=str(env.device))
+        return Runner(env, rsl_rl_cfg(ppo), log_dir=None, device=str(env.device))
 
 
 # -- run folders ------------------------------------------------------------------------------------
@@ -254,17 +265,19 @@ def _collect(env, alg, obs, n_steps: int, reward_scale: float):
     return obs, {k: v / n_steps for k, v in sums.items()}, diverged
 
 
-def _per_rank(cfg: TrainCfg) -> tuple[TrainCfg, bool]:
-    """Under torchrun (WORLD_SIZE > 1) each rank runs on cuda:LOCAL_RANK with its own cloths (seed + rank).
+def repeats(divergence: torch.Tensor) -> torch.Tensor:
+    """How many envs diverged at least ``REPEAT_DIVERGENCE`` times (a count, for the log)."""
+    return (divergence >= REPEAT_DIVERGENCE).sum()
 
-    RSL-RL's runner then sets up NCCL and PPO averages the gradients; only rank 0 writes files.
-    Returns the config for this rank and whether it is rank 0.
-    """
-    if int(os.getenv("WORLD_SIZE", "1")) == 1:
-        return cfg, True
-    rank, local = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
-    sim = replace(cfg.env.sim, device=f"cuda:{local}")
-    return replace(cfg, env=replace(cfg.env, seed=cfg.env.seed + rank, sim=sim)), rank == 0
+
+def _prepare_in_rank_order(out: Path, cfg: TrainCfg, resume: bool, ranks):
+    """``prepare_run_dir`` on rank 0 first (it checks and makes the folder), then on the other ranks,
+    which only read: no rank sees a half-made folder."""
+    if ranks.main:
+        prepared = prepare_run_dir(out, cfg, resume, write=True)
+    if ranks.distributed:
+        collective(torch.distributed.barrier)
+    return prepared if ranks.main else prepare_run_dir(out, cfg, resume, write=False)
 
 
 # -- side effects of rank 0 -------------------------------------------------------------------------
@@ -333,10 +346,12 @@ def train(
     """
     from clothfling.task.env import FlingEnv
 
-    main = int(os.getenv("RANK", "0")) == 0
-    cfg, start, ckpt_path = prepare_run_dir(out, cfg, resume, write=main)
+    ranks = ranks_from_env()
+    main = ranks.main
+    init_process_group(ranks, rank_config(cfg, ranks).env.sim.device)
+    cfg, start, ckpt_path = _prepare_in_rank_order(out, cfg, resume, ranks)
     run_cfg = cfg
-    cfg, main = _per_rank(cfg)
+    cfg = rank_config(cfg, ranks)
     seed_everything(cfg.seed)
     env = FlingEnv(cfg.env)
     if env_hook is not None:
@@ -346,19 +361,20 @@ def train(
     divergence = torch.zeros(env.num_envs, dtype=torch.long)  # (E,) diverged episodes per env so far
     if ckpt_path is not None:
         data = load_checkpoint(ckpt_path, str(env.device), expect=run_cfg)
-        restore(data, ckpt_path, alg, env, divergence)
+        restore(data, ckpt_path, alg, env, divergence, ranks)
         start = int(data["iter"]) + 1
     if start >= cfg.iterations:
         raise CheckpointError(f"nothing to train: {out} is already at iteration {start} of {cfg.iterations}")
     if resume and main and load_config(out).iterations != run_cfg.iterations:
         save_config(out, run_cfg)  # an extended run's folder says what it was asked to do
     if runner.is_distributed:
-        alg.broadcast_parameters()
+        collective(alg.broadcast_parameters)
+        write_ranks(out, cfg, ranks)
     _install_update_failpoint(alg)
     log = RunLog(out, start, logger) if main else None
     alg.train_mode()
     obs = env.get_observations().to(env.device)
-    state = capture(start - 1, alg, env, run_cfg, divergence)
+    state = with_rank_states(capture(start - 1, alg, env, run_cfg, divergence), ranks)
     last = ckpt_path
     with _interruptible() as seen:
         try:
@@ -373,20 +389,25 @@ def train(
             for it in bar:
                 _apply_schedules(alg, cfg.ppo, it, cfg.iterations)
                 curriculum = _apply_curriculum(env, cfg, it) | _apply_limits_curriculum(env, cfg, it)
-                obs, logs, div_it = _collect(env, alg, obs, cfg.ppo.num_steps_per_env, cfg.ppo.reward_scale)
-                losses = alg.update()
+                steps = cfg.ppo.num_steps_per_env
+                obs, logs, div_it = collective(_collect, env, alg, obs, steps, cfg.ppo.reward_scale)
+                losses = collective(alg.update)
+                check_in_sync(alg, ranks, it)
                 before = divergence.clone()
                 divergence += div_it
+                logs = mean_over_ranks(logs, ranks, env.device)
                 row = {
                     "iteration": it,
-                    "episodes": (it + 1) * env.num_envs * cfg.ppo.num_steps_per_env,
+                    "episodes": (it + 1) * env.num_envs * steps * ranks.world_size,
                     "learning_rate": alg.learning_rate,
                     "action_std": float(alg.get_policy().output_std.detach().mean()),
                     **{f"loss/{k}": float(v) for k, v in losses.items()},
                     **logs,
                     **curriculum,
-                    "diverged/episodes": float(div_it.sum()),
-                    "diverged/repeat_envs": float((divergence >= REPEAT_DIVERGENCE).sum()),
+                    "diverged/episodes": float(sum_over_ranks(div_it.sum(), ranks)),
+                    "diverged/repeat_envs": float(
+                        sum_over_ranks((divergence >= REPEAT_DIVERGENCE).sum(), ranks)
+                    ),
                 }
                 bar.set_postfix(
                     reward=f"{logs.get('reward/total', float('nan')):.2f}",
@@ -395,7 +416,7 @@ def train(
                 if log is not None:
                     report_repeats(before, divergence, env.lengths)
                     log.row(it, row)  # before the capture: a saved iteration always has its row
-                state = capture(it, alg, env, run_cfg, divergence)
+                state = with_rank_states(capture(it, alg, env, run_cfg, divergence), ranks)
                 due = (it + 1) % cfg.save_every == 0 or it + 1 == cfg.iterations
                 if log is not None and due:
                     last = log.save(state, env.lengths)
@@ -404,4 +425,5 @@ def train(
             raise TrainingInterrupted(signum, _save_on_interrupt(log, state, env.lengths), out) from None
     if log is not None:
         log.close()
+    leave(ranks)
     return last
