@@ -11,6 +11,7 @@ nav:
   - Limits and what is not reproduced: limits.md
   - Training recipe: recipe.md
   - Benchmarks: benchmarks.md
+  - Distributed training: distributed.md
   - Materials: materials.md
   - Real robots: robot.md
   - Reliability: reliability.md

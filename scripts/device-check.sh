@@ -4,7 +4,9 @@
 #   2. `clothfling bench --sections gpu gpu_env` at 256, 1,024, 4,096 and 16,384 envs: env-frames/s of
 #      the cloth step (env-thread and block kernel, per-frame and episode graph) and of whole FlingEnv
 #      episodes on the block kernel,
-#   3. summary.json: the best block env-frames/s per size against the goal (>= 1e6 at >= 4,096 envs).
+#   3. a torchrun smoke run of distributed training (issue 36): 1 rank, and 2 ranks where 2 GPUs are
+#      lent (NCCL; gloo ranks on the CPU otherwise), ci preset, 3 iterations, 60 s each,
+#   4. summary.json: the best block env-frames/s per size against the goal (>= 1e6 at >= 4,096 envs).
 # Writes everything under $OUT (default results/device). Every step has its own time limit, so a slow
 # size loses only its own numbers; the budget below sums to < 8 min with compile time included.
 # Without CUDA it runs the same steps on the CPU at tiny sizes (--quick), a check of the script itself.
@@ -73,7 +75,19 @@ for i in "${!SIZES[@]}"; do
     grep -E "env-frames/s" "$OUT/bench-gpu-$n.log" | sed 's/^/    /'
 done
 
-# -- 3. summary
+# -- 3. torchrun smoke: the distributed path on this machine's devices
+NGPU=$(python -c "import torch; print(torch.cuda.device_count())" 2>/dev/null || echo 0)
+for n in 1 2; do
+    if [ "$DEVICE" = cuda ] && [ "$n" -gt "$NGPU" ]; then continue; fi
+    rm -rf "$OUT/torchrun-$n"
+    timeout 60 python -m torch.distributed.run --standalone --nproc_per_node="$n" -m clothfling.cli train \
+        --preset ci --device "$DEVICE" --iterations 3 --no-progress --out "$OUT/torchrun-$n/run" \
+        > "$OUT/torchrun-$n.log" 2>&1
+    echo "$?" > "$OUT/torchrun-$n.rc"
+    echo "device-check: torchrun $n rank(s) rc $(cat "$OUT/torchrun-$n.rc")"
+done
+
+# -- 4. summary
 python - "$OUT" "$DEVICE" "$(( $(date +%s) - start ))" "${SIZES[@]}" <<'EOF' || echo "device-check: summary failed"
 import json, sys
 from pathlib import Path
@@ -104,6 +118,7 @@ summary["goal_met"] = bool(big) and all(
     for e in big
 )
 summary["pytest_gpu_rc"] = int((out / "pytest-gpu.rc").read_text())
+summary["torchrun_rc"] = {p.stem.split("-")[1]: int(p.read_text()) for p in sorted(out.glob("torchrun-*.rc"))}
 (out / "summary.json").write_text(json.dumps(summary, indent=2))
 print(json.dumps(summary, indent=2))
 EOF

@@ -279,6 +279,7 @@ def features_section(opts: BenchOpts) -> dict:
 def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
     from clothfling.bench.ceiling import speed_ceiling_section
     from clothfling.bench.difficulty import difficulty_section
+    from clothfling.bench.distributed import distributed_section
     from clothfling.bench.frontier import frontier_section
     from clothfling.bench.landing import landing_section
     from clothfling.bench.materials import materials_section, probe_material_section
@@ -293,6 +294,7 @@ def _task_sections() -> dict[str, Callable[[BenchOpts], dict]]:
         "landing": landing_section,
         "materials": materials_section,
         "probe_material": probe_material_section,
+        "distributed": distributed_section,
         **_gpu_sections(),
     }
 
@@ -336,6 +338,10 @@ def summary(results: dict) -> str:
         lines.append(f"xpbd  {big['envs']:5d} envs  {big['env_frames_per_s']:.0f} env-frames/s")
         if "speedup_xpbd_vs_vbd" in cloth:
             lines.append(f"speed-up xpbd vs vbd: {cloth['speedup_xpbd_vs_vbd']:.1f}x")
+    if results.get("distributed"):
+        from clothfling.bench.distributed import distributed_summary
+
+        lines += distributed_summary(results["distributed"])
     for args, r in results.get("startup", {}).get("commands", {}).items():
         lines.append(f"clothfling {args}: {r['median_s']:.2f} s (median), {r['max_s']:.2f} s (max)")
     if results.get("fidelity"):

@@ -8,11 +8,13 @@ gloo on CPU processes (CI tests the whole path with two ranks) and over NCCL on 
 
 What is ours, per rank: its own cloths (env seed + rank) and sampling noise (seed + rank), CPU
 threads so that ranks x threads fit the cores, and its share of a checkpoint: rank 0 writes every
-rank's RNG, env and divergence state (gathered each iteration), so a resume restores each rank
-exactly. After every update the ranks compare a digest of their actor and critic (weights and
-normaliser); a difference stops the run at once instead of training on silently. A rank that dies
-closes its gloo/NCCL connections, the others' next collective fails, and they stop with one line
-(``RankLost``); the last checkpoint on disk is whole, since checkpoints are written atomically.
+rank's RNG, env and divergence state (gathered at each checkpoint, ~12 kB per env), so a resume
+restores each rank exactly. A signal therefore stops a distributed run at its last checkpoint (a
+1-process run also saves the last finished iteration). After every update the ranks compare a
+digest of their actor and critic (weights and normaliser); a difference stops the run at once
+instead of training on silently. A rank that dies closes its gloo/NCCL connections, the others'
+next collective fails, and they stop with one line (``RankLost``); the last checkpoint on disk is
+whole, since checkpoints are written atomically.
 """
 
 from __future__ import annotations

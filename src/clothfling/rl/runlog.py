@@ -119,6 +119,12 @@ class RunLog:
             if key != "iteration" and math.isfinite(value):
                 self.writer.add_scalar(key, value, it)
 
+    def timing(self, it: int, seconds: dict[str, float]) -> None:
+        """Wall seconds of an iteration's parts, to TensorBoard only (``perf/...``): metrics.csv holds what
+        a resume reproduces bit for bit, and wall time is not that."""
+        for key, value in seconds.items():
+            self.writer.add_scalar(f"perf/{key}", value, it)
+
     def save(self, state: dict, lengths: torch.Tensor) -> Path:
         it = state["iter"]
         path = self.out / f"model_{it}.pt"

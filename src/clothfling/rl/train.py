@@ -22,6 +22,7 @@ import io
 import os
 import signal
 import threading
+import time
 from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
@@ -390,9 +391,12 @@ def train(
                 _apply_schedules(alg, cfg.ppo, it, cfg.iterations)
                 curriculum = _apply_curriculum(env, cfg, it) | _apply_limits_curriculum(env, cfg, it)
                 steps = cfg.ppo.num_steps_per_env
+                t0 = time.perf_counter()
                 obs, logs, div_it = collective(_collect, env, alg, obs, steps, cfg.ppo.reward_scale)
+                t1 = time.perf_counter()
                 losses = collective(alg.update)
                 check_in_sync(alg, ranks, it)
+                seconds = {"collect_s": t1 - t0, "update_s": time.perf_counter() - t1}
                 before = divergence.clone()
                 divergence += div_it
                 logs = mean_over_ranks(logs, ranks, env.device)
@@ -416,8 +420,10 @@ def train(
                 if log is not None:
                     report_repeats(before, divergence, env.lengths)
                     log.row(it, row)  # before the capture: a saved iteration always has its row
-                state = with_rank_states(capture(it, alg, env, run_cfg, divergence), ranks)
+                    log.timing(it, seconds)
                 due = (it + 1) % cfg.save_every == 0 or it + 1 == cfg.iterations
+                if due or not ranks.distributed:  # ranks' states are gathered only for a checkpoint
+                    state = with_rank_states(capture(it, alg, env, run_cfg, divergence), ranks)
                 if log is not None and due:
                     last = log.save(state, env.lengths)
         except KeyboardInterrupt:
