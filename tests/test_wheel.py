@@ -84,6 +84,8 @@ def test_wheel_installs_alone_and_runs(tmp_path):
     run.mkdir()
     (run / "config.json").write_text(_run([str(cli), "config", "--preset", "ci"]).stdout)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
-    _run([str(cli), "eval", str(run), "--untrained", "--cloths", "2", "--no-progress"], env=env)
+    done = _run([str(cli), "eval", str(run), "--untrained", "--cloths", "2", "--no-progress"], env=env)
+    assert "compiling the cloth kernels, first run only" in done.stderr  # an empty numba cache
+    assert "CUDA driver" not in done.stderr  # Warp's native no-driver line only with --verbose
     result = json.loads((run / "eval_untrained.json").read_text())
     assert result["n_cloths"] == 2 and len(result["per_cloth"]) == 2
