@@ -121,7 +121,7 @@ def test_exported_trajectory_runs_to_the_end_and_3x_is_refused(servers):
         assert r.finished, r.message
     assert entry["limits"]["fr3"]["qdd"]["ratio"] * 9 > 1.0
     assert main(["replay", str(path), "--hosts", *HOSTS]) == 0  # the command, as a user runs it
-    for r in replay(path, HOSTS, 3.0):
+    for r in replay(path, HOSTS, 3.0, limit_test=True):
         assert not r.finished and "aborted by reflex" in r.message and "joint_motion_generator" in r.message
 
 
@@ -136,7 +136,7 @@ def test_the_server_refuses_where_our_fr3_check_does(servers):
     assert not entry["limits"]["fr3"]["qdd"]["ok"] and entry["limits"]["fr3"]["qd"]["ok"]
     ddq = np.load(path)["ddq"]  # (T, 14)
     fr3 = panda.limits(model="fr3").qdd_max.numpy()
-    for arm, r in enumerate(replay(path, HOSTS, 1.0)):
+    for arm, r in enumerate(replay(path, HOSTS, 1.0, limit_test=True)):
         assert not r.finished and "joint_motion_generator" in r.message, r.message
         first = np.flatnonzero((np.abs(ddq[:, 7 * arm : 7 * arm + 7]) > fr3).any(1))[0]
         assert abs(r.commands - r.approach - first) <= 3, (r.commands, r.approach, first)
@@ -153,7 +153,7 @@ def test_a_trained_policy_trajectory_is_refused_where_its_report_says(servers, f
     assert not limits["qdd"]["ok"]
     t = np.load(out / "cloth_000.npz")["t"]
     first = int(np.argmin(np.abs(t - limits["qdd"]["first_over_t_s"])))
-    results = replay(out / "cloth_000.npz", HOSTS, 1.0)
+    results = replay(out / "cloth_000.npz", HOSTS, 1.0, limit_test=True)
     for r in results:
         assert not r.finished and "joint_motion_generator" in r.message, r.message
     assert min(abs(r.commands - r.approach - first) for r in results) <= 3
@@ -171,8 +171,8 @@ def test_a_policy_trained_for_the_fr3_runs_to_the_end_and_3x_is_refused(servers,
     fr3 = report["cloths"][0]["limits"]["fr3"]
     assert all(w["ok"] for w in fr3.values()), fr3
     assert fr3["qdd"]["ratio"] * 9 > 1.0
-    for r in replay(out / "cloth_000.npz", HOSTS, 1.0):
+    for r in replay(out / "cloth_000.npz", HOSTS, 1.0, robot="fr3"):
         assert r.finished, r.message
         assert r.commands - r.approach == report["cloths"][0]["samples_1khz"]
-    for r in replay(out / "cloth_000.npz", HOSTS, 3.0):
+    for r in replay(out / "cloth_000.npz", HOSTS, 3.0, robot="fr3", limit_test=True):
         assert not r.finished and "aborted by reflex" in r.message and "joint_motion_generator" in r.message

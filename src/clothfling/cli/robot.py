@@ -148,16 +148,28 @@ def replay(
     trajectory: Annotated[Path, tyro.conf.Positional],
     hosts: tuple[str, str] = ("127.0.0.11", "127.0.0.12"),
     speed: float = 1.0,
+    robot: Literal["panda", "fr3"] = "panda",
+    limit_test: bool = False,
 ) -> None:
     """Stream an exported cloth_<i>.npz to two arms (arm 1 to --hosts[0]) at 1 kHz through libfranka.
 
-    Each arm first moves slowly to the trajectory's start; the samples then go out one per control cycle,
-    unchanged. --speed N plays every N-th sample. Exits 1 naming the arm and libfranka's reason when an
-    arm refuses (a reflex or limit abort). Needs pylibfranka (clothfling[robot]).
+    The file is checked first and refused (exit 2, nothing sent) for a NaN, a joint or TCP limit of
+    --robot broken by the exact stream, a TCP under the table or out of the workspace, the arms' links
+    too close, or a first sample far from either arm. Each arm then moves slowly to the trajectory's
+    start and the samples go out one per control cycle, unchanged. Exits 1 naming the arm and
+    libfranka's reason when an arm refuses (a reflex or limit abort). Needs pylibfranka (clothfling[robot]).
+
+    Args:
+        trajectory: A cloth_<i>.npz written by clothfling export.
+        hosts: The two arms' addresses (arm 1, arm 2).
+        speed: Play every N-th sample (N times faster); above 1 only with --limit-test.
+        robot: The limit table the stream must meet: panda or fr3.
+        limit_test: Skip the joint and TCP rate limits and allow --speed > 1, to test the robot's own
+            refusal (in a simulator); NaN, table, workspace, arm-to-arm and start checks still apply.
     """
     from clothfling.export.replay import replay as run_replay
 
-    results = run_replay(trajectory, hosts, speed)
+    results = run_replay(trajectory, hosts, speed, robot=robot, limit_test=limit_test)
     for arm, r in enumerate(results, 1):
         state = "finished" if r.finished else f"refused after {r.commands - r.approach} samples: {r.message}"
         print(f"clothfling: arm {arm} ({r.host}): {state}")

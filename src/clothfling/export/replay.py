@@ -11,12 +11,18 @@ slow enough for ``APPROACH_FRACTION`` of the FR3's velocity and acceleration lim
 is not touched), then streams the samples on the robot's clock (a control cycle that came late, with a
 period of n ms, advances n samples, as libfranka's own loops advance time by the period); the last one
 carries ``motion_finished``. ``speed`` > 1 plays every speed-th sample (a motion speed-times faster:
-velocities x speed, accelerations x speed^2), which the robot's own limit check is expected to refuse.
+velocities x speed, accelerations x speed^2); it needs ``limit_test``, for testing the robot's own refusal.
 Each arm runs in its own process, so the two 1 kHz loops do not share a Python interpreter.
+
+Nothing is trusted: ``preflight`` refuses a file before anything connects (NaN, the chosen robot's
+joint and TCP limits on the exact stream, table, workspace, arm-to-arm distance:
+``export.preflight``), and both arms connect and report their pose before either moves, so a first
+sample far from either arm stops both.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 import multiprocessing as mp
 from dataclasses import dataclass
@@ -25,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from clothfling.config import ConfigError
+from clothfling.export.preflight import check_start, check_stream, stream_indices
 from clothfling.robot import panda
 
 APPROACH_FRACTION = 0.2
@@ -91,19 +98,21 @@ def approach(q_from: np.ndarray, q_to: np.ndarray, hz: float = 1000.0) -> np.nda
     return q_from + (q_to - q_from) * (u**3 * (10 - 15 * u + 6 * u**2))
 
 
-def stream_arm(host: str, q: np.ndarray, speed: float) -> ArmResult:
-    """Connect to ``host``, move to q[0] (7,), then command every ``speed``-th sample of q (T, 7) [rad]."""
-    fr = _pylibfranka()
+def _connect(fr, host: str):
+    """The arm at ``host`` and its present commanded joint pose (7,), read without sending anything."""
+    robot = fr.Robot(host, fr.RealtimeConfig.kIgnore)
+    return robot, np.array(robot.read_once().q_d)
+
+
+def stream_arm(robot, fr, host: str, q: np.ndarray, speed: float) -> ArmResult:
+    """Move from the arm's present pose to q[0], then command every ``speed``-th sample of q (T, 7) [rad]."""
     sent = n_app = 0
     try:
-        robot = fr.Robot(host, fr.RealtimeConfig.kIgnore)
         control = robot.start_joint_position_control(fr.ControllerMode.JointImpedance)
         state, _ = control.readOnce()
-        idx = np.round(np.arange(0, len(q) - 1 + 1e-9, speed)).astype(int)
-        idx[-1] = len(q) - 1
-        move = approach(np.array(state.q_d), q[0])  # (A, 7)
+        move = approach(np.array(state.q_d), q[0])  # (A, 7) from where it is now, exactly
         n_app = len(move)
-        commands = np.concatenate([move, q[idx]])  # (N, 7)
+        commands = np.concatenate([move, q[stream_indices(len(q), speed)]])  # (N, 7)
         k, last = 0, len(commands) - 1
         while True:
             cmd = fr.JointPositions(commands[k].tolist())
@@ -119,35 +128,87 @@ def stream_arm(host: str, q: np.ndarray, speed: float) -> ArmResult:
     return ArmResult(host, True, sent, n_app, "")
 
 
-def _worker(host: str, q: np.ndarray, speed: float, out) -> None:
-    """One arm's process: always answers, so the parent never waits on a crashed child."""
+def _worker(client: str, host: str, arm: int, q: np.ndarray, speed: float, ready, go, out) -> None:
+    """One arm's process: connect, report the present pose, wait for the parent's go (both arms checked),
+    stream. Always answers, so the parent never waits on a crashed child."""
+    fr = importlib.import_module(client)
     try:
-        out.put(stream_arm(host, q, speed))
-    except Exception as err:  # anything but libfranka's own errors: still one line for the user
+        robot, present = _connect(fr, host)
+        ready.put((arm, present.tolist()))
+        if not go.get(timeout=CONNECT_TIMEOUT_S):
+            out.put(ArmResult(host, False, 0, 0, "not started: the start check refused the replay"))
+            return
+        out.put(stream_arm(robot, fr, host, q, speed))
+    except Exception as err:  # a failed connect or any other error: still one line for the user
+        ready.put((arm, None))
         out.put(ArmResult(host, False, 0, 0, f"{type(err).__name__}: {err}"))
 
 
-def replay(path: Path, hosts: tuple[str, str], speed: float = 1.0) -> list[ArmResult]:
-    """Stream arm 1's 7 joints of the trajectory at ``path`` to hosts[0] and arm 2's to hosts[1] at once."""
+def preflight(path: Path, speed: float, robot: str, limit_test: bool) -> np.ndarray:
+    """The trajectory (T, 14) if it may be streamed at ``speed`` to ``robot`` arms; else a ConfigError
+    naming the first problem (``export.preflight``), before anything connects."""
+    from clothfling.config import EnvCfg, RobotCfg
+    from clothfling.export.trajectory import scene_for
+
     if not (1.0 <= speed <= 100.0):
         raise ConfigError(f"--speed = {speed!r} is not allowed; allowed 1 to 100 (1 = as exported)")
+    if speed > 1.0 and not limit_test:
+        raise ConfigError(f"--speed = {speed!r} exceeds the exported motion; only with --limit-test")
+    if robot not in panda.MODELS:
+        raise ConfigError(f"--robot = {robot!r} is not allowed; choose one of {', '.join(panda.MODELS)}")
+    q = load_joints(path)
+    problems = check_stream(q, speed, robot, scene_for(EnvCfg(robot=RobotCfg(model=robot))), limit_test)
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ConfigError(f"replay refused, nothing sent: {problems[0]}{more}")
+    return q
+
+
+def replay(
+    path: Path,
+    hosts: tuple[str, str],
+    speed: float = 1.0,
+    *,
+    robot: str = "panda",
+    limit_test: bool = False,
+    client: str = "pylibfranka",
+) -> list[ArmResult]:
+    """Stream arm 1's 7 joints of the trajectory at ``path`` to hosts[0] and arm 2's to hosts[1] at once,
+    after ``preflight``; both arms connect and report their pose, and neither moves unless both first
+    samples are near them (``check_start``). ``client`` is the libfranka binding module."""
     if len(hosts) != 2 or hosts[0] == hosts[1]:
         raise ConfigError(f"--hosts must name two different arms (arm 1, arm 2); got {list(hosts)}")
-    _pylibfranka()
-    q = load_joints(path)
+    if client == "pylibfranka":
+        _pylibfranka()
+    q = preflight(path, speed, robot, limit_test)
     ctx = mp.get_context("spawn")
-    out = ctx.Queue()
+    ready, out = ctx.Queue(), ctx.Queue()
+    gos = [ctx.Queue() for _ in hosts]
     procs = [
-        ctx.Process(target=_worker, args=(h, q[:, 7 * i : 7 * i + 7], speed, out))
+        ctx.Process(target=_worker, args=(client, h, i, q[:, 7 * i : 7 * i + 7], speed, ready, gos[i], out))
         for i, h in enumerate(hosts)
     ]
     for p in procs:
         p.start()
+    present = dict(ready.get(timeout=CONNECT_TIMEOUT_S * 2) for _ in procs)
+    refusal = next(
+        (
+            line
+            for i in range(2)
+            if present[i] is not None and (line := check_start(q[0, 7 * i : 7 * i + 7], present[i], i + 1))
+        ),
+        None,
+    )
+    go = refusal is None and all(v is not None for v in present.values())
+    for g in gos:
+        g.put(go)
     results = [out.get(timeout=CONNECT_TIMEOUT_S + len(q) / 1000.0 * 4) for _ in procs]
     for p in procs:
         p.join()
+    if refusal is not None:
+        raise ConfigError(f"replay refused, nothing sent: {refusal}")
     order = {h: i for i, h in enumerate(hosts)}
     return sorted(results, key=lambda r: order[r.host])
 
 
-__all__ = ["ArmResult", "approach", "load_joints", "replay", "stream_arm"]
+__all__ = ["ArmResult", "approach", "load_joints", "preflight", "replay", "stream_arm"]
