@@ -32,6 +32,7 @@ from clothfling.eval.showcase import SHIPPED_FULL, showcase_lines
 from clothfling.eval.tables import comparison_table, ordering_lines, per_seed_table, seeds_caption
 from clothfling.rl.checkpoint import checkpoints, load_config, resolve_checkpoint
 from clothfling.rl.train import train
+from clothfling.runlock import holding
 
 FIG_LENGTHS = (0.45, 0.53, 0.62, 0.70)  # four cloths for Fig. 4 and the video, shortest to longest
 RECORD_EVERY = 4  # frames: 120 Hz / 4 = 30 fps
@@ -248,12 +249,14 @@ def reproduce(
     showcase: Path | None = SHIPPED_FULL,
 ) -> Path:
     """Train every method in ``methods`` for each seed (default: ``cfg.seed`` alone) as run folders
-    ``{method}-s{seed}`` in ``out``, then ``write_report``; returns the path of REPORT.md."""
+    ``{method}-s{seed}`` in ``out``, then ``write_report``; returns the path of REPORT.md. Holds
+    ``out``'s lock throughout (each run folder's too, while it trains): one reproduce per folder."""
     runs: Runs = {}
-    for method in methods:
-        for seed in (cfg.seed,) if seeds is None else seeds:
-            run_dir = out / f"{method}-s{seed}"
-            seeded = cfg if seeds is None else with_seed(cfg, seed)
-            train_or_resume(cfg_for(seeded, method), run_dir, progress)
-            runs.setdefault(method, {})[seed] = run_dir
-    return write_report(out, runs, ev, video=video, showcase=showcase)
+    with holding(out):
+        for method in methods:
+            for seed in (cfg.seed,) if seeds is None else seeds:
+                run_dir = out / f"{method}-s{seed}"
+                seeded = cfg if seeds is None else with_seed(cfg, seed)
+                train_or_resume(cfg_for(seeded, method), run_dir, progress)
+                runs.setdefault(method, {})[seed] = run_dir
+        return write_report(out, runs, ev, video=video, showcase=showcase)

@@ -63,6 +63,7 @@ from clothfling.rl.runlog import (
     rewrite_metrics,
 )
 from clothfling.rl.state import capture, restore, seed_everything
+from clothfling.runlock import LOCK_NAME, holding
 
 
 def rsl_rl_cfg(ppo: PpoCfg) -> dict:
@@ -120,8 +121,9 @@ def make_runner(env, ppo: PpoCfg):
 
 
 def _is_leftover(path: Path) -> bool:
-    """A temporary file of a write that was killed (``.<name>.<random>.tmp``): never data."""
-    return path.name.startswith(".") and path.name.endswith(".tmp")
+    """A temporary file of a write that was killed (``.<name>.<random>.tmp``), or the folder's lock
+    (``runlock``, which tells a live writer from a dead one itself): never data."""
+    return (path.name.startswith(".") and path.name.endswith(".tmp")) or path.name == LOCK_NAME
 
 
 def _check_out(out: Path) -> None:
@@ -343,11 +345,24 @@ def train(
     scalars go does not change a run, and a resume may log elsewhere.
 
     ``env_hook(env)`` runs once after the env is built (tests use it to poison the cloth backend).
-    Raises ``TrainingInterrupted`` after saving when SIGTERM or Ctrl-C arrives.
+    Raises ``TrainingInterrupted`` after saving when SIGTERM or Ctrl-C arrives. The writing process
+    (rank 0) holds the folder's lock throughout (``clothfling.runlock``): a second writer is refused.
     """
+    ranks = ranks_from_env()
+    if not ranks.main:
+        return _train(cfg, out, resume, progress, env_hook, logger, ranks)
+    if resume:
+        load_config(out)  # a missing or broken folder is its own one-line error, before any lock
+    elif not out.is_dir():
+        _check_out(out)  # a file or an unwritable parent; a folder's emptiness is checked under the lock
+    with holding(out):
+        return _train(cfg, out, resume, progress, env_hook, logger, ranks)
+
+
+def _train(cfg: TrainCfg, out: Path, resume: bool, progress: bool, env_hook, logger: str, ranks) -> Path:
+    """``train``'s loop, under the lock."""
     from clothfling.task.env import FlingEnv
 
-    ranks = ranks_from_env()
     main = ranks.main
     init_process_group(ranks, rank_config(cfg, ranks).env.sim.device)
     cfg, start, ckpt_path = _prepare_in_rank_order(out, cfg, resume, ranks)
