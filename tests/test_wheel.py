@@ -23,8 +23,10 @@ import clothfling
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(args, **kw) -> subprocess.CompletedProcess:
-    done = subprocess.run(args, capture_output=True, text=True, timeout=600, **kw)
+def _run(args, env=None) -> subprocess.CompletedProcess:
+    """Run without PYTHONPATH: the fresh venv must import the wheel's clothfling, not a source tree."""
+    env = {k: v for k, v in (env or os.environ).items() if k != "PYTHONPATH"}
+    done = subprocess.run(args, capture_output=True, text=True, timeout=600, env=env)
     assert done.returncode == 0, (args, done.stdout[-2000:], done.stderr[-2000:])
     return done
 
