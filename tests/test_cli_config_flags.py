@@ -85,3 +85,18 @@ def test_help_lists_fields_with_their_docstrings(capsys):
     text = capsys.readouterr().out
     assert "--ppo.learning-rate FLOAT" in text and "--env.cloth.air {off,drag-lift}" in text
     assert "Checkpoint interval [iterations]" in text  # TrainCfg.save_every's docstring
+
+
+def test_presets_and_methods_come_from_one_registry(capsys):
+    from typing import get_args
+
+    from clothfling.cli.run import MethodName, PresetName
+    from clothfling.config import ABLATION_NOTES
+    from clothfling.presets import REGISTRY
+
+    assert get_args(PresetName) == tuple(REGISTRY) and get_args(MethodName) == tuple(ABLATION_NOTES)
+    assert main(["config", "--list"]) == 0
+    text = capsys.readouterr().out
+    for name, preset in REGISTRY.items():
+        assert f"{name:8s} {preset.description}" in text
+    assert all(name in text for name in ABLATION_NOTES)

@@ -14,11 +14,11 @@ material mode or observation for single-material and oracle).
 
 from __future__ import annotations
 
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 from clothfling.config import (
     ABLATIONS,
-    ConfigError,
     EnvCfg,
     MaterialCfg,
     PpoCfg,
@@ -28,7 +28,6 @@ from clothfling.config import (
     with_ablation,
 )
 
-PRESETS: tuple[str, ...] = ("ci", "quick", "fling", "paper", "variety")
 PAPER_AIR = "off"
 """``cloth.air`` of the paper's task presets (ci, quick, fling, paper): no aerodynamic force, what the
 paper's PhysX particle cloth had unless its authors set drag or lift (docs/physics.md). ``variety``
@@ -52,50 +51,87 @@ def env_preset(name: str) -> EnvCfg:
     return train_preset(name).env
 
 
+def _ci() -> TrainCfg:
+    return TrainCfg(
+        env=EnvCfg(num_envs=4, sim=SimCfg(substeps=8, iterations=1)),
+        ppo=PpoCfg(num_steps_per_env=1, num_mini_batches=2, num_learning_epochs=2),
+        iterations=2,
+        save_every=1,
+    )
+
+
+def _quick() -> TrainCfg:
+    # The paper's adaptive-KL schedule with 55-D actions drives the lr to RSL-RL's floor (1e-5) within
+    # the first iteration (measured), which a 2-core budget cannot afford; quick uses a fixed 3e-4.
+    return TrainCfg(
+        env=EnvCfg(num_envs=32),
+        ppo=PpoCfg(
+            num_steps_per_env=1,
+            num_mini_batches=4,
+            num_learning_epochs=5,
+            schedule="fixed",
+            learning_rate=3e-4,
+        ),
+        iterations=100,
+        save_every=10,
+    )
+
+
+def _fling() -> TrainCfg:
+    quick = _quick()
+    env = replace(quick.env, dmp=replace(quick.env.dmp, x_range=FLING_X_RANGE))
+    return replace(quick, env=env, iterations=FLING_ITERATIONS)
+
+
+def _variety() -> TrainCfg:
+    fling = _fling()
+    env = replace(
+        fling.env,
+        probe_mode="resample",
+        resample_every=VARIETY_RESAMPLE_EVERY,
+        material=MaterialCfg(mode="random"),
+        cloth=replace(fling.env.cloth, air="drag-lift"),
+    )
+    return replace(fling, env=env, iterations=VARIETY_ITERATIONS)
+
+
+def _paper() -> TrainCfg:
+    return TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
+
+
+def _in_paper_air(build: Callable[[], TrainCfg]) -> Callable[[], TrainCfg]:
+    """``build`` with ``cloth.air = PAPER_AIR``."""
+
+    def built() -> TrainCfg:
+        cfg = build()
+        return replace(cfg, env=replace(cfg.env, cloth=replace(cfg.env.cloth, air=PAPER_AIR)))
+
+    return built
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named preset: how to build its config, and one line that says what it is for."""
+
+    build: Callable[[], TrainCfg]
+    description: str
+
+
+REGISTRY: dict[str, Preset] = {
+    "ci": Preset(_in_paper_air(_ci), "seconds: 4 envs, 2 iterations, for the tests"),
+    "quick": Preset(_in_paper_air(_quick), "a 2-core laptop: 32 envs, 100 iterations (3,200 episodes)"),
+    "fling": Preset(_in_paper_air(_fling), "quick with the DMP box widened forward, 400 iterations (12,800)"),
+    "paper": Preset(_in_paper_air(_paper), "the paper's Section V-A: 64 envs x 16 steps, 16,000 iterations"),
+    "variety": Preset(_variety, "fling at 3,200 episodes on randomised materials, with the drag-lift air"),
+}
+"""The one list of presets: the CLI's choices, ``clothfling config --list`` and the docs read it."""
+PRESETS: tuple[str, ...] = tuple(REGISTRY)
+
+
 def train_preset(name: str, method: str = "full") -> TrainCfg:
     """The full training config of preset ``name`` for ``method`` (``config.ABLATIONS``: full,
     static-start, single-length, single-material, oracle)."""
     check_choice("method", method, ABLATIONS)
-    if name == "ci":
-        cfg = TrainCfg(
-            env=EnvCfg(num_envs=4, sim=SimCfg(substeps=8, iterations=1)),
-            ppo=PpoCfg(num_steps_per_env=1, num_mini_batches=2, num_learning_epochs=2),
-            iterations=2,
-            save_every=1,
-        )
-    elif name == "quick":
-        # The paper's adaptive-KL schedule with 55-D actions drives the lr to RSL-RL's floor (1e-5) within
-        # the first iteration (measured), which a 2-core budget cannot afford; quick uses a fixed 3e-4.
-        cfg = TrainCfg(
-            env=EnvCfg(num_envs=32),
-            ppo=PpoCfg(
-                num_steps_per_env=1,
-                num_mini_batches=4,
-                num_learning_epochs=5,
-                schedule="fixed",
-                learning_rate=3e-4,
-            ),
-            iterations=100,
-            save_every=10,
-        )
-    elif name == "fling":
-        quick = train_preset("quick")
-        env = replace(quick.env, dmp=replace(quick.env.dmp, x_range=FLING_X_RANGE))
-        cfg = replace(quick, env=env, iterations=FLING_ITERATIONS)
-    elif name == "variety":
-        fling = train_preset("fling")
-        env = replace(
-            fling.env,
-            probe_mode="resample",
-            resample_every=VARIETY_RESAMPLE_EVERY,
-            material=MaterialCfg(mode="random"),
-            cloth=replace(fling.env.cloth, air="drag-lift"),
-        )
-        cfg = replace(fling, env=env, iterations=VARIETY_ITERATIONS)
-    elif name == "paper":
-        cfg = TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
-    else:
-        raise ConfigError(f"preset = {name!r} is not allowed; choose one of {', '.join(PRESETS)}")
-    if name != "variety":
-        cfg = replace(cfg, env=replace(cfg.env, cloth=replace(cfg.env.cloth, air=PAPER_AIR)))
+    check_choice("preset", name, PRESETS)
+    cfg = REGISTRY[name].build()
     return replace(cfg, env=with_ablation(cfg.env, method))

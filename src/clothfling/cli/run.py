@@ -12,10 +12,11 @@ import tyro
 
 from clothfling.cli import errors as errs
 from clothfling.cli.overrides import Overrides, apply, pending
-from clothfling.config import ConfigError, EvalCfg
+from clothfling.config import ABLATION_NOTES, ABLATIONS, ConfigError, EvalCfg
+from clothfling.presets import PRESETS, REGISTRY
 
-PresetName = Literal["ci", "quick", "fling", "paper", "variety"]
-MethodName = Literal["full", "static-start", "single-length", "single-material", "oracle"]
+PresetName = Literal[PRESETS]  # the registries' names (presets.REGISTRY, config.ABLATION_NOTES)
+MethodName = Literal[ABLATIONS]
 AirName = Literal["off", "drag-lift"]
 LimitsName = Literal["time-scale", "velocity", "off"]
 
@@ -76,6 +77,7 @@ def config(
     method: MethodName = "full",
     air: AirName | None = None,
     limits: LimitsName | None = None,
+    list: bool = False,
 ) -> None:
     """Print the resolved training config of a preset as JSON (with every flag applied).
 
@@ -86,7 +88,12 @@ def config(
             single-material, oracle (true length and material observed).
         air: cloth.air: off (the paper's PhysX default) or drag-lift (None: the preset's).
         limits: env.limits: time-scale, velocity or off (None: the preset's).
+        list: List the presets and methods, one line each, instead.
     """
+    if list:
+        print("presets:\n" + "\n".join(f"  {n:8s} {p.description}" for n, p in REGISTRY.items()))
+        print("methods:\n" + "\n".join(f"  {n:16s} {d}" for n, d in ABLATION_NOTES.items()))
+        return
     cfg = _resolved(preset, method, air=air, limits=limits)
     print(json.dumps(dataclasses.asdict(cfg), indent=2))
 

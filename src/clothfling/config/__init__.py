@@ -14,6 +14,7 @@ from clothfling.config.motion import DmpCfg, ProbeCfg, RobotCfg
 from clothfling.config.run import EvalCfg, PpoCfg, TrainCfg
 from clothfling.config.sim import ClothCfg, SimCfg
 from clothfling.config.task import (
+    ABLATION_NOTES,
     ABLATIONS,
     METHODS,
     CoverageCfg,
@@ -25,6 +26,7 @@ from clothfling.config.task import (
 )
 
 __all__ = [
+    "ABLATION_NOTES",
     "ABLATIONS",
     "MATERIAL_FIELDS",
     "METHODS",

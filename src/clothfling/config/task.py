@@ -149,8 +149,17 @@ class EnvCfg:
         check_choice("env.observation", self.observation, ("probe", "oracle"))
 
 
-ABLATIONS: tuple[str, ...] = (*METHODS, "single-material", "oracle")
-"""What ``--method`` may name: the paper's methods, and issue 19's two on randomised materials."""
+ABLATION_NOTES: dict[str, str] = {
+    "full": "the paper's method: probing observation, cloth lengths in [0.45, 0.70] m",
+    "static-start": "baseline: the probing observation zeroed (no probing)",
+    "single-length": "baseline: trained on the 0.7 x 0.7 m cloth only",
+    "single-material": "materials: trained on one material, evaluated on random ones",
+    "oracle": "materials: observes the true length and material",
+}
+"""The one list of methods (``with_ablation`` builds each), with what each is; the CLI reads it."""
+ABLATIONS: tuple[str, ...] = tuple(ABLATION_NOTES)
+"""What ``--method`` may name: the paper's methods (``METHODS``, first), and issue 19's two on randomised
+materials."""
 
 
 def with_ablation(env: EnvCfg, name: str) -> EnvCfg:
