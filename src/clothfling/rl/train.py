@@ -64,6 +64,7 @@ from clothfling.rl.runlog import (
 )
 from clothfling.rl.state import capture, restore, seed_everything
 from clothfling.runlock import LOCK_NAME, holding
+from clothfling.task.memory import check_fits
 
 
 def rsl_rl_cfg(ppo: PpoCfg) -> dict:
@@ -349,6 +350,7 @@ def train(
     (rank 0) holds the folder's lock throughout (``clothfling.runlock``): a second writer is refused.
     """
     ranks = ranks_from_env()
+    check_fits(cfg.env)  # before the run folder is made: a batch that cannot fit leaves nothing behind
     if not ranks.main:
         return _train(cfg, out, resume, progress, env_hook, logger, ranks)
     if resume:

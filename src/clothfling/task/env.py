@@ -19,6 +19,7 @@ from clothfling.task import limits as lim
 from clothfling.task import mesh
 from clothfling.task import rewards as rew
 from clothfling.task.episode import EpisodeResult, Recording, fling_measures, peak_speed
+from clothfling.task.memory import check_fits
 from clothfling.task.observations import build_observation, oracle_features
 
 NUM_ACTIONS = 55
@@ -82,6 +83,7 @@ class FlingEnv(VecEnv):
         self, cfg: EnvCfg, lengths: torch.Tensor | None = None, materials: EnvMaterials | None = None
     ):
         """``lengths`` (E,) [m] and ``materials`` (E,) override the seeded draws (the eval cloths)."""
+        check_fits(cfg)  # before any allocation: a batch that cannot fit is one line, not the OOM killer
         self.cfg = cfg
         self.num_envs = cfg.num_envs
         self.num_actions = NUM_ACTIONS
