@@ -151,7 +151,10 @@ def gather_to_main(obj, ranks: Ranks) -> list | None:
 
 
 def collective(fn, *args, **kwargs):
-    """A torch.distributed call whose failure (a rank died or timed out) becomes one ``RankLost`` line."""
+    """A call that runs collectives, whose failure (a rank died or timed out) becomes one ``RankLost``
+    line; outside a process group it is a plain call, so a 1-process error keeps its own message."""
+    if not dist.is_initialized():
+        return fn(*args, **kwargs)
     try:
         return fn(*args, **kwargs)
     except (RuntimeError, dist.DistError) as err:

@@ -426,9 +426,7 @@ def _train(cfg: TrainCfg, out: Path, resume: bool, progress: bool, env_hook, log
                     **logs,
                     **curriculum,
                     "diverged/episodes": float(sum_over_ranks(div_it.sum(), ranks)),
-                    "diverged/repeat_envs": float(
-                        sum_over_ranks((divergence >= REPEAT_DIVERGENCE).sum(), ranks)
-                    ),
+                    "diverged/repeat_envs": float(sum_over_ranks(repeats(divergence), ranks)),
                 }
                 bar.set_postfix(
                     reward=f"{logs.get('reward/total', float('nan')):.2f}",
