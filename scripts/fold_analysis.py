@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from clothfling.eval.results import read_results
+
 SHORT, FLAT, FOLDED, NEAR, BAND = 0.60, 0.95, 0.80, 0.001, 0.05
 TERMS = ("total", "area_weighted", "corner_x_weighted", "direction_weighted", "corner_x_raw")
 
@@ -50,7 +52,7 @@ def summary(per_cloth: list[dict]) -> dict:
 
 def main() -> None:
     for run in sys.argv[1:]:
-        per_cloth = json.loads((Path(run) / "eval.json").read_text())["per_cloth"]
+        per_cloth = read_results(Path(run) / "eval.json")["per_cloth"]
         print(json.dumps({"run": run, **summary(per_cloth)}))
 
 

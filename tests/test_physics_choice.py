@@ -76,7 +76,8 @@ def test_a_speedup_slows_less_and_the_curriculum_ends_at_the_true_limits():
 
 def test_every_eval_records_its_physics(tmp_path):
     from clothfling.config import EvalCfg
-    from clothfling.eval.evaluate import evaluate, write_results
+    from clothfling.eval.evaluate import evaluate
+    from clothfling.eval.results import write_results
     from clothfling.rl.checkpoint import save_config
 
     run = tmp_path / "run"

@@ -12,6 +12,7 @@ import math
 import shutil
 
 import pytest
+import torch
 
 from clothfling.cli import main
 from clothfling.config import ConfigError, EvalCfg
@@ -21,7 +22,7 @@ from clothfling.eval.report import eval_markdown, table_i, table_ii
 from clothfling.eval.seeds import comparisons, difference, pool, spread
 from clothfling.eval.tables import comparison_table, ordering_lines, per_seed_table, verdict
 from clothfling.presets import train_preset
-from clothfling.rl.checkpoint import save_config
+from clothfling.rl.checkpoint import POLICY_NAME, save_config, save_policy
 from clothfling.task.rewards import TERMS
 
 LENGTHS = (0.5, 0.6)
@@ -135,8 +136,14 @@ def _run_folder(path, method: str, seed: int):
     cfg = rep.cfg_for(rep.with_seed(train_preset("ci"), seed), method)
     path.mkdir(parents=True)
     save_config(path, cfg)
-    (path / "model_1.pt").write_bytes(b"x")
+    _checkpoint(path / "model_1.pt", 1.0)
     return path
+
+
+def _checkpoint(path, weight: float) -> None:
+    """A minimal structurally valid training checkpoint whose actor is one weight."""
+    sd = {"actor_state_dict": {"w": torch.tensor([weight])}, "critic_state_dict": {}}
+    torch.save(sd | {"optimizer_state_dict": {}, "iter": 1}, path)
 
 
 def test_group_runs_by_config_method_and_seed(tmp_path):
@@ -152,7 +159,7 @@ def test_group_runs_by_config_method_and_seed(tmp_path):
         rep.group_runs([*runs, _run_folder(tmp_path / "b", "full", 0)])
 
 
-def test_eval_json_is_reused_only_for_the_same_checkpoint_bytes_env_and_cloths(tmp_path, monkeypatch):
+def test_eval_json_is_reused_only_for_the_same_actor_weights_env_and_cloths(tmp_path, monkeypatch):
     run = _run_folder(tmp_path / "full", "full", 0)
     calls = []
     monkeypatch.setattr(rep, "evaluate", lambda d, ev: calls.append(ev) or FULL[0])
@@ -164,9 +171,9 @@ def test_eval_json_is_reused_only_for_the_same_checkpoint_bytes_env_and_cloths(t
     for stale in (EvalCfg(n_cloths=3, seed=EVAL_SEED), EvalCfg(n_cloths=2, seed=EVAL_SEED + 1)):
         rep.eval_or_reuse(run, stale)
     (run / "eval.json").write_text(json.dumps(stored))
-    (run / "model_1.pt").write_bytes(b"y")  # retrained under the same name
+    _checkpoint(run / "model_1.pt", 2.0)  # retrained under the same name
     rep.eval_or_reuse(run, ev)
-    (run / "model_1.pt").write_bytes(b"x")
+    _checkpoint(run / "model_1.pt", 1.0)
     (run / "eval.json").write_text(json.dumps(stored))
     cfg = rep.load_config(run)
     save_config(run, dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, limits="velocity")))
@@ -178,6 +185,9 @@ def test_eval_json_is_reused_only_for_the_same_checkpoint_bytes_env_and_cloths(t
     rep.eval_or_reuse(run, ev)
     assert len(calls) == 6
     (run / "eval.json").write_text(json.dumps(stored))
+    assert rep.eval_or_reuse(run, ev) == stored and len(calls) == 6
+    save_policy(run / "model_1.pt", run / POLICY_NAME)  # shipped as the actor-only file: same weights
+    (run / "model_1.pt").unlink()
     assert rep.eval_or_reuse(run, ev) == stored and len(calls) == 6
 
 

@@ -128,20 +128,32 @@ def export(
 
 
 def export_policy(
-    target: Annotated[Path, tyro.conf.Positional], onnx: Path | None = None, jit: Path | None = None
+    target: Annotated[Path, tyro.conf.Positional],
+    onnx: Path | None = None,
+    jit: Path | None = None,
+    pt: Path | None = None,
 ) -> None:
-    """Export a run's policy (latest or given checkpoint) to ONNX and/or TorchScript via RSL-RL.
+    """Export a run's policy (latest or given checkpoint) to ONNX, TorchScript and/or a policy.pt.
 
-    The files map the raw 92-dim observation to the raw 55-D action (normaliser baked in); the decode
-    spec (<file stem>.decode.json) beside each holds what ``motion.dmp.decode_action`` needs.
+    ONNX and TorchScript (via RSL-RL) map the raw 92-dim observation to the raw 55-D action (normaliser
+    baked in); the decode spec (<file stem>.decode.json) beside each holds what
+    ``motion.dmp.decode_action`` needs. --pt writes the actor-only policy file (no critic, optimizer or
+    resume state; ~0.3 MB instead of 2 MB) that eval, export and play read like the checkpoint: put it
+    in a folder with the run's config.json to ship the policy.
+
+    Args:
+        target: A run folder (its latest checkpoint) or a model_<it>.pt.
+        onnx: ONNX file to write (.onnx).
+        jit: TorchScript file to write (.pt).
+        pt: Actor-only policy file to write (.pt), e.g. <run>/policy.pt.
     """
     from clothfling.export.policy import export_policy as run_export
 
-    for path, flag, suffix in ((onnx, "--onnx", ".onnx"), (jit, "--jit", ".pt")):
+    for path, flag, suffix in ((onnx, "--onnx", ".onnx"), (jit, "--jit", ".pt"), (pt, "--pt", ".pt")):
         if path is not None and (path.suffix != suffix or path.is_dir()):
             raise ConfigError(f"{flag} {path} must be a file path ending in {suffix}")
     _prepare_run("cpu")
-    print(f"clothfling: wrote {', '.join(str(p) for p in run_export(target, onnx, jit))}")
+    print(f"clothfling: wrote {', '.join(str(p) for p in run_export(target, onnx, jit, pt))}")
 
 
 def replay(

@@ -175,7 +175,7 @@ def evaluate(
     Writes Tables I and II as JSON and Markdown beside it.
 
     Args:
-        target: A run folder (its latest checkpoint) or a model_<it>.pt.
+        target: A run folder (its latest checkpoint, else its policy.pt) or a model_<it>.pt / policy.pt.
         cloths: Unseen cloths to evaluate on.
         seed: Eval seed of the cloth draw (the paper-style tables use 1000003).
         json: Output JSON (default <run>/eval.json, or eval_untrained.json).
@@ -185,7 +185,7 @@ def evaluate(
         force: Replace an existing JSON (otherwise refused; a new --json path keeps both).
     """
     from clothfling.eval.evaluate import evaluate as run_eval
-    from clothfling.eval.evaluate import write_results
+    from clothfling.eval.results import write_results
 
     ev = EvalCfg(n_cloths=cloths, seed=seed, batch_envs=batch_envs)
     run_dir = target if target.is_dir() else target.parent

@@ -18,9 +18,9 @@ import torch
 from tensordict import TensorDict
 
 from clothfling import progress
-from clothfling.atomic import atomic_write_text
 from clothfling.config import MATERIAL_FIELDS, EnvCfg, EvalCfg, TrainCfg, ablation_of
 from clothfling.rl.checkpoint import (
+    actor_sha256,
     load_checkpoint,
     load_config,
     load_weights,
@@ -73,7 +73,7 @@ def load_policy(env, cfg: TrainCfg, checkpoint: Path | None):
     torch.manual_seed(cfg.seed)
     runner = make_runner(env, cfg.ppo)
     if checkpoint is not None:
-        data = load_checkpoint(checkpoint, str(env.device), expect=cfg)
+        data = load_checkpoint(checkpoint, str(env.device), expect=cfg, actor_only=True)
         load_weights(runner.alg, data, checkpoint, actor_only=True)
     return runner.get_inference_policy(str(env.device))
 
@@ -254,20 +254,19 @@ def summarise(
     }
 
 
-def file_sha256(path: Path) -> str:
-    """The SHA-256 of a file's bytes (a checkpoint retrained under the same name differs)."""
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def env_sha256(cfg: TrainCfg) -> str:
     """The SHA-256 of the resolved env config's canonical JSON: the physics, robot and task evaluated."""
     return hashlib.sha256(json.dumps(dataclasses.asdict(cfg.env), sort_keys=True).encode()).hexdigest()
 
 
 def provenance(cfg: TrainCfg, checkpoint: Path | None) -> dict[str, str | None]:
-    """What an eval was made from, so a stored eval is reused only for exactly that checkpoint and env."""
+    """What an eval was made from, so a stored eval is reused only for exactly those weights and env.
+
+    The actor's weights, not the file's bytes: a retrained checkpoint differs, while the ``policy.pt``
+    made from a checkpoint evaluates bit-identically to it and matches its evals."""
+    data = None if checkpoint is None else load_checkpoint(checkpoint, "cpu", actor_only=True)
     return {
-        "checkpoint_sha256": None if checkpoint is None else file_sha256(checkpoint),
+        "actor_sha256": None if data is None else actor_sha256(data),
         "env_sha256": env_sha256(cfg),
     }
 
@@ -277,7 +276,7 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
     run_dir, checkpoint = resolve_checkpoint(target) if not untrained else (target, None)
     cfg = load_config(run_dir)
     if checkpoint is not None:
-        load_checkpoint(checkpoint, "cpu", expect=cfg)  # a bad file fails here, before any simulation
+        load_checkpoint(checkpoint, "cpu", expect=cfg, actor_only=True)  # a bad file fails before simulating
     mats = heldout_materials(cfg, ev)
     rows = rollout_cloths(cfg, heldout_lengths(cfg, ev), checkpoint, ev.batch_envs, mats)
     return summarise(
@@ -289,10 +288,3 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
         physics=physics_of(cfg.env),
     ) | provenance(cfg, checkpoint)
 
-
-def write_results(result: dict, json_path: Path) -> None:
-    """Write the eval JSON atomically, and a Markdown summary beside it."""
-    from clothfling.eval.report import eval_markdown
-
-    atomic_write_text(json_path, json.dumps(result, indent=2))
-    atomic_write_text(json_path.with_suffix(".md"), eval_markdown(result))

@@ -24,13 +24,13 @@ from clothfling.eval.evaluate import (
     physics_of,
     provenance,
     run_policy,
-    write_results,
 )
 from clothfling.eval.report import length_table, physics_text, table_i, table_ii
+from clothfling.eval.results import read_results, write_results
 from clothfling.eval.seeds import comparisons, pool
 from clothfling.eval.showcase import SHIPPED_FULL, showcase_lines
 from clothfling.eval.tables import comparison_table, ordering_lines, per_seed_table, seeds_caption
-from clothfling.rl.checkpoint import checkpoints, load_config, resolve_checkpoint
+from clothfling.rl.checkpoint import load_config, resolve_checkpoint, trained_iterations
 from clothfling.rl.train import train
 from clothfling.runlock import holding
 
@@ -45,8 +45,7 @@ Runs = dict[str, dict[int, Path]]
 
 def train_or_resume(cfg: TrainCfg, run_dir: Path, progress: bool) -> None:
     """Train ``run_dir`` to ``cfg.iterations``; resume a partial run; skip a finished one."""
-    found = checkpoints(run_dir) if run_dir.is_dir() else []
-    if found and found[-1][0] + 1 >= cfg.iterations:
+    if run_dir.is_dir() and trained_iterations(run_dir) >= cfg.iterations:
         return
     train(cfg, run_dir, resume=run_dir.is_dir() and (run_dir / "config.json").is_file(), progress=progress)
 
@@ -85,8 +84,8 @@ def eval_or_reuse(run_dir: Path, ev: EvalCfg) -> dict:
     The file sits beside the checkpoints, where ``checkpoints`` and ``load_config`` never look."""
     path = run_dir / EVAL_NAME
     try:
-        saved = json.loads(path.read_text()) if path.is_file() else None
-    except (json.JSONDecodeError, UnicodeDecodeError):
+        saved = read_results(path) if path.is_file() else None
+    except (ValueError, OSError):  # a truncated, corrupt or half-copied eval is evaluated again
         saved = None
     reason = stale_reason(saved, run_dir, ev)
     if reason is None:
@@ -117,7 +116,7 @@ def group_runs(run_dirs: list[Path]) -> Runs:
 def record_rollout(cfg: TrainCfg, run_dir: Path):
     """A recorded deterministic episode of the trained policy on the ``FIG_LENGTHS`` cloths."""
     lengths = torch.tensor(FIG_LENGTHS, dtype=torch.float64)
-    return run_policy(cfg, lengths, checkpoints(run_dir)[-1][1], RECORD_EVERY)
+    return run_policy(cfg, lengths, resolve_checkpoint(run_dir)[1], RECORD_EVERY)
 
 
 def write_figures(

@@ -21,7 +21,13 @@ from pathlib import Path
 from clothfling.atomic import atomic_write_bytes, atomic_write_text
 from clothfling.config import ConfigError, TrainCfg, ablation_of
 from clothfling.motion.dmp import action_dim
-from clothfling.rl.checkpoint import load_checkpoint, load_config, load_weights, resolve_checkpoint
+from clothfling.rl.checkpoint import (
+    load_checkpoint,
+    load_config,
+    load_weights,
+    resolve_checkpoint,
+    save_policy,
+)
 from clothfling.task.observations import OBS_DIM, ORACLE_LAYOUT, obs_dim
 
 SPEC_VERSION = 1
@@ -84,7 +90,7 @@ def _runner(cfg: TrainCfg, checkpoint: Path):
 
     env = FlingEnv(dataclasses.replace(cfg.env, num_envs=1, probe_mode="once"))
     runner = make_runner(env, cfg.ppo)
-    data = load_checkpoint(checkpoint, str(env.device), expect=cfg)
+    data = load_checkpoint(checkpoint, str(env.device), expect=cfg, actor_only=True)
     load_weights(runner.alg, data, checkpoint, actor_only=True)
     return runner
 
@@ -131,15 +137,23 @@ def _write_via(export, path: Path, onnx_file: bool) -> None:
         atomic_write_bytes(path, _onnx_bytes(made) if onnx_file else made.read_bytes())
 
 
-def export_policy(target: Path, onnx: Path | None, jit: Path | None) -> list[Path]:
-    """Export a run folder's latest (or the given) checkpoint; returns the files written."""
-    if onnx is None and jit is None:
-        raise ConfigError("export-policy needs --onnx PATH, --jit PATH or both")
+def export_policy(target: Path, onnx: Path | None, jit: Path | None, pt: Path | None = None) -> list[Path]:
+    """Export a run folder's latest (or the given) checkpoint; returns the files written.
+
+    ``pt``: the actor-only ``policy.pt`` (``rl.checkpoint.policy_record``) that eval, export and play
+    read like the checkpoint it came from; ``onnx`` and ``jit`` go through RSL-RL's exporters."""
+    if onnx is None and jit is None and pt is None:
+        raise ConfigError("export-policy needs --onnx PATH, --jit PATH, --pt PATH or several")
     run_dir, checkpoint = resolve_checkpoint(target)
     cfg = load_config(run_dir)
+    written: list[Path] = []  # a shared spec path (same stem and folder) is listed once
+    if pt is not None:
+        pt.parent.mkdir(parents=True, exist_ok=True)
+        written.append(save_policy(checkpoint, pt, expect=cfg))
+    if onnx is None and jit is None:
+        return written
     runner = _runner(cfg, checkpoint)
     spec = json.dumps(decode_spec(cfg, checkpoint), indent=2, allow_nan=False)
-    written: list[Path] = []  # a shared spec path (same stem and folder) is listed once
     onnx_export = functools.partial(_export_onnx, runner)
     for path, export in ((onnx, onnx_export), (jit, runner.export_policy_to_jit)):
         if path is None:

@@ -1,30 +1,37 @@
 """Run folders, configs and checkpoints: strict reading, safe loading, one-line errors.
 
 A run folder holds ``config.json`` (the resolved TrainCfg), ``model_<it>.pt`` checkpoints, ``metrics.csv``
-and TensorBoard events. Everything here is read as untrusted input (a user points ``eval`` at files they
-downloaded): configs are parsed strictly (no missing, unknown, mistyped or non-finite field), checkpoints
-are loaded with ``weights_only=True`` (no pickled code runs) and checked against the run's config and
-networks. Every failure is a ``CheckpointError`` or ``ConfigError`` whose one-line message names the
-file and the field, so the CLI can print it and exit 2. Writes go through ``clothfling.atomic``.
+and TensorBoard events; a shipped one may hold only ``policy.pt``, the actor-only file (``policy_record``)
+that eval, export and play read, a seventh of a training checkpoint.
+
+Everything here is read as untrusted input (a user points ``eval`` at files they downloaded): configs are
+parsed strictly (no missing, unknown, mistyped or non-finite field), checkpoints are loaded with
+``weights_only=True`` (no pickled code runs) and checked against the run's config and networks. Every
+failure is a ``CheckpointError`` or ``ConfigError`` whose one-line message names the file and the field,
+so the CLI can print it and exit 2. Writes go through ``clothfling.atomic``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import re
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from clothfling.atomic import atomic_write_text
+from clothfling.atomic import atomic_torch_save, atomic_write_text
 from clothfling.config import ConfigError, TrainCfg
 from clothfling.config.io import config_json, parse_config
 from clothfling.errors import CheckpointError
 
 _CKPT = re.compile(r"^model_(\d+)\.pt$")
 CONFIG_NAME = "config.json"
+POLICY_NAME = "policy.pt"
+POLICY_FORMAT = "clothfling-policy"
 NEEDED_KEYS = ("actor_state_dict", "critic_state_dict", "optimizer_state_dict", "iter")
+POLICY_KEYS = ("actor_state_dict", "iter")
 RESUMABLE = ("iterations",)
 """TrainCfg fields a resume may change (extending a run); every other field must match the checkpoint's."""
 # -- configs -----------------------------------------------------------------------------------------
@@ -79,15 +86,26 @@ def checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
 
 
 def resolve_checkpoint(path: Path) -> tuple[Path, Path]:
-    """(run_dir, checkpoint) from a run folder (its latest checkpoint) or a checkpoint file."""
+    """(run_dir, checkpoint) from a run folder (its latest checkpoint, else its ``policy.pt``) or a file."""
     if path.is_dir():
         found = checkpoints(path)
-        if not found:
-            raise CheckpointError(f"no model_<iteration>.pt checkpoint in {path}")
-        return path, found[-1][1]
+        if found:
+            return path, found[-1][1]
+        if (path / POLICY_NAME).is_file():
+            return path, path / POLICY_NAME
+        raise CheckpointError(f"no model_<iteration>.pt checkpoint or {POLICY_NAME} in {path}")
     if path.is_file():
         return path.parent, path
     raise CheckpointError(f"checkpoint path {path} does not exist")
+
+
+def trained_iterations(run_dir: Path) -> int:
+    """Iterations a run folder has trained: its latest checkpoint's, else its policy file's, else 0."""
+    found = checkpoints(run_dir)
+    if found:
+        return found[-1][0] + 1
+    policy = run_dir / POLICY_NAME
+    return load_checkpoint(policy, "cpu", actor_only=True)["iter"] + 1 if policy.is_file() else 0
 
 
 def _read_error(path: Path, err: Exception) -> CheckpointError:
@@ -109,13 +127,24 @@ def _read_error(path: Path, err: Exception) -> CheckpointError:
     )
 
 
-def _check_structure(path: Path, data: Any) -> dict:
+def is_policy_file(data: Any) -> bool:
+    return isinstance(data, dict) and data.get("format") == POLICY_FORMAT
+
+
+def _check_structure(path: Path, data: Any, actor_only: bool) -> dict:
     """The checkpoint dict, or a one-line error saying which key or value is wrong."""
-    if not isinstance(data, dict) or not set(NEEDED_KEYS) <= set(data):
+    policy = is_policy_file(data)
+    if policy and not actor_only:
+        raise CheckpointError(
+            f"{path} is an actor-only policy file; resuming needs a model_<it>.pt training checkpoint "
+            "(with critic and optimizer state)"
+        )
+    need = POLICY_KEYS if policy else NEEDED_KEYS
+    if not isinstance(data, dict) or not set(need) <= set(data):
         raise CheckpointError(
             f"{path} is not a clothfling/RSL-RL checkpoint (needs keys {sorted(NEEDED_KEYS)})"
         )
-    for key in ("actor_state_dict", "critic_state_dict"):
+    for key in ("actor_state_dict",) if policy else ("actor_state_dict", "critic_state_dict"):
         sd = data[key]
         if not isinstance(sd, dict) or not all(torch.is_tensor(v) for v in sd.values()):
             raise CheckpointError(f"{path}: {key} must map parameter names to tensors")
@@ -125,11 +154,14 @@ def _check_structure(path: Path, data: Any) -> dict:
     return data
 
 
-def load_checkpoint(path: Path, device: str, expect: TrainCfg | None = None) -> dict:
+def load_checkpoint(
+    path: Path, device: str, expect: TrainCfg | None = None, *, actor_only: bool = False
+) -> dict:
     """Load a checkpoint with ``weights_only=True`` and check it; every failure is one CheckpointError.
 
     ``expect``: the run folder's config; a checkpoint that stored another config is refused, so that
     weights trained on one setup are never evaluated or resumed under another by mistake.
+    ``actor_only``: the caller reads only the actor (eval, export, play), so a ``policy.pt`` will do.
     """
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
@@ -139,7 +171,7 @@ def load_checkpoint(path: Path, device: str, expect: TrainCfg | None = None) -> 
         data = torch.load(path, map_location=device, weights_only=True)
     except Exception as err:  # torch raises several types for corrupt or unsafe files
         raise _read_error(path, err) from err
-    data = _check_structure(path, data)
+    data = _check_structure(path, data, actor_only)
     stored = data.get("clothfling", {}).get("config") if isinstance(data.get("clothfling"), dict) else None
     if expect is not None and stored is not None:
         try:
@@ -153,6 +185,36 @@ def load_checkpoint(path: Path, device: str, expect: TrainCfg | None = None) -> 
                 f"({diff} in checkpoint vs folder); use the run folder it came from"
             )
     return data
+
+
+def policy_record(data: dict) -> dict:
+    """The actor-only subset of a checkpoint: the actor (with its observation normaliser), the iteration
+    and the config it was trained with, and none of the critic, optimizer and resume state that make a
+    training checkpoint seven times larger."""
+    stored = data.get("clothfling", {}).get("config")
+    return {
+        "format": POLICY_FORMAT,
+        "actor_state_dict": data["actor_state_dict"],
+        "iter": data["iter"],
+        "clothfling": {} if stored is None else {"config": stored},
+    }
+
+
+def save_policy(checkpoint: Path, out: Path, expect: TrainCfg | None = None) -> Path:
+    """Write ``checkpoint``'s actor-only policy file to ``out`` (atomically)."""
+    atomic_torch_save(out, policy_record(load_checkpoint(checkpoint, "cpu", expect, actor_only=True)))
+    return out
+
+
+def actor_sha256(data: dict) -> str:
+    """SHA-256 of the actor's tensors (names, dtypes, shapes, bytes): the same for a training checkpoint
+    and the policy file made from it, so an eval is matched to the weights, not to the container."""
+    h = hashlib.sha256()
+    for name, value in sorted(data["actor_state_dict"].items()):
+        t = value.detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
 
 
 def load_weights(alg, data: dict, path: Path, *, actor_only: bool = False) -> None:
@@ -184,6 +246,8 @@ def load_weights(alg, data: dict, path: Path, *, actor_only: bool = False) -> No
 
 __all__ = [
     "CONFIG_NAME",
+    "POLICY_NAME",
+    "actor_sha256",
     "CheckpointError",
     "checkpoints",
     "config_difference",
@@ -192,6 +256,9 @@ __all__ = [
     "load_config",
     "load_weights",
     "parse_config",
+    "policy_record",
     "resolve_checkpoint",
     "save_config",
+    "save_policy",
+    "trained_iterations",
 ]
