@@ -8,6 +8,7 @@ nav:
   - Commands: commands.md
   - Python API (FlingEnv, Gymnasium, SB3): python-api.md
   - Physics: physics.md
+  - Simulator layout: sim.md
   - Limits and what is not reproduced: limits.md
   - Training recipe: recipe.md
   - Benchmarks: benchmarks.md

@@ -17,10 +17,9 @@ import numpy as np
 import torch
 
 from clothfling.presets import env_preset
-from clothfling.sim._cpu_contact import find_pairs
-from clothfling.sim._cpu_frame import P_COLS, P_DT, P_ITERATIONS, P_MU_SELF, P_SUBSTEPS, P_THICK
-from clothfling.sim._cpu_kernels import LANES
-from clothfling.sim._cpu_push import project_pairs
+from clothfling.sim.xpbd.numba.contact import find_pairs
+from clothfling.sim.xpbd.numba.kernels import LANES
+from clothfling.sim.xpbd.numba.push import project_pairs
 from clothfling.task.env import NUM_ACTIONS, FlingEnv
 
 EVERY = 25
@@ -36,7 +35,7 @@ def time_parts(cl, stamp: int) -> tuple[float, float, np.ndarray]:
     reach, inv, _ = cl._search()
     p = cl._frame_params()
     live = [lan for lan in range(LANES) if rows[lan] > 0]
-    consts = (p[P_THICK], p[P_DT], p[P_MU_SELF])
+    consts = (p.thickness, p.dt, p.mu_self)
     lane_args = [
         (lan, lan * cl.n_max, count[lan], pairs[0][lan], pairs[1][lan], pairs[2][lan], *consts)
         for lan in live
@@ -44,10 +43,10 @@ def time_parts(cl, stamp: int) -> tuple[float, float, np.ndarray]:
     ]
     t0 = time.perf_counter()
     for lan in live:
-        args = (x, lan, lan * cl.n_max, rows[lan], p[P_COLS], geo[0, lan], geo[1, lan], reach, inv)
+        args = (x, lan, lan * cl.n_max, rows[lan], p.cols, geo[0, lan], geo[1, lan], reach, inv)
         find_pairs(*args, pairs[0][lan], pairs[1][lan], pairs[2][lan], tab, stamp + 2 * lan)
     t1 = time.perf_counter()
-    for _ in range(p[P_SUBSTEPS] * p[P_ITERATIONS]):
+    for _ in range(p.substeps * p.iterations):
         for args in lane_args:
             project_pairs(x, w, xp, v, *args)
     return t1 - t0, time.perf_counter() - t1, count[:LANES].copy()

@@ -15,8 +15,8 @@ import torch
 
 import clothfling
 from clothfling.presets import env_preset
-from clothfling.sim import _cpu_frame as cf
-from clothfling.sim._cpu_kernels import aero, constraints
+from clothfling.sim.xpbd.numba import frame as cf
+from clothfling.sim.xpbd.numba.kernels import aero, constraints
 from clothfling.task.env import NUM_ACTIONS, FlingEnv
 
 
@@ -42,11 +42,11 @@ def main() -> None:
     rows, geo, gf, gt, held, mat = (a[0] for a in cloth._lanes)
     p = cloth._frame_params()
     cols, rows_max = cloth.cols, int(rows.max())
-    n_all, dt = rows_max * cols, p[cf.P_DT]
+    n_all, dt = rows_max * cols, p.dt
     kernels = {
-        "predict": lambda: cf.predict(x, v, xp, f, w, n_all, dt, p[cf.P_GRAVITY], mat[2], rows, cols),
-        "ground": lambda: cf.ground_and_velocity(x, v, xp, w, n_all, dt, p[cf.P_THICK], mat[3], rows, cols),
-        "aero": lambda: aero(x, v, f, rows_max, cols, p[cf.P_DRAG], p[cf.P_LIFT], rows),
+        "predict": lambda: cf.predict(x, v, xp, f, w, n_all, dt, p.gravity, mat[2], rows, cols),
+        "ground": lambda: cf.ground_and_velocity(x, v, xp, w, n_all, dt, p.thickness, mat[3], rows, cols),
+        "aero": lambda: aero(x, v, f, rows_max, cols, p.k_drag, p.k_lift, rows),
         "constraints_0": lambda: constraints(x, w, lam, rows_max, cols, geo, p, 0, rows, mat),
         "constraints_1": lambda: constraints(x, w, lam, rows_max, cols, geo, p, 1, rows, mat),
     }

@@ -24,9 +24,9 @@ from clothfling.bench.runner import BenchOpts, swing_scene
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.presets import env_preset
 from clothfling.sim import make_cloth
-from clothfling.sim.cloth import XpbdCloth
-from clothfling.sim.cloth_block import BlockXpbdCloth
 from clothfling.sim.materials import SILK, TOWEL, EnvMaterials
+from clothfling.sim.xpbd.block.backend import BlockXpbdCloth
+from clothfling.sim.xpbd.warp.backend import XpbdCloth
 from clothfling.task.env import FlingEnv
 
 G = 9.81
@@ -306,7 +306,7 @@ def test_pair_search_gives_the_reference_pair_lists(pairs_per_particle):
 
 
 def test_pair_colouring_is_a_partition_into_independent_sets():
-    from clothfling.sim._block_kernels import NCOL
+    from clothfling.sim.xpbd.block.kernels import NCOL
 
     lengths = torch.tensor([0.45, 0.6, 0.7])
     blk = BlockXpbdCloth(ClothCfg(), BLOCK, lengths, grasp(3))
@@ -364,8 +364,8 @@ def test_cuda_code_compiles_for_sm90():
     # NVRTC ships with warp-lang, so the CUDA build of the kernels is checked without a GPU (~25 s)
     from warp._src.context import runtime
 
-    from clothfling.sim import _block_frame as BF
-    from clothfling.sim import _episode_kernels as EK
+    from clothfling.sim.xpbd.block import episode as EK
+    from clothfling.sim.xpbd.block import frame as BF
 
     if not runtime.is_cuda_enabled:
         pytest.skip("this warp-lang build has no CUDA compiler (NVRTC)")

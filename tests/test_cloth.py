@@ -10,10 +10,10 @@ import torch
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
-from clothfling.sim.base import ClothState
-from clothfling.sim.cloth import XpbdCloth, flat_positions
-from clothfling.sim.grid import xpbd_shortcuts
+from clothfling.sim.base import ClothState, flat_positions
 from clothfling.sim.materials import PAPER_PHYSX
+from clothfling.sim.xpbd.shortcuts import xpbd_shortcuts
+from clothfling.sim.xpbd.warp.backend import XpbdCloth
 
 G = 9.81
 SIM = SimCfg()
@@ -318,7 +318,7 @@ def test_compliant_cloth_rests_at_its_energy_minimum_at_any_iteration_count(iter
 
 
 def test_xpbd_shortcut_thresholds():
-    # alpha-tilde / (w_i + w_j): near-rigid below 1e-3, soft above 20 (sim.cloth.NEAR_RIGID, SOFT)
+    # alpha-tilde / (w_i + w_j): near-rigid below 1e-3, soft above 20 (sim.xpbd.shortcuts.NEAR_RIGID, SOFT)
     assert xpbd_shortcuts(a_stretch=1.1, a_bend=3.9e3, w_min=1000.0, w_max=100.0) == (0, 0)
     assert xpbd_shortcuts(a_stretch=0.9, a_bend=4.1e3, w_min=1000.0, w_max=100.0) == (1, 1)
     assert xpbd_shortcuts(a_stretch=1.1, a_bend=4.1e3, w_min=1000.0, w_max=100.0) == (1, 0)

@@ -14,10 +14,10 @@ import pytest
 import torch
 
 from clothfling.config import ClothCfg, SimCfg
-from clothfling.sim._cpu_contact import find_pairs, find_pairs_hashed
-from clothfling.sim._cpu_kernels import LANES
-from clothfling.sim.cloth import flat_positions
-from clothfling.sim.xpbd_cpu import XpbdCpuCloth
+from clothfling.sim.base import flat_positions
+from clothfling.sim.xpbd.numba.backend import XpbdCpuCloth
+from clothfling.sim.xpbd.numba.contact import find_pairs, find_pairs_hashed
+from clothfling.sim.xpbd.numba.kernels import LANES
 
 LENGTHS = torch.linspace(0.45, 0.7, LANES)
 """(L,) [m] one block of cloths, 14-21 rows, so lanes differ."""

@@ -20,9 +20,10 @@ import test_fidelity
 from clothfling.bench import scenes
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
-from clothfling.sim.cloth import XpbdCloth, flat_positions
+from clothfling.sim.base import flat_positions
 from clothfling.sim.materials import SILK, TOWEL, EnvMaterials
-from clothfling.sim.xpbd_cpu import XpbdCpuCloth
+from clothfling.sim.xpbd.numba.backend import XpbdCpuCloth
+from clothfling.sim.xpbd.warp.backend import XpbdCloth
 
 G = 9.81
 SIM = SimCfg()

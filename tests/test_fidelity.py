@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
-from clothfling.sim.base import grid_triangles
-from clothfling.sim.cloth import XpbdCloth, flat_positions
+from clothfling.sim.base import flat_positions, grid_triangles
 from clothfling.sim.materials import MATERIALS, material, physx_to_compliance
+from clothfling.sim.xpbd.warp.backend import XpbdCloth
 
 G = 9.81
 SIM = SimCfg()
@@ -186,7 +186,7 @@ def test_layer_friction_is_coulomb_on_the_relative_slide(slide, w_tri):
     """
     import warp as wp
 
-    from clothfling.sim.contact import _layer_friction
+    from clothfling.sim.xpbd.contact import _layer_friction
 
     wp.init()
 

@@ -11,7 +11,7 @@ import torch
 
 from clothfling.config import MATERIAL_FIELDS, ClothCfg, ConfigError, MaterialRanges, SimCfg
 from clothfling.sim import make_cloth
-from clothfling.sim.cloth import flat_positions
+from clothfling.sim.base import flat_positions
 from clothfling.sim.materials import MATERIALS, PAPER_PHYSX, EnvMaterials, draw_materials, kernel_table
 
 SIM = SimCfg()

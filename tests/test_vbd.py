@@ -16,7 +16,7 @@ GRASP = torch.tensor(
 
 @pytest.fixture(scope="module")
 def vbd():
-    from clothfling.sim.vbd import VbdCloth
+    from clothfling.sim.vbd.backend import VbdCloth
 
     return VbdCloth(CLOTH, SIM, LENGTHS, GRASP)
 
@@ -96,7 +96,7 @@ def test_release_drops_the_corner(vbd):
 
 
 def test_bad_input_names_the_field(vbd):
-    from clothfling.sim.vbd import VbdCloth
+    from clothfling.sim.vbd.backend import VbdCloth
 
     with pytest.raises(ConfigError, match="grasp_w"):
         vbd.step(GRASP[:, :1])
@@ -109,7 +109,7 @@ def test_bad_input_names_the_field(vbd):
 
 
 def test_grid_colouring_separates_every_spring_and_triangle():
-    from clothfling.sim.vbd_model import grid_colouring, spring_pairs
+    from clothfling.sim.vbd.model import grid_colouring, spring_pairs
 
     e, rows_max, cols = 2, 7, 5
     groups = grid_colouring(e, rows_max, cols)
@@ -128,7 +128,7 @@ def test_grid_colouring_separates_every_spring_and_triangle():
 
 
 def test_spring_model_matches_the_xpbd_constraint_set():
-    from clothfling.sim.vbd_model import spring_pairs
+    from clothfling.sim.vbd.model import spring_pairs
 
     rows, cols = 4, 3
     kinds = {kind: 0 for _, kind in spring_pairs(rows, cols)}
@@ -144,7 +144,7 @@ def test_spring_model_matches_the_xpbd_constraint_set():
 def test_neo_hookean_material_is_selectable():
     from dataclasses import replace
 
-    from clothfling.sim.vbd import VbdCloth
+    from clothfling.sim.vbd.backend import VbdCloth
 
     neo = VbdCloth(CLOTH, replace(SIM, vbd_material="neo-hookean"), LENGTHS[1:], GRASP[1:])
     for _ in range(20):
@@ -160,8 +160,8 @@ def test_ground_friction_slide_matches_coulomb():
     # default 1e4 N/m it slid 0.93x (damping 0.2/s alone accounts for ~3 % less); at 1e3, 3.0x.
     from dataclasses import replace
 
-    from clothfling.sim.cloth import flat_positions
-    from clothfling.sim.vbd import VbdCloth
+    from clothfling.sim.base import flat_positions
+    from clothfling.sim.vbd.backend import VbdCloth
 
     cfg = replace(CLOTH, self_contact=False)
     lengths = torch.tensor([0.5])

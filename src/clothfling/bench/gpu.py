@@ -50,7 +50,7 @@ def _targets(envs: int, frames: int, width: float, frame_dt: float, device: str)
 
 def _build(kernel: str, envs: int, device: str, block_dim: int | None):
     from clothfling.sim import make_cloth
-    from clothfling.sim.cloth_block import BlockXpbdCloth
+    from clothfling.sim.xpbd.block.backend import BlockXpbdCloth
 
     cloth_cfg, sim = ClothCfg(), _sim(device, kernel)
     grasp0 = grasp_from_mid(swing_mid(0.0, envs), cloth_cfg.width).to(device)

@@ -64,7 +64,7 @@ def _native_stderr_hidden():
 
 def compile_notice(device: str) -> None:
     """One line before a first run's kernel compile, which would otherwise look like a hang."""
-    from clothfling.sim.xpbd_cpu import kernels_on_disk
+    from clothfling.sim.xpbd.numba.backend import kernels_on_disk
 
     if device == "cpu" and not kernels_on_disk():
         print("clothfling: compiling the cloth kernels, first run only (about a minute) ...", file=sys.stderr)
@@ -73,6 +73,19 @@ def compile_notice(device: str) -> None:
 def split_verbose(argv: list[str]) -> tuple[list[str], bool]:
     """``--verbose`` may appear anywhere; it is ours, not a subcommand's."""
     return [a for a in argv if a != VERBOSE_FLAG], VERBOSE_FLAG in argv
+
+
+_LINE_BREAKERS = {c: f"\\x{c:02x}" for c in (*range(32), *range(127, 160)) if c != 9} | {
+    0x2028: "\\u2028",
+    0x2029: "\\u2029",
+}
+
+
+def one_line(message: str) -> str:
+    """``message`` with every control character escaped (``\\x0a`` for a newline): a value the user typed
+    (a file name with a newline, an ANSI escape) can neither break the one-line error nor drive the
+    terminal."""
+    return message.translate(_LINE_BREAKERS)
 
 
 def _flag(arg) -> str:

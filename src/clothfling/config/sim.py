@@ -93,7 +93,7 @@ class SimCfg:
     """Cloth backend: our batched grid XPBD (fast) or Newton's SolverVBD (reference)."""
     xpbd_kernel: Literal["env-thread", "block"] = "env-thread"
     """Warp kernel shape of the xpbd backend: one thread per env (the reference), or one block per env
-    with lanes over particles and constraint colours (``sim.cloth_block``, shaped for thousands of envs
+    with lanes over particles and constraint colours (``sim.xpbd.block``, shaped for thousands of envs
     on a GPU; statistically equal to the reference, tests/test_block_kernel.py). Stays "env-thread" on
     CUDA too until scripts/device-check.sh has run the block kernel on a GPU."""
     vbd_material: Literal["springs", "neo-hookean"] = "springs"
@@ -135,11 +135,11 @@ class SimCfg:
     ctypes drops the GIL). Bitwise equal to 1 thread; 1.46x wall speed-up at 64 envs on 2 cores."""
     cpu_impl: Literal["numba", "warp"] = "numba"
     """Code that steps the xpbd backend on ``cpu``: numba, with 16 envs per vector instruction and the
-    same float32 operations as Warp's kernels (``sim.xpbd_cpu``; bitwise equal, tests/test_cpu_parity.py),
+    same float32 operations as Warp's kernels (``sim.xpbd.numba``; bitwise equal, tests/test_cpu_parity.py),
     or Warp's scalar CPU kernels, the reference. Why numba by default: ~6x Warp's speed per core on
     AVX-512 (``clothfling bench --sections env`` runs both). CUDA always runs Warp."""
     xpbd_shortcuts: bool = True
-    """Skip the sweeps that cannot matter (``sim.grid.xpbd_shortcuts``): bending only in a substep's
+    """Skip the sweeps that cannot matter (``sim.xpbd.shortcuts.xpbd_shortcuts``): bending only in a substep's
     first sweep when it is very soft, no multiplier on near-rigid structural edges. False runs every
     constraint with its multiplier in every sweep, the reference the shortcuts are tested against."""
     aero_every: int = 4
@@ -147,7 +147,7 @@ class SimCfg:
 
     Drag relaxes a particle's normal velocity at rate rho C_d |v| / (2 density), ~3.6 |v| 1/s for
     cotton, so holding it for 4 substeps (2 ms) changes it by < 1 % per hold at 1 m/s and stays
-    stable up to sim.max_speed; it cuts the aero cost 4x (measured in ``sim.cloth``)."""
+    stable up to sim.max_speed; it cuts the aero cost 4x (measured in ``sim.xpbd.warp``)."""
 
     def __post_init__(self) -> None:
         check_choice("sim.backend", self.backend, ("xpbd", "vbd"))

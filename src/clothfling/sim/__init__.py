@@ -24,18 +24,18 @@ def make_cloth(
     Heavy imports stay inside the branches, so importing ``clothfling.sim`` loads no kernels.
     """
     if sim.backend == "vbd":
-        from clothfling.sim.vbd import VbdCloth
+        from clothfling.sim.vbd.backend import VbdCloth
 
         return VbdCloth(cloth, sim, lengths, grasp_w, materials)
     if sim.xpbd_kernel == "block":  # the block-per-env Warp kernel, chosen explicitly on any device
-        from clothfling.sim.cloth_block import BlockXpbdCloth
+        from clothfling.sim.xpbd.block.backend import BlockXpbdCloth
 
         return BlockXpbdCloth(cloth, sim, lengths, grasp_w, materials, span)
-    if sim.device == "cpu" and sim.cpu_impl == "numba":  # the vectorised CPU path (sim.xpbd_cpu)
-        from clothfling.sim.xpbd_cpu import XpbdCpuCloth
+    if sim.device == "cpu" and sim.cpu_impl == "numba":  # the vectorised CPU path
+        from clothfling.sim.xpbd.numba.backend import XpbdCpuCloth
 
         return XpbdCpuCloth(cloth, sim, lengths, grasp_w, materials, span)
-    from clothfling.sim.cloth import XpbdCloth
+    from clothfling.sim.xpbd.warp.backend import XpbdCloth
 
     return XpbdCloth(cloth, sim, lengths, grasp_w, materials, span)
 

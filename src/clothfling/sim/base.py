@@ -100,6 +100,24 @@ def collapse_padding(positions: torch.Tensor, rows: torch.Tensor, cols: int) -> 
     return torch.gather(positions, 1, src.unsqueeze(2).expand(-1, -1, 3))
 
 
+def flat_positions(
+    rows: torch.Tensor, cols: int, n_max: int, width: float, lengths: torch.Tensor, z: float
+) -> torch.Tensor:
+    """(E, n_max, 3) [m] world: each cloth laid flat at height z, row 0 at x = 0, rows toward +x.
+
+    rows (E,) int, lengths (E,) [m]; padding slots are 0. For flat-drop and sliding scenes.
+    """
+    e = rows.shape[0]
+    out = torch.zeros(e, n_max, 3)
+    for k in range(e):
+        r = int(rows[k])
+        rr, cc = torch.meshgrid(torch.arange(r), torch.arange(cols), indexing="ij")
+        dy = float(lengths[k]) / (r - 1)
+        pos = torch.stack([rr * dy, cc * width / (cols - 1) - width / 2, torch.full(rr.shape, z)], -1)
+        out[k, : r * cols] = pos.reshape(-1, 3)
+    return out
+
+
 def split_ranges(units: int, threads: int) -> tuple[list[tuple[int, int]], ThreadPoolExecutor | None]:
     """``units`` (envs, or env blocks) in contiguous (first, count) ranges, one per thread, and the pool
     that runs them (None for one range: the caller's thread does)."""

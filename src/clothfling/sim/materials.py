@@ -34,13 +34,13 @@ Friction: cloth on a table is ~0.3-0.6, so cotton uses 0.5 (not the 0.8+ of many
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import torch
 
 from clothfling.config import ClothCfg, ConfigError, check_range
 from clothfling.config.material import MATERIAL_FIELDS, MaterialRanges
+from clothfling.sim.formulas import alpha_tilde, velocity_decay
 
 
 def physx_to_compliance(stiffness: float) -> float:
@@ -149,7 +149,7 @@ class EnvMaterials:
 def material_span(cloth: ClothCfg, ranges: MaterialRanges | None = None) -> EnvMaterials:
     """(2,) the lowest and highest value per field of ``cloth``'s material, with ``ranges`` if given:
     the materials a batch may hold, from which the solver's batch-wide choices are made (so they never
-    depend on the batch itself, ``sim.grid.span_shortcuts``)."""
+    depend on the batch itself, ``sim.xpbd.shortcuts.span_shortcuts``)."""
     out = {}
     for k in MATERIAL_FIELDS:
         c = float(getattr(cloth, k))
@@ -175,7 +175,7 @@ substep), the substep's velocity decay exp(-damping dt) and the ground friction.
 
 def kernel_table(mats: EnvMaterials, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
     """(E, 4) float32 kernel materials (``KERNEL_FIELDS``) for substep ``dt`` [s], and the (E,) float64
-    bend alpha-tildes (for ``cloth.xpbd_shortcuts``).
+    bend alpha-tildes (for ``xpbd.shortcuts.xpbd_shortcuts``).
 
     Computed per env in Python floats, then rounded once to float32: the same values a scalar kernel
     argument of the same material had, so a fixed material steps bitwise as before.
@@ -183,6 +183,6 @@ def kernel_table(mats: EnvMaterials, dt: float) -> tuple[torch.Tensor, torch.Ten
     shear, bend = mats.shear_compliance.tolist(), mats.bend_compliance.tolist()
     damping, mu = mats.damping.tolist(), mats.friction.tolist()
     per_env = zip(shear, bend, damping, mu, strict=True)
-    rows = [[s / dt**2, b / dt**2, math.exp(-d * dt), m] for s, b, d, m in per_env]
-    a_bend = torch.tensor([b / dt**2 for b in bend], dtype=torch.float64)
+    rows = [[alpha_tilde(s, dt), alpha_tilde(b, dt), velocity_decay(d, dt), m] for s, b, d, m in per_env]
+    a_bend = torch.tensor([alpha_tilde(b, dt) for b in bend], dtype=torch.float64)
     return torch.tensor(rows, dtype=torch.float32), a_bend

@@ -17,7 +17,7 @@ import math
 from pathlib import Path
 
 from clothfling.config import ConfigError, EnvCfg
-from clothfling.sim.grid import rows_for_length
+from clothfling.sim.formulas import rows_for_length
 
 PARTICLE_BYTES = 256
 """Per particle: position, velocity, previous position, force (4 x 12), inverse mass, multipliers,

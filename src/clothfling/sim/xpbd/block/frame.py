@@ -1,4 +1,4 @@
-"""The block-per-env kernels (``_block_kernels`` holds their pieces): the frame kernel with the guard
+"""The block-per-env kernels (``kernels`` holds their pieces): the frame kernel with the guard
 fused at its end, the self-contact pair search, cell centres and the in-graph gripper release.
 
 Kernels are built per block_dim because their shared tiles need compile-time shapes; each is its
@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import warp as wp
 
-from clothfling.sim import _block_kernels as B
-from clothfling.sim._block_kernels import block_sync
-from clothfling.sim._constraints import LAM_ACC, LAM_FRESH, LAM_NONE
-from clothfling.sim.contact import _tri_vertices, contact_side, project_pair
+from clothfling.sim.warp_funcs import query_radius
+from clothfling.sim.xpbd.block import kernels as B
+from clothfling.sim.xpbd.block.kernels import block_sync
+from clothfling.sim.xpbd.constraints import LAM_ACC, LAM_FRESH, LAM_NONE
+from clothfling.sim.xpbd.contact import _tri_vertices, contact_side, ground, project_pair
 
 wp.set_module_options({"enable_backward": False})
 
@@ -155,7 +156,7 @@ def frame_kernel(block_dim: int, copy: int = 0):
             for k in range(lane, n, bd):
                 i = base + k
                 if w[i] > 0.0:
-                    B._ground(x, x_prev[i] - dt * v[i], i, thickness, mu)
+                    ground(x, x_prev[i] - dt * v[i], i, thickness, mu)
                     v[i] = v[i] + (x[i] - x_prev[i]) / dt
             block_sync()
         bad = wp.int32(0)
@@ -245,7 +246,7 @@ def pairs_kernel(block_dim: int, copy: int = 0):
         env0: int,
     ):
         """Env ``env0 + tid // block_dim``'s pair list in the reference's order (particle, then
-        hash-query order), then its colouring (``_block_kernels.colour_pairs``)."""
+        hash-query order), then its colouring (``kernels.colour_pairs``)."""
         tid = wp.tid()
         bd = BD  # the launch's block_dim, as a compile-time constant
         e = env0 + tid // bd + COPY * 0
@@ -259,7 +260,7 @@ def pairs_kernel(block_dim: int, copy: int = 0):
         base = e * n_max
         rows = rows_arr[e]
         n = rows * cols
-        radius = reach + 0.525 * (rest[e][0] + rest[e][1])  # see contact.candidates_kernel
+        radius = query_radius(reach, rest[e][0], rest[e][1])  # as contact.candidates_kernel
         total = wp.int32(0)  # pairs found so far; the same in every lane
         for c0 in range(0, n, bd):
             k = c0 + lane

@@ -1,4 +1,5 @@
-"""The CPU cloth path's control frame: ``_kernels.frame_kernel`` and ``guard_kernel`` over env blocks.
+"""The CPU cloth path's control frame: ``xpbd.warp.kernels.frame_kernel`` and ``guard_kernel`` over env
+blocks.
 
 ``frame_blocks`` is the one call per control frame and thread: each block of ``LANES`` envs is copied
 from the backend's (E, n_max, 3) arrays into its lane-innermost scratch, searched for contact pairs,
@@ -12,15 +13,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from clothfling.sim._cpu_contact import find_pairs
-from clothfling.sim._cpu_kernels import F0, F1, JIT, LANES, aero, constraints, live_rows
-from clothfling.sim._cpu_push import project_pairs
-from clothfling.sim._cpu_simd import ground_live, ground_simd, predict_live, predict_simd
-
-P_COLS, P_N_MAX, P_SUBSTEPS, P_ITERATIONS, P_AERO_EVERY = 0, 1, 2, 3, 7
-P_DT, P_GRAVITY, P_DRAG, P_LIFT, P_THICK, P_MU_SELF = 8, 9, 11, 12, 13, 14
-P_MAX_SPEED, P_MAX_STRETCH = 15, 16
-"""Indices into the parameter tuple: ``XpbdCloth._kernel_params``'s order, then the guard's limits."""
+from clothfling.sim.xpbd.numba.contact import find_pairs
+from clothfling.sim.xpbd.numba.kernels import F0, F1, JIT, LANES, aero, constraints, live_rows
+from clothfling.sim.xpbd.numba.push import project_pairs
+from clothfling.sim.xpbd.numba.simd import ground_live, ground_simd, predict_live, predict_simd
 
 
 @njit(**JIT)
@@ -50,7 +46,7 @@ def kinematic(x, v, xp, gf, gt, held, t, frame_t, cols):
 
 @njit(**JIT)
 def ground_and_velocity(x, v, xp, w, n_all, dt, thickness, mu, rows, cols):
-    """``_kernels._ground`` (z >= thickness, Coulomb friction) and v += (x - x_pred) / dt."""
+    """``xpbd.contact.ground`` (z >= thickness, Coulomb friction) and v += (x - x_pred) / dt."""
     full = live_rows(rows) * cols
     for k in range(full):
         ground_live(x, v, xp, w, rows, k, k // cols, dt, thickness, mu)
@@ -64,17 +60,17 @@ def substeps(s, p, b, rows_max, rows, geo, gf, gt, held, mt, pairs, count):
     kernel materials (a_shear, a_bend, decay, mu); pairs as ``frame_blocks``'."""
     x, v, xp, f, w, lam = s
     pp, ptri, pside = pairs
-    n_env, n_max = count.shape[0], p[P_N_MAX]
-    cols, n_sub = p[P_COLS], p[P_SUBSTEPS]
-    dt, thickness = p[P_DT], p[P_THICK]
+    n_env, n_max = count.shape[0], p.n_max
+    cols, n_sub = p.cols, p.substeps
+    dt, thickness = p.dt, p.thickness
     n_all = rows_max * cols
     frame_t = dt * np.float32(n_sub)
     for sub in range(n_sub):
-        if (p[P_DRAG] > F0 or p[P_LIFT] > F0) and sub % p[P_AERO_EVERY] == 0:
-            aero(x, v, f, rows_max, cols, p[P_DRAG], p[P_LIFT], rows)
-        predict(x, v, xp, f, w, n_all, dt, p[P_GRAVITY], mt[2], rows, cols)
+        if (p.k_drag > F0 or p.k_lift > F0) and sub % p.aero_every == 0:
+            aero(x, v, f, rows_max, cols, p.k_drag, p.k_lift, rows)
+        predict(x, v, xp, f, w, n_all, dt, p.gravity, mt[2], rows, cols)
         kinematic(x, v, xp, gf, gt, held, np.float32(sub + 1) / np.float32(n_sub), frame_t, cols)
-        for it in range(p[P_ITERATIONS]):
+        for it in range(p.iterations):
             constraints(x, w, lam, rows_max, cols, geo, p, it, rows, mt)
             for lan in range(LANES):
                 e = min(b * LANES + lan, n_env - 1)
@@ -92,7 +88,7 @@ def substeps(s, p, b, rows_max, rows, geo, gf, gt, held, mt, pairs, count):
                         pside[e],
                         thickness,
                         dt,
-                        p[P_MU_SELF],
+                        p.mu_self,
                     )
         ground_and_velocity(x, v, xp, w, n_all, dt, thickness, mt[3], rows, cols)
 
@@ -153,14 +149,14 @@ def store_block(b, x, v, g_from, s, lane, rows_max, cols):
 
 @njit(inline="always", **JIT)
 def edge_long(x, i, j, limit):
-    """|x_j - x_i| > limit [m] (``_kernels._particle_bad``'s edge test)."""
+    """|x_j - x_i| > limit [m] (``xpbd.warp.kernels._particle_bad``'s edge test)."""
     d0, d1, d2 = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2]
     return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) > limit
 
 
 @njit(**JIT)
 def guard(x, v, rows, dx, dy, flag, cols, max_speed, max_stretch):
-    """``_kernels.guard_kernel`` for one env: x, v (n_max, 3). Returns its new flag."""
+    """``xpbd.warp.kernels.guard_kernel`` for one env: x, v (n_max, 3). Returns its new flag."""
     bad = flag != 0
     for r in range(rows):
         for c in range(cols):
@@ -188,7 +184,7 @@ def frame_block(
     search,
 ):  # fmt: skip
     """Block b's frame: load its envs, find their contact pairs, run the substeps, store, guard."""
-    cols = p[P_COLS]
+    cols = p.cols
     n_env, n_max = x.shape[0], x.shape[1]
     s = (scratch[0][b], scratch[1][b], scratch[2][b], scratch[3][b], scratch[4][b], scratch[5][b])
     lane = (lanes[0][b], lanes[1][b], lanes[2][b], lanes[3][b], lanes[4][b], lanes[5][b])
@@ -248,9 +244,9 @@ def guard_envs(b, x, v, rows, rest, flags, p):
                 rest[e, 0],
                 rest[e, 1],
                 flags[e],
-                p[P_COLS],
-                p[P_MAX_SPEED],
-                p[P_MAX_STRETCH],
+                p.cols,
+                p.max_speed,
+                p.max_stretch,
             )
 
 
@@ -282,8 +278,8 @@ def frame_blocks(
     x, v (E, n_max, 3) [m], [m/s]; w (E, n_max) [1/kg]; rows (E,); rest (E, 2) [m]; g_from, g_to
     (E, 2, 3) [m]; held (E, 2); flags (E,); mat (E, 4) kernel materials (``materials.KERNEL_FIELDS``).
     pairs: (pp (E, cap), ptri (E, cap, 3), pside (E, cap)), as Warp's; count, lost (E,) pairs kept /
-    dropped; scratch, lanes, tables: per-block arrays (see ``xpbd_cpu``); p: ``_kernel_params`` +
-    guard limits; search: (reach [m], 1 / cell [1/m], frame number), reach < 0 without self-contact.
+    dropped; scratch, lanes, tables: per-block arrays (see ``backend``); p: ``FrameParams`` (numba
+    scalars); search: (reach [m], 1 / cell [1/m], frame number), reach < 0 without self-contact.
     Blocks share no memory and the GIL is released, so threads may run disjoint block ranges at once.
     """
     for b in range(b0, b1):

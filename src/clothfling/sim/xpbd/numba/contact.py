@@ -1,6 +1,6 @@
-"""numba pair search of the CPU cloth path: ``contact.candidates_kernel``, per env, once per frame.
+"""numba pair search of the CPU cloth path: ``xpbd.contact.candidates_kernel``, per env, once per frame.
 
-It reproduces the Warp kernel exactly, candidate order included (the projection, ``_cpu_push``, is
+It reproduces the Warp kernel exactly, candidate order included (the projection, ``push``, is
 Gauss-Seidel, so the order of the pairs changes the result): Warp's 32^3 hash grid of cell centres,
 each cell's points in ascending index, the query visiting cells x fastest, then y, then z. Where the
 queried box fits in 32 cells per axis (always, short of a blown-up cloth) a dense table over that box
@@ -14,7 +14,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from clothfling.sim._cpu_kernels import EPS_AREA, F0, F1, JIT
+from clothfling.sim import formulas
+from clothfling.sim.xpbd.numba.kernels import EPS_AREA, F0, F1, JIT
+
+query_radius = njit(inline="always", **JIT)(formulas.query_radius)
+"""``formulas.query_radius`` itself, compiled: the pair search's radius around a particle [m]."""
 
 GRID_DIM = 32
 """Hash-grid cells per axis, as ``XpbdCloth``'s ``wp.HashGrid(32, 32, 32)``."""
@@ -175,7 +179,7 @@ def find_pairs_hashed(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, ps
     keys, order, grid_rc, stamp, start, count, tri = tab[:7]
     build_table(x, lan, rows, cols, inv, keys, order, grid_rc, stamp, start, count, cur)
     triangle_table(x, lan, rows, cols, tri)
-    radius = reach + np.float32(0.525) * (dx + dy)
+    radius = query_radius(reach, dx, dy)
     m, lost = 0, 0
     for k in range(rows * cols):
         p0, p1, p2 = x[0, k, lan], x[1, k, lan], x[2, k, lan]
@@ -290,7 +294,7 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
     """Lane ``lan``'s (particle, triangle, side) pairs within ``reach`` [m], in Warp's order.
 
     pp (cap,), ptri (cap, 3) particle ids as Warp's (``base`` + local), pside (cap,) +-1;
-    tab: (keys, order, grid_rc, stamp, start, count, tri, cells, box, rec) (``xpbd_cpu``); cur: an
+    tab: (keys, order, grid_rc, stamp, start, count, tri, cells, box, rec) (``backend``); cur: an
     even stamp unique to this search. Returns (pairs kept, pairs dropped for capacity).
 
     Why a box: when all queried cells fit within 32 per axis (any cloth that has not blown up), no
@@ -299,7 +303,7 @@ def find_pairs(x, lan, base, rows, cols, dx, dy, reach, inv, pp, ptri, pside, ta
     the 32^3 one; a query's x-run of cells is one slice of it. Wider boxes take Warp's table.
     """
     keys, grid_rc, count, cells, box, rec = tab[0], tab[2], tab[5], tab[7], tab[8], tab[9]
-    radius = reach + np.float32(0.525) * (dx + dy)
+    radius = query_radius(reach, dx, dy)
     query_box(x, lan, rows, cols, radius, inv, cells, box)
     nx, ny, nz = (box[1, 0] - box[0, 0] + 1, box[1, 1] - box[0, 1] + 1, box[1, 2] - box[0, 2] + 1)
     if max(nx, max(ny, nz)) > GRID_DIM or nx * ny * nz + 2 > count.shape[0]:

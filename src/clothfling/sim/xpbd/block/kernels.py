@@ -1,21 +1,22 @@
 """Block-per-env Warp kernels of the grid-cloth XPBD: one block per env, lanes over particles or over
-the constraints of one colour (the pieces; ``_block_frame`` assembles the kernels).
+the constraints of one colour (the pieces; ``frame`` assembles the kernels).
 
-Why: ``_kernels.frame_kernel`` runs one thread per env, so a GPU sees only E threads. Here a block of
+Why: ``xpbd.warp.kernels.frame_kernel`` runs one thread per env, so a GPU sees only E threads. Here a block of
 ``block_dim`` lanes shares the env; lanes loop ``for k in range(lane, n, block_dim)`` (MuJoCo Warp's
 pattern) and meet at ``block_sync`` (``__syncthreads`` on CUDA) between colours. On the CPU Warp runs
 tile kernels with block_dim 1, so the same code (and the same order) runs in CI.
 
-Where the state lives: in the flat global arrays of ``XpbdCloth`` (env ``e`` from ``base = e * n_max``;
-an env's ~30 KB stays in the SM's L1/L2 while its block runs), not in shared-memory tiles as NvCloth
-does. Warp 1.19 synchronises the block after every write to a tile element (``tile_element_assign`` in
-warp/native/tile.h), which is undefined on CUDA inside the divergent lane loops used here, and
-measurably wrong with Warp's multi-lane CPU blocks (tests/test_block_kernel.py). Shared tiles hold only
-per-lane values that every lane writes exactly once (the guard's reduction, the pair search's prefix
-sum). Flat 1-D arrays and a scalar ``wp.tid()`` also let Warp compile the CPU build with its
-contiguous-stride specialisation (3-4x faster than 2-D per-env views, measured).
+Where the state lives: in the flat global arrays of ``xpbd.warp.backend.XpbdCloth`` (env ``e`` from
+``base = e * n_max``; an env's ~30 KB stays in the SM's L1/L2 while its block runs), not in
+shared-memory tiles as NvCloth does. Warp 1.19 synchronises the block after every write to a tile
+element (``tile_element_assign`` in warp/native/tile.h), which is undefined on CUDA inside the
+divergent lane loops used here, and measurably wrong with Warp's multi-lane CPU blocks
+(tests/test_block_kernel.py). Shared tiles hold only per-lane values that every lane writes exactly
+once (the guard's reduction, the pair search's prefix sum). Flat 1-D arrays and a scalar
+``wp.tid()`` also let Warp compile the CPU build with its contiguous-stride specialisation (3-4x
+faster than 2-D per-env views, measured).
 
-Same physics as ``_kernels`` from the same parameters, with three differences of order only:
+Same physics as ``xpbd.warp.kernels`` from the same parameters, with three differences of order only:
 - structural edges run as a wavefront, row by row: the row's even then odd along-row edges, then its
   down edges (3 colours a row), instead of row-major, so tension still travels from the grasped edge
   to the free edge within one sweep;
@@ -35,8 +36,8 @@ from typing import Any
 
 import warp as wp
 
-from clothfling.sim._constraints import LAM_SLOTS, _project
-from clothfling.sim._kernels import aero_vertex_force
+from clothfling.sim.warp_funcs import aero_vertex_force
+from clothfling.sim.xpbd.constraints import LAM_SLOTS, _project
 
 wp.set_module_options({"enable_backward": False})
 
@@ -188,20 +189,9 @@ def _aero(xs: Any, vs: Any, f: wp.array(dtype=wp.vec3), f_tri: wp.array(dtype=wp
 
 
 @wp.func
-def _ground(xs: Any, x0: wp.vec3, i: int, thickness: float, mu: float):
-    """``_kernels._ground`` (global index)."""
-    p = xs[i]
-    depth = thickness - p[2]
-    if depth > 0.0:
-        dxt = wp.vec3(p[0] - x0[0], p[1] - x0[1], 0.0)
-        scale = wp.min(1.0, mu * depth / wp.max(wp.length(dxt), 1.0e-12))
-        xs[i] = wp.vec3(p[0] - scale * dxt[0], p[1] - scale * dxt[1], thickness)
-
-
-@wp.func
 def _particle_bad(xs: Any, vs: Any, i: int, k: int, rows: int, cols: int, dx: float, dy: float,
                   max_speed: float, max_stretch: float) -> int:  # fmt: skip
-    """``_kernels._particle_bad`` of particle ``i`` (global), local index ``k``."""
+    """``xpbd.warp.kernels._particle_bad`` of particle ``i`` (global), local index ``k``."""
     r = k // cols
     c = k - r * cols
     p = xs[i]

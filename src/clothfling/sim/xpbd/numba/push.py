@@ -1,4 +1,4 @@
-"""numba self-contact projection of the CPU cloth path: ``contact.project_pairs``, per env.
+"""numba self-contact projection of the CPU cloth path: ``xpbd.contact.project_pairs``, per env.
 
 Runs in every constraint iteration (64 per frame), so its cost is per pair: scalars only (no
 per-call arrays), the plane gap before the barycentric divisions (half the pairs stop there), the
@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from clothfling.sim._cpu_contact import BARY_EPS
-from clothfling.sim._cpu_kernels import EPS_AREA, F0, F1, JIT, fmin
+from clothfling.sim.xpbd.numba.contact import BARY_EPS
+from clothfling.sim.xpbd.numba.kernels import EPS_AREA, F0, F1, JIT, fmin
 
 FLOOR_EPS = np.float32(1.0e-4)
 INSIDE_PUSH = np.float32(-0.05)

@@ -3,7 +3,7 @@
 Same state arrays, construction, reshape, snapshot and restore as ``XpbdCloth`` (it subclasses it, so
 both read the same configs the same way); only the stepping differs. Each control frame runs the pair
 search, the substeps and the divergence guard for blocks of ``LANES`` envs laid out lane-innermost,
-so each constraint projection is one vector operation across 16 envs (``_cpu_simd``), and
+so each constraint projection is one vector operation across 16 envs (``simd``), and
 ``sim.cpu_threads`` threads step disjoint block ranges (numba releases the GIL). It repeats the Warp
 kernels' float32 operations in the same order, so both backends agree bitwise
 (tests/test_cpu_parity.py). Its speed is measured, not quoted here, because it moves with every kernel
@@ -21,12 +21,13 @@ import torch
 import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
-from clothfling.sim._cpu_contact import GRID_DIM
-from clothfling.sim._cpu_frame import frame_blocks
-from clothfling.sim._cpu_kernels import LANES
 from clothfling.sim.base import split_ranges
-from clothfling.sim.cloth import XpbdCloth
+from clothfling.sim.formulas import pair_search
 from clothfling.sim.materials import EnvMaterials
+from clothfling.sim.xpbd.numba.contact import GRID_DIM
+from clothfling.sim.xpbd.numba.frame import frame_blocks
+from clothfling.sim.xpbd.numba.kernels import LANES
+from clothfling.sim.xpbd.warp.backend import XpbdCloth
 
 
 def kernels_on_disk() -> bool:
@@ -113,20 +114,16 @@ class XpbdCpuCloth(XpbdCloth):
 
     def _search(self) -> tuple[float, float, int]:
         """(reach [m], 1 / cell [1/m], frame number) of the pair search, reach -1 without self-contact."""
-        c = self.cloth
-        if not c.self_contact:
+        if not self.cloth.self_contact:
             return (np.float32(-1.0), np.float32(1.0), self._frames)
-        reach = c.thickness + c.self_contact_margin
-        cell = reach + 0.525 * (c.width / (self.cols - 1) + c.length_max / (self.rows_max - 1))
+        reach, cell = pair_search(self.cloth, self.cols, self.rows_max)
         return (np.float32(reach), np.float32(1.0) / np.float32(cell), self._frames)
 
-    def _frame_params(self) -> tuple:
-        """``_kernel_params`` as numba scalars (int64, float32), then the guard's limits; converted once
-        per ``_params`` (``reshape`` makes a new one), not per frame."""
+    def _frame_params(self):
+        """``_params`` as numba scalars (``FrameParams.numba``); converted once per ``_params``
+        (``reshape`` makes a new one), not per frame."""
         if self._frame_cache[0] is not self._params:
-            out = tuple(np.int64(v) if isinstance(v, int) else np.float32(v) for v in self._params)
-            limits = (np.float32(self.sim.max_speed), np.float32(self.sim.max_stretch))
-            self._frame_cache = (self._params, (*out, *limits))
+            self._frame_cache = (self._params, self._params.numba())
         return self._frame_cache[1]
 
     def step(self, grasp_w: torch.Tensor) -> None:

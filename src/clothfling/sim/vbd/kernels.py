@@ -1,13 +1,13 @@
 """The VBD backend's own Warp kernels: pinned grasp corners, per-env velocity damping, air forces.
 
-Kept apart from ``sim.vbd`` (the ``ClothBackend`` class) because they are the only device code that
-backend adds around Newton's ``SolverVBD``; the air force is the XPBD kernels' ``aero_vertex_force``, so
-both backends fly the same aerodynamic model.
+Kept apart from ``backend`` (the ``ClothBackend`` class) because they are the only device code that
+backend adds around Newton's ``SolverVBD``; the air force is every Warp path's
+``warp_funcs.aero_vertex_force``, so all backends fly the same aerodynamic model.
 """
 
 import warp as wp
 
-from clothfling.sim._kernels import aero_vertex_force
+from clothfling.sim.warp_funcs import aero_vertex_force
 
 
 @wp.kernel

@@ -1,9 +1,9 @@
-"""numba sweeps of the CPU cloth path: ``_constraints`` and the aero force over blocks of envs.
+"""numba sweeps of the CPU cloth path: ``xpbd.constraints`` and the aero force over blocks of envs.
 
 Why this layout: Warp's CPU code is scalar and single-threaded, one env after the other. Here envs are
 grouped in blocks of ``LANES``, stored structure-of-arrays with the env (lane) index last, e.g.
 ``x: (3, N, LANES)``, so each projection of the Warp kernel's sequential Gauss-Seidel sweep is one
-vector operation across the block's envs (``_cpu_simd``): every lane runs the same constraint at the
+vector operation across the block's envs (``simd``): every lane runs the same constraint at the
 same time on its own cloth. Envs with fewer rows run the block's longest loops with the constraints
 that touch their padding rows masked (selects, no branches), so each env sees exactly the Warp
 kernel's float32 operations in the same order and the results are bitwise equal.
@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from clothfling.sim._cpu_simd import LANES, aero_live, aero_simd, project_live, project_simd
+from clothfling.sim.xpbd.numba.simd import LANES, aero_live, aero_simd, project_live, project_simd
 
 JIT = {"cache": True, "error_model": "numpy", "boundscheck": False, "nogil": True}
 """numba options of every kernel: compiles cached on disk (a second process loads them); numpy's
@@ -25,11 +25,7 @@ EPS_AREA = np.float32(1.0e-12)
 """Warp kernels' 1e-12 guard on triangle normals and slide lengths (float32)."""
 
 LAM_ACC, LAM_FRESH, LAM_NONE = 0, 1, 2
-"""Multiplier modes, as ``_constraints.LAM_*``: accumulate, start from 0, keep none."""
-
-P_ITERATIONS, P_PASSES, P_BEND_ONCE, P_RIGID = 3, 4, 5, 6
-P_A_STRETCH = 10
-"""Indices into the parameter tuple (``XpbdCloth._kernel_params``'s order)."""
+"""Multiplier modes, as ``xpbd.constraints.LAM_*``: accumulate, start from 0, keep none."""
 
 WAVE, SKEW = 4, 2
 """``structural``'s wavefront: rows in flight, and the lag of each row behind the one above (columns)."""
@@ -66,7 +62,7 @@ def project(x, w, lam, geo, rows, slot, i, j, rest_row, alpha_t, mode, need, ful
 
 @njit(**JIT)
 def colour_h(x, w, lam, slot, rows_max, cols, span, first, geo, rest, alpha_t, mode, rows, full):
-    """Along-row constraints (c, c + span) of one colour, as ``_kernels._colour_h``."""
+    """Along-row constraints (c, c + span) of one colour, as ``xpbd.constraints._colour_h``."""
     for r in range(rows_max):
         for c0 in range(first, cols - span, 2 * span):
             for c in range(c0, min(c0 + span, cols - span)):
@@ -76,7 +72,7 @@ def colour_h(x, w, lam, slot, rows_max, cols, span, first, geo, rest, alpha_t, m
 
 @njit(**JIT)
 def colour_v(x, w, lam, slot, rows_max, cols, span, first, geo, rest, alpha_t, mode, rows, full):
-    """Along-column constraints (r, r + span) of one colour, as ``_kernels._colour_v``."""
+    """Along-column constraints (r, r + span) of one colour, as ``xpbd.constraints._colour_v``."""
     for r0 in range(first, rows_max - span, 2 * span):
         for r in range(r0, min(r0 + span, rows_max - span)):
             for c in range(cols):
@@ -97,7 +93,7 @@ def colour_shear(x, w, lam, rows_max, cols, pr, pc, geo, alpha_t, mode, rows, fu
 @njit(**JIT)
 def structural(x, w, lam, rows_max, cols, geo, a_stretch, mode, rows, full):
     """The row-major structural sweep, right then lower edge of every particle: it carries the tension
-    down from the grasped edge within one sweep (``_constraints.constraints_env``).
+    down from the grasped edge within one sweep (``xpbd.constraints.constraints_env``).
 
     Each projection waits for the previous one's result (they share a particle), so row-major order
     is one long chain of sqrt and divisions, latency-bound. Emitted as a wavefront instead: ``WAVE``
@@ -121,14 +117,14 @@ def structural(x, w, lam, rows_max, cols, geo, a_stretch, mode, rows, full):
 
 @njit(**JIT)
 def constraints(x, w, lam, rows_max, cols, geo, p, sweep, rows, mat):
-    """Gauss-Seidel sweep ``sweep`` of a substep, in ``_kernels._constraints_env``'s order.
+    """Gauss-Seidel sweep ``sweep`` of a substep, in ``xpbd.constraints.constraints_env``'s order.
 
     x (3, N, L) [m]; w (N, L) [1/kg]; lam (6, N, L); geo (5, L) [m]: dx, dy, 2 dx, 2 dy, diagonal;
-    rows (L,) rows per lane (0: skip the lane); p: the parameter tuple of ``_cpu_frame``; mat (4, L)
+    rows (L,) rows per lane (0: skip the lane); p: ``FrameParams`` (numba scalars); mat (4, L)
     each lane's kernel material (``materials.KERNEL_FIELDS``: shear and bend alpha-tilde first).
     """
-    stretch_passes, bend_once, stretch_rigid = p[P_PASSES], p[P_BEND_ONCE], p[P_RIGID]
-    a_stretch, a_shear, a_bend = p[P_A_STRETCH], mat[0], mat[1]
+    stretch_passes, bend_once, stretch_rigid = p.stretch_passes, p.bend_once, p.stretch_rigid
+    a_stretch, a_shear, a_bend = p.a_stretch, mat[0], mat[1]
     mode = LAM_FRESH if sweep == 0 else LAM_ACC
     full = live_rows(rows)
     if sweep == 0 or bend_once == 0:

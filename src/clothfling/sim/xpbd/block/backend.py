@@ -1,7 +1,7 @@
 """``sim.xpbd_kernel = "block"``: the grid-cloth XPBD of ``XpbdCloth`` run as one block per env.
 
 Why: the env-thread kernel gives a GPU only E threads; here each env is a block of ``block_dim``
-lanes (``_block_frame``, ``_block_kernels``), so thousands of envs fill a GPU. Same construction,
+lanes (``frame``, ``kernels``), so thousands of envs fill a GPU. Same construction,
 layout, configs, snapshot/restore and public API as ``XpbdCloth`` (it is a subclass); only the
 frame step and the pair search differ. The constraint order differs (colours instead of row-major
 structural edges), so results agree with the env-thread path statistically, not bitwise
@@ -12,7 +12,7 @@ the episode's frame loop once (pair search, frame kernel, the release) in a CUDA
 (``wp.ScopedCapture``) and replays it with the targets copied in place; on the CPU Warp captures the
 same launches into a CPU graph when asked (``graph=True``, the tests do). ``run_episode`` is
 FlingEnv's episode in the same form: per-env release and end frames and the corner path are kernels
-too (``_episode_kernels``), so one graph per episode length serves every episode. The CUDA capture
+too (``episode``), so one graph per episode length serves every episode. The CUDA capture
 and the CUDA launches at block_dim > 1 have not been run on a GPU yet: no GPU was at hand when this
 was written; scripts/device-check.sh runs them.
 """
@@ -25,11 +25,12 @@ import torch
 import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
-from clothfling.sim import _block_frame as BF
-from clothfling.sim import _block_kernels as BK
-from clothfling.sim import _episode_kernels as EK
-from clothfling.sim.cloth import XpbdCloth
+from clothfling.sim.formulas import pair_search
 from clothfling.sim.materials import EnvMaterials
+from clothfling.sim.xpbd.block import episode as EK
+from clothfling.sim.xpbd.block import frame as BF
+from clothfling.sim.xpbd.block import kernels as BK
+from clothfling.sim.xpbd.warp.backend import XpbdCloth
 
 CUDA_BLOCK_DIM = 64
 """Lanes per env block on CUDA: about one lane per constraint of the busiest colours at 21 x 21
@@ -81,9 +82,7 @@ class BlockXpbdCloth(XpbdCloth):
 
     def _find_pairs(self, threads: bool = True) -> None:
         """Cell centres, the grouped hash grid and every env's pair list (block kernel)."""
-        c = self.cloth
-        reach = c.thickness + c.self_contact_margin
-        cell = reach + 0.525 * (c.width / (self.cols - 1) + c.length_max / (self.rows_max - 1))
+        reach, cell = pair_search(self.cloth, self.cols, self.rows_max)
         d = self._wp_device
         args = [self._x, self._rows, self.cols, self.n_max, self._centres]
         wp.launch(BF.centres_kernel, self.num_envs * self.n_max, args, device=d)
@@ -101,7 +100,7 @@ class BlockXpbdCloth(XpbdCloth):
         head += [self._mat]
         head += [self._pair_p, self._pair_tri, self._pair_side, self._pair_order, self._pair_cstart]
         head += [self._pair_ncol, self._pair_cap]
-        return head, [*self._params, self.sim.max_speed, self.sim.max_stretch]
+        return head, list(self._params)
 
     def _frame_launches(self, targets: wp.array, n_frames: int, frame: int, threads: bool) -> None:
         if self._grid is not None:
@@ -117,7 +116,7 @@ class BlockXpbdCloth(XpbdCloth):
 
     def _launch_blocks(self, kernels: list, head: list, tail: list, threads: bool) -> None:
         """One block of ``block_dim`` lanes per env, over all envs or over the CPU threads' env ranges
-        in parallel, each thread with its own copy of the kernel (``_block_frame``)."""
+        in parallel, each thread with its own copy of the kernel (``frame``)."""
         d, bd = self._wp_device, self.block_dim
         if self._pool is None or not threads:
             wp.launch(kernels[0], dim=self.num_envs * bd, inputs=[*head, 0, *tail], block_dim=bd, device=d)

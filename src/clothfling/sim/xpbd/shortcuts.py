@@ -1,18 +1,13 @@
-"""Formulas of the grid cloth that every XPBD path shares: its rows for a length, and which solver
-sweeps can be skipped (the shortcuts) for every cloth a config can make."""
+"""Which XPBD solver sweeps can be skipped (the shortcuts) for every cloth a config can make: shared by
+every XPBD path (Warp env-thread, block, numba), which all run the same sweeps."""
 
 from __future__ import annotations
 
 import torch
 
 from clothfling.config import ClothCfg, SimCfg
+from clothfling.sim.formulas import alpha_tilde, rows_for_length
 from clothfling.sim.materials import EnvMaterials
-
-
-def rows_for_length(length: float, spacing: float) -> int:
-    """Rows of a cloth of ``length`` [m] at target ``spacing`` [m] (>= 3 so bending exists)."""
-    return max(3, round(length / spacing) + 1)
-
 
 NEAR_RIGID = 1.0e-3
 """alpha-tilde / (w_i + w_j) below which a constraint keeps no multiplier: its compliant equilibrium
@@ -56,5 +51,5 @@ def span_shortcuts(cloth: ClothCfg, sim: SimCfg, span: EnvMaterials) -> tuple[in
     rho = span.areal_density
     w_min = 1.0 / (float(rho.max()) * dx * dy_hi)  # the heaviest particle: interior, densest, longest rows
     w_max = 1.0 / (float(rho.min()) * dx * dy_lo / 4.0)  # the lightest: a corner
-    a_bend = float(span.bend_compliance.min()) / dt**2
-    return xpbd_shortcuts(cloth.stretch_compliance / dt**2, a_bend, w_min, w_max)
+    a_bend = alpha_tilde(float(span.bend_compliance.min()), dt)
+    return xpbd_shortcuts(alpha_tilde(cloth.stretch_compliance, dt), a_bend, w_min, w_max)

@@ -21,39 +21,14 @@ from __future__ import annotations
 
 import warp as wp
 
-from clothfling.sim._constraints import LAM_SLOTS, constraints_env
-from clothfling.sim.contact import project_pairs
+from clothfling.sim.warp_funcs import aero_vertex_force
+from clothfling.sim.xpbd.constraints import LAM_SLOTS, constraints_env
+from clothfling.sim.xpbd.contact import ground, project_pairs
 
 # forward only: no adjoints to compile (halves the first-use compile time)
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["LAM_SLOTS", "aero_vertex_force", "frame_kernel", "guard_kernel"]
-
-
-@wp.func
-def aero_vertex_force(
-    x0: wp.vec3, x1: wp.vec3, x2: wp.vec3, v0: wp.vec3, v1: wp.vec3, v2: wp.vec3, k_drag: float, k_lift: float
-) -> wp.vec3:
-    """Drag on the normal relative velocity and lift across it, as in FleX/PhysX cloth; 1/3 per vertex.
-
-    k_drag = rho C_d / 2, k_lift = rho C_l / 2 [kg/m^3]. Both terms are even in the normal's sign, so
-    the triangle winding does not matter. Still air: v_rel = v. Shared with the VBD backend.
-    """
-    nrm = wp.cross(x1 - x0, x2 - x0)
-    n_len = wp.length(nrm)
-    vr = (v0 + v1 + v2) / 3.0
-    speed = wp.length(vr)
-    fi = wp.vec3(0.0)
-    if n_len > 1.0e-12 and speed > 1.0e-9:
-        area = 0.5 * n_len
-        n = nrm / n_len
-        vn = wp.dot(vr, n)
-        vhat = vr / speed
-        cos_a = vn / speed
-        drag = (-k_drag * area * speed * vn) * n
-        lift = (-k_lift * area * speed * speed * cos_a) * (n - cos_a * vhat)
-        fi = (drag + lift) / 3.0
-    return fi
+__all__ = ["LAM_SLOTS", "frame_kernel", "guard_kernel"]
 
 
 @wp.func
@@ -98,21 +73,6 @@ def _aero_env(
             _aero_triangle(x, v, f, i00, i11, i01, k_drag, k_lift)
 
 
-@wp.func
-def _ground(x: wp.array(dtype=wp.vec3), x0: wp.vec3, i: int, thickness: float, mu: float):
-    """Push particle ``i`` to z >= thickness; position-based Coulomb friction on the substep's slide.
-
-    The tangential displacement is cancelled up to mu * depth (static) and shortened by it otherwise
-    (dynamic), which decelerates a sliding particle by mu * g (Macklin et al. 2014, Sec. 6.1).
-    """
-    p = x[i]
-    depth = thickness - p[2]
-    if depth > 0.0:
-        dxt = wp.vec3(p[0] - x0[0], p[1] - x0[1], 0.0)
-        scale = wp.min(1.0, mu * depth / wp.max(wp.length(dxt), 1.0e-12))
-        x[i] = wp.vec3(p[0] - scale * dxt[0], p[1] - scale * dxt[1], thickness)
-
-
 @wp.kernel
 def frame_kernel(
     x: wp.array(dtype=wp.vec3),
@@ -149,13 +109,17 @@ def frame_kernel(
     k_lift: float,
     thickness: float,
     mu_self: float,
+    max_speed: float,
+    max_stretch: float,
 ):
     """Advance env ``tid`` by one control frame of ``substeps`` small XPBD steps.
 
     Compliances ``a_*`` arrive already divided by dt^2 (alpha-tilde). ``mat`` (E,) holds each env's
     shear and bend alpha-tilde, velocity decay and ground friction (``materials.KERNEL_FIELDS``), so
     envs of one batch may differ in material without a recompile. Flagged envs are frozen.
-    ``env0`` offsets the thread index, so disjoint env ranges can run in parallel CPU threads.
+    ``env0`` offsets the thread index, so disjoint env ranges can run in parallel CPU threads. The
+    scalars from ``cols`` on are ``sim.xpbd.params.FrameParams`` in its order; the guard's limits
+    (``max_speed``, ``max_stretch``) are ``guard_kernel``'s, which runs after this kernel.
     """
     e = env0 + wp.tid()
     if flags[e] != 0:
@@ -217,7 +181,7 @@ def frame_kernel(
         for k in range(n):
             i = base + k
             if w[i] > 0.0:
-                _ground(x, x_prev[i] - dt * v[i], i, thickness, mu)
+                ground(x, x_prev[i] - dt * v[i], i, thickness, mu)
                 v[i] = v[i] + (x[i] - x_prev[i]) / dt
     for k in range(2):
         grasp_from[2 * e + k] = grasp_to[2 * e + k]

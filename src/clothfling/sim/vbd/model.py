@@ -34,6 +34,7 @@ import torch
 import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError
+from clothfling.sim.formulas import rows_for_length
 
 THETA_REF = math.radians(20.0)
 """Hinge angle at which the VBD dihedral bending energy matches the XPBD skip-one spring [rad]."""
@@ -103,10 +104,9 @@ def grid_shape(cloth: ClothCfg, lengths: torch.Tensor) -> tuple[int, torch.Tenso
     ):
         allowed = f"[{cloth.length_min:g}, {cloth.length_max:g}] m"
         raise ConfigError(f"lengths must be a 1-D tensor in {allowed}; got {lengths.tolist()}")
-    cols = max(3, round(cloth.width / cloth.spacing) + 1)
-    rows = torch.clamp(torch.round(lengths / cloth.spacing).long() + 1, min=3)  # (E,)
-    rows_max = max(3, round(cloth.length_max / cloth.spacing) + 1)
-    return cols, rows, rows_max
+    cols = rows_for_length(cloth.width, cloth.spacing)
+    rows = [rows_for_length(x, cloth.spacing) for x in lengths.tolist()]
+    return cols, torch.tensor(rows, dtype=torch.int64), rows_for_length(cloth.length_max, cloth.spacing)
 
 
 def cloth_rotation(g0: np.ndarray, g1: np.ndarray) -> wp.quat:

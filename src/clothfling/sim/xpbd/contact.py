@@ -1,12 +1,13 @@
-"""Cloth self-contact: point-triangle repulsion so folded layers never pass through each other.
+"""Contact of the XPBD Warp paths: self-contact (point-triangle repulsion, so folded layers never pass
+through each other) and the ground.
 
 Two stages per control frame (why: a hash-grid search every substep would cost more than the whole
 constraint solve on Warp's single CPU thread):
 
 1. ``candidates_kernel`` (once per frame, one thread per env): every particle queries a
    ``wp.HashGrid`` of cell (quad) centres, built with the env index as the point group (envs never
-   see each other), for cells whose centre lies within ``thickness + margin + (dx + dy) / 2`` (the
-   farthest a point of a deformed quad can be from its centroid; vertex-based needs dx + dy); each of the
+   see each other), for cells whose centre lies within ``thickness + margin + 0.525 (dx + dy)`` (the
+   farthest a point of a deformed quad can be from its centroid, ``formulas.CELL_SLACK``); each of the
    cell's two triangles closer than ``thickness + margin`` becomes a (particle, triangle) pair. Cells
    within two grid rings of the particle are skipped: in-plane neighbours are kept apart by the
    distance constraints. Each pair stores the side of the triangle the particle is on *now*.
@@ -23,6 +24,8 @@ from __future__ import annotations
 from typing import Any
 
 import warp as wp
+
+from clothfling.sim.warp_funcs import query_radius
 
 wp.set_module_options({"enable_backward": False})
 
@@ -116,9 +119,7 @@ def candidates_kernel(
     rows = rows_arr[e]
     dx = rest[e][0]
     dy = rest[e][1]
-    # |corner - centroid| = |3 c0 - c1 - c2 - c3| / 4 <= (dx + (dx + dy) + dy) / 4 along grid edges,
-    # for any deformed quad (diagonals are soft); 5 % for stretched edges
-    radius = reach + 0.525 * (dx + dy)
+    radius = query_radius(reach, dx, dy)  # formulas.CELL_SLACK
     m = wp.int32(0)
     lost = wp.int32(0)
     for k in range(rows * cols):
@@ -147,6 +148,23 @@ def candidates_kernel(
                             lost += 1
     count[e] = m
     overflow[e] = lost
+
+
+@wp.func
+def ground(xs: Any, x0: wp.vec3, i: int, thickness: float, mu: float):
+    """Push particle ``i`` to z >= thickness; position-based Coulomb friction on the substep's slide.
+
+    The tangential displacement is cancelled up to mu * depth (static) and shortened by it otherwise
+    (dynamic), which decelerates a sliding particle by mu * g (Macklin et al. 2014, Sec. 6.1). ``x0``
+    is the particle's start-of-substep position. Generic in the array type (``Any``): the env-thread
+    and the block-per-env kernels share it.
+    """
+    p = xs[i]
+    depth = thickness - p[2]
+    if depth > 0.0:
+        dxt = wp.vec3(p[0] - x0[0], p[1] - x0[1], 0.0)
+        scale = wp.min(1.0, mu * depth / wp.max(wp.length(dxt), 1.0e-12))
+        xs[i] = wp.vec3(p[0] - scale * dxt[0], p[1] - scale * dxt[1], thickness)
 
 
 @wp.func

@@ -11,7 +11,7 @@ into both Newton states each substep, moving linearly to the frame's target with
 velocity; releasing restores flag and mass.
 
 Parameters from ``ClothCfg`` (metres, Newton defaults never used): the constitutive models and the
-grid build are in ``sim.vbd_model``; further:
+grid build are in ``sim.vbd.model``; further:
 
 - lumped particle masses from ``areal_density``; velocity damping ``v *= exp(-damping dt)`` applied
   by our own kernel (the same semantics as the XPBD backend), so Newton's elastic damping is 0;
@@ -34,17 +34,16 @@ model (same formula and coefficients from ``ClothCfg``) as an explicit external 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg, check_range
-from clothfling.sim._vbd_kernels import aero, damp, pin_corners
 from clothfling.sim.base import ClothState, grid_triangles
+from clothfling.sim.formulas import velocity_decay
 from clothfling.sim.materials import EnvMaterials
-from clothfling.sim.vbd_model import (
+from clothfling.sim.vbd.kernels import aero, damp, pin_corners
+from clothfling.sim.vbd.model import (
     add_springs,
     cloth_rotation,
     grid_colouring,
@@ -185,7 +184,7 @@ class VbdCloth:
         base = torch.arange(e_count, dtype=torch.int32).unsqueeze(1) * self.n_max
         pin = base + torch.tensor([0, self.cols - 1], dtype=torch.int32)  # (E, 2) global
         dt = self.sim.frame_dt / self.substeps
-        decay = [math.exp(-d * dt) for d in self.materials.damping.tolist()]  # (E,) per substep
+        decay = [velocity_decay(d, dt) for d in self.materials.damping.tolist()]  # (E,) per substep
         self._decay = wp.array(np.repeat(np.array(decay, np.float32), self.n_max), device=wp_device)
         self._pin_idx = wp.array(pin.reshape(-1).numpy(), dtype=wp.int32, device=wp_device)
         self._pin_held = wp.zeros(2 * e_count, dtype=wp.int32, device=wp_device)

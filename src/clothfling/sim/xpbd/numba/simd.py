@@ -9,7 +9,7 @@ flags: no contraction, no reassociation, NaN and inf kept), and stores; lanes th
 would skip (padding rows, held particles, frozen envs) store their old values back (selects).
 Each kernel comes twice: ``*_simd`` masks the lanes past their env's last row, ``*_live`` does not,
 for rows that every live lane has (``_Vec.active``).
-Arrays must be C-contiguous with LANES as their last axis (``xpbd_cpu`` allocates them so).
+Arrays must be C-contiguous with LANES as their last axis (``backend`` allocates them so).
 """
 
 from __future__ import annotations
@@ -116,8 +116,8 @@ class _Vec:
         """``mask`` and the lanes where need < rows (rows: an int64 (LANES,) argument).
 
         Unmasked kernels (``*_live``) skip the compare: callers use them on rows that every live lane
-        has (``_cpu_kernels.live_rows``); lanes without rows (padding, frozen or diverged envs) then
-        run on, and ``_cpu_frame.store_block`` discards their scratch. The compare and the packing of
+        has (``kernels.live_rows``); lanes without rows (padding, frozen or diverged envs) then
+        run on, and ``frame.store_block`` discards their scratch. The compare and the packing of
         its 64-bit lanes cost 8-18 % of a sweep on AVX2 (``scripts/kernel_timings.py``, 2026-12-17).
         """
         if not self.masked:
@@ -141,11 +141,11 @@ def _project(masked: bool):
     """``project_simd`` and ``project_live``'s typer."""
 
     def project(typingctx, x, w, lam, geo, rows, slot, i, j, rest_row, alpha_t, mode, need):
-        """``_kernels._project`` of constraint (i, j) in all lanes: x (3, N, L), w (N, L), lam (6, N, L),
-        geo (5, L) rest lengths (row ``rest_row``), rows (L,) int64; active where need < rows
+        """``xpbd.constraints._project`` of constraint (i, j) in all lanes: x (3, N, L), w (N, L),
+        lam (6, N, L), geo (5, L) rest lengths (row ``rest_row``), rows (L,) int64; active where need < rows
         (``*_live``: every lane, ``_Vec.active``).
 
-        mode: 0 accumulate the multiplier, 1 start it at 0, 2 keep none (``_kernels.LAM_*``).
+        mode: 0 accumulate the multiplier, 1 start it at 0, 2 keep none (``xpbd.constraints.LAM_*``).
         """
         if not _c_arrays(x, w, lam, geo, rows):
             return None
@@ -226,7 +226,7 @@ def _ground(masked: bool):
     """``ground_simd`` and ``ground_live``'s typer."""
 
     def ground(typingctx, x, v, xp, w, rows, k, row, dt, thickness, mu):
-        """``_kernels._ground`` and the velocity update v += (x - x_pred) / dt of particle k, all lanes.
+        """``xpbd.contact.ground`` and the velocity update v += (x - x_pred) / dt of particle k, all lanes.
 
         x, v, xp (3, N, L); w (N, L); rows (L,) int64. Free particles of real rows only.
         """
@@ -268,7 +268,7 @@ def _aero(masked: bool):
     """``aero_simd`` and ``aero_live``'s typer."""
 
     def aero(typingctx, x, v, f, rows, i0, i1, i2, need, k_drag, k_lift):
-        """``_kernels.aero_vertex_force`` of triangle (i0, i1, i2) added to its vertices' f, all lanes.
+        """``formulas.aero_vertex_force`` of triangle (i0, i1, i2) added to its vertices' f, all lanes.
 
         x, v, f (3, N, L) [m], [m/s], [N]; rows (L,) int64; active where need < rows
         (``*_live``: every lane, ``_Vec.active``).

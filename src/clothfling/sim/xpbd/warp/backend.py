@@ -1,4 +1,4 @@
-"""The default cloth backend: batched grid-cloth XPBD in Warp, one thread per env (see ``_kernels``).
+"""The Warp cloth backend: batched grid-cloth XPBD, one thread per env (see ``kernels``); the reference.
 
 Each env is a ``rows[e] x cols`` grid with its own length: ``rows = round(L / spacing) + 1`` and the
 exact row spacing ``L / (rows - 1)``, so every cloth has its true size at a near-common resolution.
@@ -15,11 +15,13 @@ import torch
 import warp as wp
 
 from clothfling.config import ClothCfg, ConfigError, SimCfg
-from clothfling.sim import _kernels as K
-from clothfling.sim import contact
 from clothfling.sim.base import ClothState, split_ranges
-from clothfling.sim.grid import rows_for_length, span_shortcuts, xpbd_shortcuts
+from clothfling.sim.formulas import alpha_tilde, pair_search, rows_for_length
 from clothfling.sim.materials import EnvMaterials, MaterialRanges, kernel_table, material_span
+from clothfling.sim.xpbd import contact
+from clothfling.sim.xpbd.params import FrameParams
+from clothfling.sim.xpbd.shortcuts import span_shortcuts, xpbd_shortcuts
+from clothfling.sim.xpbd.warp import kernels as K
 
 
 def _voronoi_weights(rows: int, cols: int) -> torch.Tensor:
@@ -29,24 +31,6 @@ def _voronoi_weights(rows: int, cols: int) -> torch.Tensor:
     wr[[0, -1]] = 0.5
     wc[[0, -1]] = 0.5
     return wr[:, None] * wc[None, :]
-
-
-def flat_positions(
-    rows: torch.Tensor, cols: int, n_max: int, width: float, lengths: torch.Tensor, z: float
-) -> torch.Tensor:
-    """(E, n_max, 3) [m] world: each cloth laid flat at height z, row 0 at x = 0, rows toward +x.
-
-    rows (E,) int, lengths (E,) [m]; padding slots are 0. For flat-drop and sliding scenes.
-    """
-    e = rows.shape[0]
-    out = torch.zeros(e, n_max, 3)
-    for k in range(e):
-        r = int(rows[k])
-        rr, cc = torch.meshgrid(torch.arange(r), torch.arange(cols), indexing="ij")
-        dy = float(lengths[k]) / (r - 1)
-        pos = torch.stack([rr * dy, cc * width / (cols - 1) - width / 2, torch.full(rr.shape, z)], -1)
-        out[k, : r * cols] = pos.reshape(-1, 3)
-    return out
 
 
 class XpbdCloth:
@@ -136,9 +120,7 @@ class XpbdCloth:
 
     def _find_pairs(self) -> None:
         """Rebuild the grouped hash grid and every env's (particle, triangle) pair list."""
-        c = self.cloth
-        reach = c.thickness + c.self_contact_margin
-        cell = reach + 0.525 * (c.width / (self.cols - 1) + c.length_max / (self.rows_max - 1))
+        reach, cell = pair_search(self.cloth, self.cols, self.rows_max)
         d = self._wp_device
         wp.launch(
             contact.centres_kernel,
@@ -156,14 +138,15 @@ class XpbdCloth:
         """(E,) int pairs found in the last frame and (E,) int pairs dropped for lack of capacity."""
         return wp.to_torch(self._pair_count), wp.to_torch(self._pair_overflow)
 
-    def _kernel_params(self) -> tuple:
-        """Scalar kernel arguments; compliances become alpha-tilde = alpha / dt_sub^2. Also writes the
-        per-env kernel materials (``materials.kernel_table``) and checks every env against the shortcuts."""
+    def _kernel_params(self) -> FrameParams:
+        """Scalar kernel arguments; compliances become alpha-tilde (``formulas.alpha_tilde``). Also writes
+        the per-env kernel materials (``materials.kernel_table``) and checks every env against the
+        shortcuts."""
         c, s = self.cloth, self.sim
         dt = s.frame_dt / s.substeps
         table, a_bend = kernel_table(self.materials, dt)  # (E, 4) float32, (E,) float64
         self._t["mat"].copy_(table.to(self.device))
-        a_stretch = c.stretch_compliance / dt**2
+        a_stretch = alpha_tilde(c.stretch_compliance, dt)
         self.shortcuts = span_shortcuts(c, s, self.span) if s.xpbd_shortcuts else (0, 0)
         inv = self._inv_mass.cpu()  # (E, n_max) [1/kg]
         w_min = torch.where(inv > 0, inv, torch.inf).amin(1)  # (E,) free inverse masses per env
@@ -174,20 +157,26 @@ class XpbdCloth:
                 f"as span (areal_density {self.span.areal_density.tolist()} kg/m^2 now) or set "
                 "sim.xpbd_shortcuts = False"
             )
-        return (
-            self.cols,
-            self.n_max,
-            s.substeps,
-            s.iterations,
-            s.stretch_passes,
-            *self.shortcuts,
-            s.aero_every,
-            dt,
-            s.gravity,
-            a_stretch,
-            *c.air_coefficients(),
-            c.thickness,
-            c.self_friction,
+        bend_once, stretch_rigid = self.shortcuts
+        k_drag, k_lift = c.air_coefficients()
+        return FrameParams(
+            cols=self.cols,
+            n_max=self.n_max,
+            substeps=s.substeps,
+            iterations=s.iterations,
+            stretch_passes=s.stretch_passes,
+            bend_once=bend_once,
+            stretch_rigid=stretch_rigid,
+            aero_every=s.aero_every,
+            dt=dt,
+            gravity=s.gravity,
+            a_stretch=a_stretch,
+            k_drag=k_drag,
+            k_lift=k_lift,
+            thickness=c.thickness,
+            mu_self=c.self_friction,
+            max_speed=s.max_speed,
+            max_stretch=s.max_stretch,
         )
 
     def _thread_ranges(self, threads: int) -> tuple[list[tuple[int, int]], ThreadPoolExecutor | None]:
@@ -327,7 +316,7 @@ class XpbdCloth:
         contact can absorb a velocity spike into a plausible state that no check ever sees.
         """
         args = [self._x, self._v, self._rows, self._rest, self._flags, self.cols, self.n_max]
-        args += [self.sim.max_speed, self.sim.max_stretch]
+        args += [self._params.max_speed, self._params.max_stretch]
         wp.launch(K.guard_kernel, dim=self.num_envs, inputs=args, device=self._wp_device)
 
     def _launch_ranges(self, kernel, head: list, tail: list) -> None:

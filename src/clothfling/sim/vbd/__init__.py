@@ -1,0 +1,1 @@
+"""Newton's ``SolverVBD`` behind ``ClothBackend``: the reference backend (``backend.VbdCloth``)."""

@@ -1,0 +1,1 @@
+"""XPBD in Warp, one thread per env: the reference and the CUDA path (``backend.XpbdCloth``)."""
