@@ -100,3 +100,23 @@ def test_presets_and_methods_come_from_one_registry(capsys):
     for name, preset in REGISTRY.items():
         assert f"{name:8s} {preset.description}" in text
     assert all(name in text for name in ABLATION_NOTES)
+
+
+def test_an_older_runs_config_is_taken_whole_with_the_defaults_that_reproduce_it(capsys, tmp_path):
+    """A config.json saved before the ADDED_FIELDS existed re-makes that run: its missing fields get
+    the defaults it flew with (air drag-lift), not the preset's (the quick preset flies without air)."""
+    from clothfling.config.io import ADDED_FIELDS, config_json, parse_config
+
+    old = _config(capsys)
+    for name in ADDED_FIELDS:
+        *parents, leaf = name.split(".")
+        node = old
+        for key in parents:
+            node = node[key]
+        node.pop(leaf)
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(old))
+    assert main(["config", "--preset", "quick", "--config", str(path)]) == 0
+    made = json.loads(capsys.readouterr().out)
+    assert made == json.loads(config_json(parse_config(path.read_text(), str(path))))
+    assert made["env"]["cloth"]["air"] == "drag-lift" != train_preset("quick").env.cloth.air

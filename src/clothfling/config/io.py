@@ -159,8 +159,11 @@ def with_overrides(cfg: TrainCfg, over: dict, source: str = "override") -> Train
 
 
 def config_file(text: str, base: TrainCfg, source: str) -> TrainCfg:
-    """A ``--config FILE``: a run's whole config.json (taken as it is, as a saved run is read), or a
-    partial JSON of overrides applied to ``base``."""
+    """A ``--config FILE``: a run's whole config.json (taken as it is, as a saved run is read, so an
+    older run's missing fields get the defaults that reproduce it, not ``base``'s), or a partial JSON of
+    overrides applied to ``base``."""
     data = _json_object(text, source)
-    whole = set(data) == {f.name for f in dataclasses.fields(TrainCfg)}
+    every = {f.name for f in dataclasses.fields(TrainCfg)}
+    added = {name for name in ADDED_FIELDS if "." not in name}  # an older run's config.json lacks these
+    whole = every - added <= set(data) <= every
     return _named(source, _build, TrainCfg, data) if whole else with_overrides(base, data, source)
