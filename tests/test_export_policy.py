@@ -94,3 +94,38 @@ def test_cli_export_policy_and_bad_paths(exported, tmp_path, capsys):
     assert "--onnx" in capsys.readouterr().err
     assert main(["export-policy", str(root / "run")]) == 2
     assert "--onnx PATH, --jit PATH" in capsys.readouterr().err
+
+
+def test_actor_only_policy_file_evaluates_bit_identically(exported, tmp_path, capsys):
+    """``export-policy --pt`` ships a run as config.json + policy.pt: a seventh of the checkpoint, the
+    same eval rows bit for bit, the same actor SHA-256 (so stored evals stay matched), the same exported
+    ONNX policy; resuming from it is refused (no critic or optimizer)."""
+    from clothfling.config import EvalCfg
+    from clothfling.errors import CheckpointError
+    from clothfling.eval.evaluate import evaluate
+    from clothfling.rl.checkpoint import POLICY_NAME, resolve_checkpoint, trained_iterations
+
+    root, _ = exported
+    ship = tmp_path / "ship"
+    ship.mkdir()
+    (ship / "config.json").write_bytes((root / "run" / "config.json").read_bytes())
+    assert main(["export-policy", str(root / "run"), "--pt", str(ship / POLICY_NAME)]) == 0
+    ckpt = resolve_checkpoint(root / "run")[1]
+    assert resolve_checkpoint(ship) == (ship, ship / POLICY_NAME)
+    assert (ship / POLICY_NAME).stat().st_size < ckpt.stat().st_size / 5
+    assert trained_iterations(ship) == trained_iterations(root / "run")
+    ev = EvalCfg(n_cloths=2, seed=1_000_003, batch_envs=2)
+    a, b = evaluate(root / "run", ev), evaluate(ship, ev)
+    assert a["per_cloth"] == b["per_cloth"] and a["actor_sha256"] == b["actor_sha256"]
+    assert {k for k in a if a[k] != b[k]} == {"checkpoint"}
+    obs = TensorDict({"policy": _observations(inference_policy(root / "run"))}, batch_size=[100])
+    with torch.no_grad():
+        same = [inference_policy(d)(obs) for d in (root / "run", ship)]  # 2 x (100, 55)
+    assert torch.equal(*same)
+    from clothfling.rl.checkpoint import load_config
+    from clothfling.rl.train import train
+
+    with pytest.raises(CheckpointError, match="actor-only"):
+        train(load_config(ship), ship, resume=True, progress=False)
+    assert sorted(p.name for p in ship.iterdir()) == ["config.json", POLICY_NAME]  # nothing written
+    capsys.readouterr()

@@ -93,6 +93,12 @@ def resolve_checkpoint(path: Path) -> tuple[Path, Path]:
             return path, found[-1][1]
         if (path / POLICY_NAME).is_file():
             return path, path / POLICY_NAME
+        if (path / CONFIG_NAME).is_file():
+            raise CheckpointError(
+                f"{path} holds no weights (no model_<iteration>.pt or {POLICY_NAME}: a research run ships "
+                f"its config, metrics and evals only); re-make it with "
+                f"clothfling train --config {path / CONFIG_NAME} --out NEW_FOLDER"
+            )
         raise CheckpointError(f"no model_<iteration>.pt checkpoint or {POLICY_NAME} in {path}")
     if path.is_file():
         return path.parent, path

@@ -35,6 +35,7 @@ from clothfling.config import ConfigError, PpoCfg, TrainCfg
 from clothfling.errors import TrainingInterrupted
 from clothfling.rl.checkpoint import (
     CONFIG_NAME,
+    POLICY_NAME,
     CheckpointError,
     checkpoints,
     config_difference,
@@ -173,6 +174,11 @@ def prepare_run_dir(
         if diff:
             raise ConfigError(f"--resume {out}: the requested config differs from its {CONFIG_NAME} ({diff})")
         found = checkpoints(out)
+        if not found and (out / POLICY_NAME).is_file():
+            raise CheckpointError(
+                f"--resume {out}: it holds only the actor-only {POLICY_NAME} (no critic or optimizer state "
+                "to train on); train a new run with --out"
+            )
         it, path = found[-1] if found else (-1, None)
         if it + 1 >= cfg.iterations:
             raise CheckpointError(
