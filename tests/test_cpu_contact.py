@@ -1,4 +1,4 @@
-"""The numba pair search's box path (``_cpu_contact.find_pairs``) against its hash-table path.
+"""The numba pair search's box path (``sim.xpbd.numba.contact.find_pairs``) against its hash-table path.
 
 ``find_pairs`` replaces Warp's 32^3 hash table by a dense table over the queried box and skips cells
 beyond a proven distance bound (``reach_bound``); ``find_pairs_hashed`` walks Warp's table itself, as

@@ -1,4 +1,4 @@
-"""Parity of the numba CPU path (``sim.xpbd_cpu``) with the Warp kernels, feature by feature.
+"""Parity of the numba CPU path (``sim.xpbd.numba``) with the Warp kernels, feature by feature.
 
 The CPU path repeats the Warp kernels' float32 operations in the same order, so each check runs the
 same scene on both and asks for bitwise equal states; where a feature has a known answer (free fall,

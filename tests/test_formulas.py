@@ -2,8 +2,8 @@
 
 The air model has three: the Warp func every Warp path calls (``sim.warp_funcs``) and the numba
 path's hand-written LLVM, masked and unmasked (``sim.xpbd.numba.simd``). The pair-search radius has
-a Warp func; the numba path compiles ``formulas.query_radius`` itself. The frame kernels take
-``FrameParams`` positionally, so their signatures must list its fields in its order.
+a Warp func; the numba path compiles ``formulas.query_radius`` itself. The frame kernels take the
+``FrameParams`` record (a Warp struct made from its fields, a named tuple for numba).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from clothfling.sim.vbd.model import grid_shape
 from clothfling.sim.warp_funcs import aero_vertex_force, query_radius
 from clothfling.sim.xpbd.numba.contact import query_radius as numba_query_radius
 from clothfling.sim.xpbd.numba.simd import LANES, aero_live, aero_simd
-from clothfling.sim.xpbd.params import FrameParams
+from clothfling.sim.xpbd.params import FrameParams, FrameParamsWp
 
 K_DRAG, K_LIFT = 0.72, 0.18  # cotton's 1/2 rho C at air density 1.2 kg/m^3
 
@@ -121,11 +121,15 @@ def test_vbd_grid_uses_rows_for_length():
     assert rows_max == formulas.rows_for_length(cloth.length_max, cloth.spacing)
 
 
-def test_frame_kernels_take_frame_params_in_order():
+def test_frame_kernels_take_the_frame_params_record():
     from clothfling.sim.xpbd.block import frame as BF
     from clothfling.sim.xpbd.warp import kernels as K
 
-    fields = list(FrameParams._fields)
+    assert list(FrameParamsWp.vars) == list(FrameParams._fields)
     for kernel in (K.frame_kernel, BF.frame_kernel(1)):
-        labels = [a.label for a in kernel.adj.args]
-        assert labels[-len(fields) - 1 :] == ["env0", *fields]
+        last = kernel.adj.args[-1]
+        assert (last.label, last.type) == ("p", FrameParamsWp)
+    p = FrameParams(*range(1, 9), *(0.1 * k for k in range(9)))
+    s = p.warp()
+    assert [getattr(s, k) for k in FrameParams._fields] == pytest.approx(list(p), rel=1e-7)
+    assert [type(v) for v in p.numba()] == [np.int64] * 8 + [np.float32] * 9

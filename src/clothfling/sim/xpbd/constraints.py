@@ -1,7 +1,7 @@
 """The XPBD distance constraints of the grid cloth, swept colour by colour within one env.
 
-Split from ``_kernels`` (the frame kernel) so each file stays one concern; see ``_kernels`` for the
-layout and the XPBD-proper multiplier scheme.
+Shared by the env-thread (``xpbd.warp.kernels``) and block (``xpbd.block``) kernels; see
+``xpbd.warp.kernels`` for the layout and the XPBD-proper multiplier scheme.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ LAM_ACC = wp.constant(0)
 LAM_FRESH = wp.constant(1)
 """``_project`` mode: the multiplier starts at 0 (the substep's first sweep), so no reset pass."""
 LAM_NONE = wp.constant(2)
-"""``_project`` mode: no multiplier kept, for near-rigid constraints (``cloth.NEAR_RIGID``)."""
+"""``_project`` mode: no multiplier kept, for near-rigid constraints (``shortcuts.NEAR_RIGID``)."""
 
 
 @wp.func
@@ -42,7 +42,7 @@ def _project(
 
     d_lambda = (-C - alpha_t * lambda) / (w_i + w_j + alpha_t). Each array element is loaded once into
     a register (Warp cannot assume x[i] and x[j] do not alias). Generic in the array types (``Any``), so
-    the block-per-env kernels (``_block_kernels``) share it.
+    the block-per-env kernels (``xpbd.block.kernels``) share it.
     """
     wi = w[i]
     wj = w[j]
@@ -161,7 +161,7 @@ def constraints_env(
     stretch, s per sim-s per env at 8 envs, same process): all row-major 4.0 %, 0.061; all colours
     5.5 %, 0.052; all colours + a second structural pass 3.1 %, 0.067; this hybrid 3.9 %, 0.055.
     ``stretch_passes`` repeats the structural sweep. ``bend_once`` projects bending in the first
-    sweep only and ``stretch_rigid`` keeps no structural multiplier (``sim.grid.xpbd_shortcuts``).
+    sweep only and ``stretch_rigid`` keeps no structural multiplier (``sim.xpbd.shortcuts.xpbd_shortcuts``).
     """
     mode = LAM_ACC
     if sweep == 0:

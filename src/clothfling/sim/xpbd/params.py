@@ -1,14 +1,17 @@
 """The named scalar record every XPBD frame kernel takes: ``FrameParams``.
 
-Why a record: the Warp env-thread and block kernels take these scalars positionally after ``env0``
-(their signatures list the fields in this order, tests/test_formulas.py checks it), and the numba path
-reads them by name (``p.dt``). A new scalar is one field here, set in ``XpbdCloth._kernel_params``,
-and read by the kernels that use it.
+Why a record: one definition of a frame's scalars for every kernel. The Warp env-thread and block
+kernels take it as one struct argument (``FrameParamsWp``, made from the record's fields) and the
+numba path as a named tuple, both reading fields by name (``p.dt``). A new scalar is one field here,
+set in ``XpbdCloth._kernel_params``, and read by the kernels that use it.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple, get_type_hints
+
+import numpy as np
+import warp as wp
 
 
 class FrameParams(NamedTuple):
@@ -34,7 +37,28 @@ class FrameParams(NamedTuple):
 
     def numba(self) -> FrameParams:
         """The record as numba scalars (int64, float32), the types the CPU kernels compile for."""
-        import numpy as np
-
-        cast = [np.int64 if t is int else np.float32 for t in get_type_hints(FrameParams).values()]
+        cast = [np.int64 if t is int else np.float32 for t in _TYPES.values()]
         return FrameParams(*(c(v) for c, v in zip(cast, self, strict=True)))
+
+    def warp(self) -> FrameParamsWp:
+        """The record as the Warp kernels' struct (int32, float32)."""
+        s = FrameParamsWp()
+        for name, value in zip(_TYPES, self, strict=True):
+            setattr(s, name, value)
+        return s
+
+
+_TYPES = get_type_hints(FrameParams)  # field -> int / float, in order
+
+FrameParamsWp = wp.struct(
+    type(
+        "FrameParamsWp",
+        (),
+        {
+            "__annotations__": {k: wp.int32 if t is int else wp.float32 for k, t in _TYPES.items()},
+            "__module__": __name__,
+            "__qualname__": "FrameParamsWp",
+            "__doc__": "``FrameParams`` as a Warp struct: one kernel argument for the whole record.",
+        },
+    )
+)

@@ -100,7 +100,7 @@ class BlockXpbdCloth(XpbdCloth):
         head += [self._mat]
         head += [self._pair_p, self._pair_tri, self._pair_side, self._pair_order, self._pair_cstart]
         head += [self._pair_ncol, self._pair_cap]
-        return head, list(self._params)
+        return head, [self._params_wp]
 
     def _frame_launches(self, targets: wp.array, n_frames: int, frame: int, threads: bool) -> None:
         if self._grid is not None:

@@ -19,6 +19,7 @@ from clothfling.sim.xpbd.block import kernels as B
 from clothfling.sim.xpbd.block.kernels import block_sync
 from clothfling.sim.xpbd.constraints import LAM_ACC, LAM_FRESH, LAM_NONE
 from clothfling.sim.xpbd.contact import _tri_vertices, contact_side, ground, project_pair
+from clothfling.sim.xpbd.params import FrameParamsWp
 
 wp.set_module_options({"enable_backward": False})
 
@@ -59,23 +60,7 @@ def frame_kernel(block_dim: int, copy: int = 0):
         pair_ncol: wp.array(dtype=int),  # (E,) colours used
         pair_cap: int,
         env0: int,
-        cols: int,
-        n_max: int,
-        substeps: int,
-        iterations: int,
-        stretch_passes: int,
-        bend_once: int,
-        stretch_rigid: int,
-        aero_every: int,
-        dt: float,
-        gravity: float,
-        a_stretch: float,
-        k_drag: float,
-        k_lift: float,
-        thickness: float,
-        mu_self: float,
-        max_speed: float,
-        max_stretch: float,
+        p: FrameParamsWp,  # the frame's scalars (params.FrameParams)
     ):
         """Advance env ``env0 + tid // block_dim`` one control frame, then run the divergence guard."""
         tid = wp.tid()
@@ -84,6 +69,23 @@ def frame_kernel(block_dim: int, copy: int = 0):
         lane = tid - (tid // bd) * bd
         if flags[e] != 0:  # uniform over the block: every lane returns
             return
+        cols = p.cols
+        n_max = p.n_max
+        substeps = p.substeps
+        iterations = p.iterations
+        stretch_passes = p.stretch_passes
+        bend_once = p.bend_once
+        stretch_rigid = p.stretch_rigid
+        aero_every = p.aero_every
+        dt = p.dt
+        gravity = p.gravity
+        a_stretch = p.a_stretch
+        k_drag = p.k_drag
+        k_lift = p.k_lift
+        thickness = p.thickness
+        mu_self = p.mu_self
+        max_speed = p.max_speed
+        max_stretch = p.max_stretch
         base = e * n_max
         rows = rows_arr[e]
         n = rows * cols
@@ -189,7 +191,7 @@ def _scan_particle(grid: wp.uint64, x: wp.array(dtype=wp.vec3), base: int, k: in
                    radius: float, reach: float, e: int, write: int, slot: int, room: int,
                    pair_p: wp.array(dtype=int), pair_tri: wp.array(dtype=wp.vec3i),
                    pair_side: wp.array(dtype=float)) -> int:  # fmt: skip
-    """Count particle ``k``'s (triangle, side) pairs as ``contact.candidates_kernel`` finds them; with
+    """Count particle ``k``'s (triangle, side) pairs as ``xpbd.contact.candidates_kernel`` finds them; with
     ``write``, store the first ``room`` of them from ``slot`` on (local indices)."""
     p = x[base + k]
     r = k // cols

@@ -21,7 +21,7 @@ INSIDE_PUSH = np.float32(-0.05)
 
 @njit(inline="always", **JIT)
 def barycentric(p0, p1, p2, a0, a1, a2, b0, b1, b2, c0, c1, c2):
-    """``contact._barycentric`` of p on triangle abc; (-1, -1, -1) for a degenerate triangle."""
+    """``xpbd.contact._barycentric`` of p on triangle abc; (-1, -1, -1) for a degenerate triangle."""
     v00, v01, v02 = b0 - a0, b1 - a1, b2 - a2
     v10, v11, v12 = c0 - a0, c1 - a1, c2 - a2
     v20, v21, v22 = p0 - a0, p1 - a1, p2 - a2
@@ -40,7 +40,7 @@ def barycentric(p0, p1, p2, a0, a1, a2, b0, b1, b2, c0, c1, c2):
 
 @njit(inline="always", **JIT)
 def ground_weight(w, z, push_z, floor):
-    """``contact._ground_weight``: 0 if the push drives a grounded particle down."""
+    """``xpbd.contact._ground_weight``: 0 if the push drives a grounded particle down."""
     return F0 if (z <= floor and push_z < F0) else w
 
 
@@ -69,7 +69,7 @@ def pull(x, lan, k, wb, c0, c1, c2):
 
 @njit(inline="always", **JIT)
 def layer_friction(x, w, xp, v, dt, lan, ip, i0, i1, i2, b0, b1, b2, n0, n1, n2, limit):
-    """``contact._layer_friction`` in lane ``lan``: cancel the relative slide up to ``limit`` [m]."""
+    """``xpbd.contact._layer_friction`` in lane ``lan``: cancel the relative slide up to ``limit`` [m]."""
     d0 = slide_of(x, xp, v, dt, 0, lan, ip, i0, i1, i2, b0, b1, b2)
     d1 = slide_of(x, xp, v, dt, 1, lan, ip, i0, i1, i2, b0, b1, b2)
     d2 = slide_of(x, xp, v, dt, 2, lan, ip, i0, i1, i2, b0, b1, b2)
@@ -91,7 +91,7 @@ def layer_friction(x, w, xp, v, dt, lan, ip, i0, i1, i2, b0, b1, b2, n0, n1, n2,
 
 @njit(**JIT)
 def project_pairs(x, w, xp, v, lan, base, count, pp, ptri, pside, thickness, dt, mu):
-    """``contact.project_pairs`` for lane ``lan``: keep each particle >= thickness on its side.
+    """``xpbd.contact.project_pairs`` for lane ``lan``: keep each particle >= thickness on its side.
 
     x, xp, v (3, N, LANES); w (N, LANES); pp (cap,), ptri (cap, 3) ids ``base`` + local, pside (cap,).
     """

@@ -254,6 +254,7 @@ class XpbdCloth:
         self._sync_inverse_mass()
         self.rows = self._t["rows"].to(torch.int64)
         self._params = self._kernel_params()  # the shortcuts depend on the particle masses
+        self._params_wp = self._params.warp()  # the frame kernels' struct argument
         env_id = torch.arange(self.num_envs, device=dev, dtype=torch.int32)[:, None]
         local = torch.arange(self.n_max, device=dev)
         has_cell = (local[None] < ((self.rows - 1) * self.cols)[:, None]) & (
@@ -305,7 +306,7 @@ class XpbdCloth:
         self.guard()  # the incoming state: written from outside (a view, a restore) since the last frame
         if self._grid is not None:
             self._find_pairs()
-        self._launch_ranges(K.frame_kernel, K_args, list(self._params))
+        self._launch_ranges(K.frame_kernel, K_args, [self._params_wp])
         self.guard()
 
     def guard(self) -> None:

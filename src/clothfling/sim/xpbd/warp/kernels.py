@@ -24,6 +24,7 @@ import warp as wp
 from clothfling.sim.warp_funcs import aero_vertex_force
 from clothfling.sim.xpbd.constraints import LAM_SLOTS, constraints_env
 from clothfling.sim.xpbd.contact import ground, project_pairs
+from clothfling.sim.xpbd.params import FrameParamsWp
 
 # forward only: no adjoints to compile (halves the first-use compile time)
 wp.set_module_options({"enable_backward": False})
@@ -94,37 +95,26 @@ def frame_kernel(
     pair_count: wp.array(dtype=int),
     pair_cap: int,
     env0: int,
-    cols: int,
-    n_max: int,
-    substeps: int,
-    iterations: int,
-    stretch_passes: int,
-    bend_once: int,
-    stretch_rigid: int,
-    aero_every: int,
-    dt: float,
-    gravity: float,
-    a_stretch: float,
-    k_drag: float,
-    k_lift: float,
-    thickness: float,
-    mu_self: float,
-    max_speed: float,
-    max_stretch: float,
+    p: FrameParamsWp,
 ):
     """Advance env ``tid`` by one control frame of ``substeps`` small XPBD steps.
 
     Compliances ``a_*`` arrive already divided by dt^2 (alpha-tilde). ``mat`` (E,) holds each env's
     shear and bend alpha-tilde, velocity decay and ground friction (``materials.KERNEL_FIELDS``), so
     envs of one batch may differ in material without a recompile. Flagged envs are frozen.
-    ``env0`` offsets the thread index, so disjoint env ranges can run in parallel CPU threads. The
-    scalars from ``cols`` on are ``sim.xpbd.params.FrameParams`` in its order; the guard's limits
-    (``max_speed``, ``max_stretch``) are ``guard_kernel``'s, which runs after this kernel.
+    ``env0`` offsets the thread index, so disjoint env ranges can run in parallel CPU threads; ``p``
+    holds the frame's scalars (``params.FrameParams``).
     """
     e = env0 + wp.tid()
     if flags[e] != 0:
         return
-    base = e * n_max
+    cols = p.cols
+    dt = p.dt
+    k_drag = p.k_drag
+    k_lift = p.k_lift
+    thickness = p.thickness
+    mu_self = p.mu_self
+    base = e * p.n_max
     rows = rows_arr[e]
     n = rows * cols
     dx = rest[e][0]
@@ -134,10 +124,10 @@ def frame_kernel(
     a_bend = m[1]
     decay = m[2]
     mu = m[3]
-    g = wp.vec3(0.0, 0.0, gravity)
+    g = wp.vec3(0.0, 0.0, p.gravity)
     c0 = base
-    for s in range(substeps):
-        if (k_drag > 0.0 or k_lift > 0.0) and s % aero_every == 0:
+    for s in range(p.substeps):
+        if (k_drag > 0.0 or k_lift > 0.0) and s % p.aero_every == 0:
             _aero_env(x, v, f, base, rows, cols, k_drag, k_lift)
         # predict; x_prev keeps the prediction, so v = v_pred + (x - x_pred) / dt below: computing v
         # as (x - x_start) / dt instead quantises g dt^2 (~2.7 um, ~20 float32 ulps at 1 m) and
@@ -149,15 +139,15 @@ def frame_kernel(
                 x[i] = x[i] + dt * v[i]
             x_prev[i] = x[i]
         # kinematic corners: linear from the frame's start to its target across the substeps
-        t = float(s + 1) / float(substeps)
+        t = float(s + 1) / float(p.substeps)
         for k in range(2):
             if held[2 * e + k] != 0:
                 ci = c0 + k * (cols - 1)
                 step = grasp_to[2 * e + k] - grasp_from[2 * e + k]
                 x[ci] = grasp_from[2 * e + k] + t * step
                 x_prev[ci] = x[ci]
-                v[ci] = step / (dt * float(substeps))
-        for it in range(iterations):
+                v[ci] = step / (dt * float(p.substeps))
+        for it in range(p.iterations):
             constraints_env(
                 x,
                 w,
@@ -167,13 +157,13 @@ def frame_kernel(
                 cols,
                 dx,
                 dy,
-                a_stretch,
+                p.a_stretch,
                 a_shear,
                 a_bend,
-                stretch_passes,
+                p.stretch_passes,
                 it,
-                bend_once,
-                stretch_rigid,
+                p.bend_once,
+                p.stretch_rigid,
             )
             project_pairs(
                 x, w, e, pair_cap, pair_p, pair_tri, pair_side, pair_count, thickness, x_prev, v, dt, mu_self
