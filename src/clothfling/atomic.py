@@ -11,6 +11,7 @@ SIGKILLs itself the n-th time it passes ``<point>``, which lets tests kill a run
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import shutil
@@ -104,6 +105,42 @@ def _write_replace(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def is_temporary(path: Path) -> bool:
+    """A temporary file of an atomic write, ``.<name>.<random>.tmp`` (or ``....tmp.<suffix>`` from
+    ``atomic_output``): left only by a write that a kill cut short, never data."""
+    name = path.name
+    return name.startswith(".") and (name.endswith(".tmp") or ".tmp." in name)
+
+
+def remove_temporaries(folder: Path) -> None:
+    """Delete the temporary files that killed writes left in ``folder`` (a writer does this on start)."""
+    if folder.is_dir():
+        for path in folder.iterdir():
+            if is_temporary(path) and path.is_file():
+                path.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def atomic_output(path: Path):
+    """A temporary path beside ``path`` for a library that writes files itself (a video encoder); it
+    keeps ``path``'s suffix, by which such libraries pick the format. Renamed over ``path`` when the
+    block succeeds, removed when it fails: a kill mid-encode leaves no half video under ``path``."""
+    made = _make_parents(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        _undo(made)
+        raise
+    _fsync_dir(path.parent)
 
 
 def atomic_write_text(path: Path, text: str) -> None:

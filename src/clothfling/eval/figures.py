@@ -10,6 +10,7 @@ Everything uses matplotlib's object API on an Agg canvas.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,6 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
+from clothfling.atomic import atomic_write_bytes
 from clothfling.config import RobotCfg
 from clothfling.eval.video import ViewArtists, arm_points, draw_frame, view_bounds
 
@@ -47,8 +49,9 @@ def _save(fig: Figure, path: str | Path, dpi: int = 110, stills: Sequence[ViewAr
         for art in stills:
             art.set_scale()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi)
+    atomic_write_bytes(path, buf.getvalue())  # a kill mid-save leaves no half PNG
     return path
 
 

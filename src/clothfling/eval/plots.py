@@ -5,11 +5,14 @@ Uses matplotlib's object API with the Agg canvas, so it never touches the global
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
+from clothfling.atomic import atomic_write_bytes
 
 
 def _np(a) -> np.ndarray:
@@ -46,6 +49,7 @@ def plot_motion(t, xz, q=None, path: str | Path = "motion.png") -> Path:
             axq.set(xlabel="t [s]", ylabel="joint angle [rad]", title=f"arm {k + 1}")
             axq.legend(loc="best", fontsize=7, ncol=2)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=100)
+    atomic_write_bytes(path, buf.getvalue())
     return path

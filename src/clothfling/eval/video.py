@@ -28,6 +28,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 from tqdm import tqdm
 
+from clothfling.atomic import atomic_output
 from clothfling.config import RobotCfg
 from clothfling.robot import panda
 from clothfling.robot.dual_arm import make_scene
@@ -237,9 +238,7 @@ def render_rollout(
     label = axes[0, 0].text(0.02, 0.97, "", transform=axes[0, 0].transAxes, va="top", fontsize=10, zorder=5)
     for r, e in enumerate(envs):
         axes[r, 0].set_ylabel(f"env {e}", fontsize=9)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    writer = _writer(path, fps)
-    with writer:
+    with atomic_output(path) as tmp, _writer(tmp, fps) as writer:  # no half video under ``path``
         for f in tqdm(range(len(t)), desc=f"render {path.name}", unit="frame", disable=not progress):
             for r, row in enumerate(artists):
                 for a in row:

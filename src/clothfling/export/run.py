@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from clothfling import progress
-from clothfling.atomic import atomic_write_bytes, atomic_write_text
+from clothfling.atomic import atomic_write_bytes, atomic_write_text, remove_temporaries
 from clothfling.config import ConfigError, EvalCfg
 from clothfling.eval.evaluate import heldout_lengths, run_policy
 from clothfling.export.report import summary_line, table_json, violations, worst_json
@@ -121,6 +121,7 @@ def export_trajectories(
         raise ConfigError(f"--robot = {robot!r} is not allowed; choose one of {', '.join(panda.MODELS)}")
     scene = scene_for(cfg.env)
     dt = cfg.env.sim.frame_dt
+    remove_temporaries(out)  # what a killed export's writes left
     cloths, lines, broken = [], [], []
     episodes = _episodes(cfg, heldout_lengths(cfg, ev), checkpoint, placement_only, ev.batch_envs)
     shown = progress.bar(ev.n_cloths, "export", "cloth")

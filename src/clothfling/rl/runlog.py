@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from clothfling.atomic import atomic_torch_save, atomic_write_text
+from clothfling.atomic import atomic_torch_save, atomic_write_text, remove_temporaries
 from clothfling.config import ConfigError, check_choice
 
 METRICS_NAME = "metrics.csv"
@@ -105,8 +105,7 @@ class RunLog:
     """Rank 0's side effects: CSV row, TensorBoard scalars, atomic checkpoints, divergence report."""
 
     def __init__(self, out: Path, start: int, logger: str = "tensorboard"):
-        for leftover in out.glob(".*.tmp"):  # temporary files of writes that a kill cut short
-            leftover.unlink(missing_ok=True)
+        remove_temporaries(out)  # of writes that a kill cut short
         rewrite_metrics(out / METRICS_NAME, start)
         self.out = out
         self.metrics = MetricsCsv(out / METRICS_NAME)
