@@ -35,7 +35,7 @@ SUBCOMMANDS = {
 
 
 def _fail(message: str) -> int:
-    print(f"clothfling: error: {message}", file=sys.stderr)
+    print(f"clothfling: error: {errs.one_line(message)}", file=sys.stderr)
     return 2
 
 
@@ -70,10 +70,11 @@ def _dispatch(argv: list[str]) -> None:
     """Take the config flags out of a config-building subcommand's line, then let tyro parse the rest."""
     sub = argv[0] if argv else ""
     shortcuts = set(inspect.signature(SUBCOMMANDS[sub]).parameters) if sub in ov.OVERRIDABLE else None
+    over = ov.Overrides()
     if shortcuts is not None:
         rest, over = ov.split(argv[1:], shortcuts)
         argv = [sub, *rest]
-        ov.PENDING.set(over)
+    token = ov.PENDING.set(over)  # this command's alone: none is left for the next main() in-process
     try:
         with errs.one_line_parse_errors():
             tyro.extras.subcommand_cli_from_dict(
@@ -87,12 +88,15 @@ def _dispatch(argv: list[str]) -> None:
         if done.code in (0, None) and shortcuts is not None and _wants_help(argv):
             _print_config_help(sub, argv, shortcuts)
         raise
+    finally:
+        ov.PENDING.reset(token)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: dispatch to a subcommand. Bad input exits 2 with one line naming the flag, field or
     file; SIGTERM / Ctrl-C during training save a final checkpoint and exit 128 + the signal number."""
     argv, verbose = errs.split_verbose(list(sys.argv[1:] if argv is None else argv))
+    errs.printable_file_names()
     if not _wants_help(argv):
         errs.quiet_libraries(verbose)  # imports Warp: not for a --help
     try:
@@ -103,10 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CheckpointError) as err:
         return _fail(str(err))
     except RankLost as err:  # distributed training: the last checkpoint on disk is whole
-        print(
-            f"clothfling: error: rank {os.environ.get('RANK', '0')}: {err}; resume with --resume",
-            file=sys.stderr,
-        )
+        line = f"rank {os.environ.get('RANK', '0')}: {errs.one_line(str(err))}; resume with --resume"
+        print(f"clothfling: error: {line}", file=sys.stderr)
         return 1
     except OSError as err:
         if verbose:

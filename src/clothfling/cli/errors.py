@@ -88,6 +88,16 @@ def one_line(message: str) -> str:
     return message.translate(_LINE_BREAKERS)
 
 
+def printable_file_names() -> None:
+    """A file name that is not UTF-8 (Python holds its bytes as surrogate escapes) goes to stdout as its
+    own bytes, as ``ls`` prints it, instead of a UnicodeEncodeError after the work is done (a strict
+    stdout: en_US.UTF-8 and most desktop locales); a stdout in another encoding gets backslash escapes."""
+    out = sys.stdout
+    if hasattr(out, "reconfigure") and out.errors == "strict":
+        utf8 = (out.encoding or "").lower().replace("-", "") == "utf8"
+        out.reconfigure(errors="surrogateescape" if utf8 else "backslashreplace")
+
+
 def _flag(arg) -> str:
     try:
         return str(arg.display_name())

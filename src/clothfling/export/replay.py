@@ -25,6 +25,7 @@ from __future__ import annotations
 import importlib
 import math
 import multiprocessing as mp
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,15 +73,32 @@ def _errors(fr) -> tuple[type, ...]:
     )
 
 
+def _arrays(path: Path) -> dict[str, np.ndarray]:
+    """The numeric arrays of an NPZ file; a ConfigError for anything else (a text file, a .npy, a
+    truncated zip, pickled objects, which are never loaded)."""
+    unreadable = f"{path} is not a readable NPZ of arrays; pass a cloth_<i>.npz from clothfling export"
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ConfigError(unreadable)
+        with data:
+            arrays = {k: data[k] for k in ("q", "t") if k in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        raise ConfigError(unreadable) from None
+    if any(not np.issubdtype(a.dtype, np.number) for a in arrays.values()):
+        raise ConfigError(f"{path}: 't' and 'q' must be numeric arrays")
+    return arrays
+
+
 def load_joints(path: Path) -> np.ndarray:
     """(T, 14) [rad] joint positions of an exported trajectory (NPZ), checked for the 1 kHz layout."""
     if not path.is_file():
         raise ConfigError(f"trajectory {path} does not exist; pass a cloth_<i>.npz from clothfling export")
-    data = np.load(path)
-    if "q" not in data.files or "t" not in data.files:
+    data = _arrays(path)
+    if "q" not in data or "t" not in data:
         raise ConfigError(f"{path} has no 't' and 'q' arrays; it is not a clothfling export")
     q, t = data["q"], data["t"]
-    if q.ndim != 2 or q.shape[1] != 14 or len(t) != len(q):
+    if q.ndim != 2 or q.shape[1] != 14 or t.ndim != 1 or len(t) != len(q):
         raise ConfigError(f"{path}: q must be (T, 14) with T = len(t); got {q.shape} and {t.shape}")
     if not np.allclose(np.diff(t), 1e-3, atol=1e-9):
         raise ConfigError(f"{path}: samples must be 1 ms apart (libfranka's control rate)")
