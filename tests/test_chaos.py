@@ -156,6 +156,36 @@ def test_a_lock_is_never_empty_and_an_old_unreadable_one_is_taken_over(tmp_path,
     assert not (tmp_path / LOCK_NAME).exists()
 
 
+def test_a_reused_eval_gets_its_page_back(tmp_path, monkeypatch):
+    """A kill between eval.json and eval.md: the next reproduce reuses eval.json and rewrites the page."""
+    from clothfling.config import EvalCfg
+    from clothfling.eval import reproduce as rep
+    from clothfling.eval.evaluate import summarise
+    from clothfling.presets import train_preset
+    from clothfling.rl.checkpoint import save_config
+    from clothfling.task.rewards import TERMS
+
+    run = tmp_path / "full-s0"
+    run.mkdir()
+    save_config(run, train_preset("ci"))
+    sd = {"actor_state_dict": {"w": torch.tensor([1.0])}, "critic_state_dict": {}}
+    torch.save(sd | {"optimizer_state_dict": {}, "iter": 1}, run / "model_1.pt")
+    row = {"length": 0.5, "coverage_height_aware": 0.9, "coverage_projected": 0.9, "flipped": 0.0}
+    row |= {"overlap": 1.0, "safety_violation": False, "diverged": False, "total": 3.0}
+    row |= {f"{k}_raw": 0.0 for k in TERMS} | {f"{k}_weighted": 0.0 for k in TERMS}
+    ev = EvalCfg(n_cloths=1, seed=1_000_003)
+    result = summarise([row], method="full", checkpoint="full-s0/model_1.pt", seed=ev.seed, limits="off")
+    result |= rep.provenance(rep.load_config(run), run / "model_1.pt")
+    calls = []
+    monkeypatch.setattr(rep, "evaluate", lambda d, e: calls.append(e) or result)
+    rep.eval_or_reuse(run, ev)
+    page = (run / "eval.md").read_bytes()
+    for damage in ((run / "eval.md").unlink, lambda: (run / "eval.md").write_text("an older eval\n")):
+        damage()
+        rep.eval_or_reuse(run, ev)
+        assert (run / "eval.md").read_bytes() == page and len(calls) == 1  # reused, page rewritten
+
+
 def _run(job: chaos.Job, tmp_path: Path, kills: int) -> chaos.Report:
     report = chaos.chaos(job, tmp_path, kills, SEED)
     print("\n" + report.line())

@@ -25,7 +25,7 @@ from clothfling.eval.evaluate import (
     provenance,
     run_policy,
 )
-from clothfling.eval.report import length_table, physics_text, table_i, table_ii
+from clothfling.eval.report import eval_markdown, length_table, physics_text, table_i, table_ii
 from clothfling.eval.results import read_results, write_results
 from clothfling.eval.seeds import comparisons, pool
 from clothfling.eval.showcase import SHIPPED_FULL, showcase_lines
@@ -89,12 +89,21 @@ def eval_or_reuse(run_dir: Path, ev: EvalCfg) -> dict:
         saved = None
     reason = stale_reason(saved, run_dir, ev)
     if reason is None:
+        _page_of(saved, path)
         return saved
     if path.exists():
         print(f"clothfling: {path}: {reason}; evaluating again", file=sys.stderr)
     result = evaluate(run_dir, ev)
     write_results(result, path)
     return result
+
+
+def _page_of(saved: dict, path: Path) -> None:
+    """Rewrite the Markdown page of a reused eval when it is missing or not that eval's: a kill between
+    the writes of eval.json and eval.md leaves the page absent (or the previous eval's) for good."""
+    page, text = path.with_suffix(".md"), eval_markdown(saved)
+    if not page.is_file() or page.read_text(encoding="utf-8", errors="replace") != text:
+        atomic_write_text(page, text)
 
 
 def group_runs(run_dirs: list[Path]) -> Runs:
