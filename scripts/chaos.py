@@ -46,13 +46,23 @@ Argv = Callable[[Path], list[str]]
 
 
 @dataclass(frozen=True)
+class Step:
+    argv: Argv
+    window: tuple[float, float]  # [s] after the command's start: its random instants and write delays
+
+
+@dataclass(frozen=True)
 class Job:
-    """Commands run in order in one folder; a killed command is run again until it finishes."""
+    """Commands run in order in one folder; a killed command is run again until it finishes. The kills
+    are shared out over the commands (the first ones get the remainder)."""
 
     name: str
-    steps: tuple[Argv, ...]
-    window: tuple[float, float]  # [s] after a command's start: the random instants and write delays
+    steps: tuple[Step, ...]
     setup: Callable[[Path], None] = lambda root: None
+
+    def quotas(self, kills: int) -> list[int]:
+        n = len(self.steps)
+        return [kills // n + (i < kills % n) for i in range(n)]
 
 
 @dataclass
@@ -167,22 +177,25 @@ def run_job(job: Job, root: Path, kills: int, rng: random.Random | None) -> tupl
     _log(root).unlink(missing_ok=True)
     job.setup(root)
     done: list[Kill] = []
-    checked = cut = 0
-    step = 0
+    checked = cut = step = mine = 0  # mine: kills landed in this step
+    quotas = job.quotas(kills)
     while step < len(job.steps):
-        mode = ("instant", "write")[len(done) % 2] if rng is not None and len(done) < kills else None
-        delay, lag = (rng.uniform(*job.window), rng.uniform(0.0, MAX_LAG_S)) if mode else (0.0, 0.0)
-        code, kill = run_step(job.steps[step](root), root, mode, delay, lag)
+        todo = rng is not None and mine < quotas[step]
+        mode = ("instant", "write")[len(done) % 2] if todo else None
+        window = job.steps[step].window
+        delay, lag = (rng.uniform(*window), rng.uniform(0.0, MAX_LAG_S)) if mode else (0.0, 0.0)
+        code, kill = run_step(job.steps[step].argv(root), root, mode, delay, lag)
         if kill is not None and code == -signal.SIGKILL:
             kill.step = step
             done.append(kill)
+            mine += 1
             n, c = check_tree(root)
             checked, cut = checked + n, cut + c
             continue
         if code != 0:
             tail = _log(root).read_text(errors="replace")[-3000:]
             raise ChaosError(f"{job.name} step {step} exited {code}:\n{tail}")
-        step += 1
+        step, mine = step + 1, 0
     _log(root).unlink()
     return done, checked, cut
 
@@ -202,7 +215,7 @@ def chaos(job: Job, work: Path, kills: int, seed: int) -> Report:
 # -- the jobs ---------------------------------------------------------------------------------------
 
 
-def train_job(iterations: int = 40, window: tuple[float, float] = (1.0, 12.0)) -> Job:
+def train_job(iterations: int = 40, window: tuple[float, float] = (2.0, 16.0)) -> Job:
     """The ``ci`` preset (2 envs, a checkpoint every iteration); resumed with ``--resume``."""
 
     def argv(root: Path) -> list[str]:
@@ -211,14 +224,14 @@ def train_job(iterations: int = 40, window: tuple[float, float] = (1.0, 12.0)) -
         base = ["train", "--preset", "ci", "--envs", "2", "--seed", "3", "--no-progress"]
         return [*base, "--iterations", str(iterations), "--out", "run"]
 
-    return Job("train", (argv,), window)
+    return Job("train", (Step(argv, window),))
 
 
 def reproduce_job(iterations: int = 4, cloths: int = 2, window: tuple[float, float] = (1.0, 45.0)) -> Job:
     """Train, eval, figures, video and REPORT.md of the ``ci`` preset's full method; re-run as is."""
     args = ["reproduce", "--preset", "ci", "--methods", "full", "--iterations", str(iterations)]
     args += ["--cloths", str(cloths), "--out", "out", "--no-progress", "--showcase", "None"]
-    return Job("reproduce", (lambda root: args,), window)
+    return Job("reproduce", (Step(lambda root: args, window),))
 
 
 def _trained_run(root: Path) -> None:
@@ -226,16 +239,18 @@ def _trained_run(root: Path) -> None:
     src = root.parent / "source"
     if not (src / "run" / "model_1.pt").is_file():
         shutil.rmtree(src, ignore_errors=True)
-        run_job(Job("source", train_job(2).steps, (0, 0)), src, 0, None)
+        run_job(Job("source", train_job(2).steps), src, 0, None)
     shutil.copytree(src / "run", root / "run")
 
 
-def export_job(cloths: int = 4, window: tuple[float, float] = (1.0, 25.0)) -> Job:
-    """1 kHz trajectories (NPZ, CSV, report.json) of 4 cloths, then ONNX and TorchScript policies."""
+def export_job(cloths: int = 4) -> Job:
+    """1 kHz trajectories (NPZ, CSV, report.json) of 4 cloths, then ONNX and TorchScript policies (a
+    shorter command: its window ends before it does on a 2-core machine)."""
     trajectories = ["export", "run", "--out", "export", "--cloths", str(cloths), "--batch-envs", "2"]
     trajectories += ["--no-progress", "--allow-violations"]
     policy = ["export-policy", "run", "--onnx", "policy/policy.onnx", "--jit", "policy/policy_jit.pt"]
-    return Job("export", (lambda root: trajectories, lambda root: policy), window, _trained_run)
+    steps = (Step(lambda root: trajectories, (1.0, 25.0)), Step(lambda root: policy, (1.0, 6.0)))
+    return Job("export", steps, _trained_run)
 
 
 JOBS = {"train": train_job, "reproduce": reproduce_job, "export": export_job}

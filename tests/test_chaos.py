@@ -212,4 +212,5 @@ def test_chaos_reproduce_under_6_kills(tmp_path):
 def test_chaos_export_under_6_kills(tmp_path):
     report = _run(chaos.export_job(), tmp_path, 6)
     assert len(report.kills) == 6 and sum(k.inside_write for k in report.kills) >= 2
+    assert {k.step for k in report.kills} == {0, 1}  # the trajectories and the ONNX/TorchScript export
     assert report.compared["arrays"] > 0 and report.compared["bytes_differing"] == 0
