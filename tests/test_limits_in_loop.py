@@ -13,7 +13,7 @@ from clothfling.motion.dmp import placement_trajectory
 from clothfling.presets import env_preset, train_preset
 from clothfling.rl.checkpoint import config_json, parse_config
 from clothfling.robot import panda
-from clothfling.task import limits as lim
+from clothfling.robot import retime as lim
 from clothfling.task.env import FlingEnv
 from test_fling_metrics import dmp_action
 
@@ -173,25 +173,10 @@ def test_the_cap_keeps_every_other_plan_bit_for_bit():
     xz, vel = placement_trajectory(
         a, env._start_xz.expand(e, 2), env.cfg.dmp, env.cfg.episode_s, env._frame_dt
     )
-    q0 = env.q0.expand(e, -1)
-
-    def track(path, envs):
-        from clothfling.robot import dual_arm as da
-
-        return da.track(path, env.cfg.robot, q0[envs], env._scene)
-
-    def check(tr):
-        rc = env.cfg.reward
-        from clothfling.robot.feasibility import feasibility
-
-        return feasibility(
-            tr, env.cfg.robot, rc.gripper_distance_band, rc.gripper_min_height, dt=env._frame_dt
-        )
-
-    dt, model = env._frame_dt, env.cfg.robot.model
-    free = lim.time_scale(xz, vel, track, check, dt, model)
+    arms = dataclasses.replace(env._arms, q0=env.q0.expand(e, -1))
+    free = lim.time_scale(xz, vel, arms)
     cap = float(free.time_scale.median())
-    capped = lim.time_scale(xz, vel, track, check, dt, model, max_scale=cap)
+    capped = lim.time_scale(xz, vel, arms, max_scale=cap)
     assert torch.equal(capped.rejected, free.time_scale > cap) and 0 < int(capped.rejected.sum()) < e
     assert torch.equal(capped.time_scale[~capped.rejected], free.time_scale[~capped.rejected])
     for i in (~capped.rejected).nonzero().squeeze(1).tolist():

@@ -13,7 +13,7 @@ from clothfling.config import ClothCfg, ConfigError, EnvCfg, TrainCfg
 from clothfling.presets import train_preset
 from clothfling.rl.checkpoint import config_json, load_config, parse_config
 from clothfling.rl.train import scheduled_speedup
-from clothfling.task import limits as lim
+from clothfling.robot import retime as lim
 from clothfling.task.env import FlingEnv
 
 LENGTHS = torch.tensor([0.5, 0.65], dtype=torch.float64)

@@ -12,6 +12,7 @@ use) and float64.
 
 import dataclasses
 import math
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -20,11 +21,11 @@ from clothfling.motion.dmp import placement_trajectory
 from clothfling.presets import env_preset
 from clothfling.robot import dual_arm as da
 from clothfling.robot import panda
-from clothfling.robot.feasibility import Feasibility, feasibility
+from clothfling.robot import retime as lim
+from clothfling.robot.feasibility import Feasibility
 from clothfling.robot.limits import LIMIT_KINDS, Worst, limit_use
 from clothfling.sim.base import grid_triangles
 from clothfling.task import coverage as cov
-from clothfling.task import limits as lim
 from test_fling_metrics import dmp_action
 
 torch.set_num_threads(1)
@@ -126,7 +127,7 @@ def _ref_time_scale(xz, vel, track, check, dt, qd_max, qdd_max, retrack):
         tcp_w, e_pos, e_rot = _ref_residuals(q, wx.to(q.dtype), base.scene)
         return da.Tracking(q, tcp_w.to(base.tcp_w.dtype), e_pos, e_rot, base.scene)
 
-    base = lim.untouched(xz, track, check)
+    base = lim.untouched(xz, SimpleNamespace(track=track, check=check))  # the reference's own check
     todo = ~lim.within_limits(base.requested)
     if not bool(todo.any()):
         return base
@@ -228,22 +229,16 @@ def test_time_scale_and_its_check_equal_the_plain_ones_bitwise(dtype, retrack):
         q0 = da.start_posture(start, robot, scene)
         xz, vel = placement_trajectory(a, start, CFG.dmp, CFG.episode_s, dt)
 
-        def track(path, envs, q0=q0):
-            tr = da.track(path, robot, q0[envs], scene)
-            tr.tcp_w = tr.tcp_w.to(torch.float32)
-            return tr
-
-        def check(tr):
-            return feasibility(tr, robot, rc.gripper_distance_band, rc.gripper_min_height, dt=dt)
+        arms = lim.Arms(robot, scene, q0, rc.gripper_distance_band, rc.gripper_min_height, dt)
 
         def ref_check(tr):
             return _ref_feasibility(tr, robot, rc.gripper_distance_band, rc.gripper_min_height, dt)
 
-        new = lim.time_scale(xz, vel, track, check, dt, robot.model, retrack=retrack)
+        new = lim.time_scale(xz, vel, arms, retrack=retrack)
         qd, qdd = tab.qd_max.repeat(2), tab.qdd_max.repeat(2)
-        ref = _ref_time_scale(xz, vel, track, ref_check, dt, qd, qdd, retrack)
+        ref = _ref_time_scale(xz, vel, arms.track, ref_check, dt, qd, qdd, retrack)
         _assert_bitwise(new, ref)
-        _assert_bitwise(check(new.tracking), ref_check(new.tracking))
+        _assert_bitwise(arms.check(new.tracking), ref_check(new.tracking))
 
 
 def test_projected_coverage_and_overlap_share_one_raster_bitwise():

@@ -12,8 +12,7 @@ import torch
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.presets import env_preset
 from clothfling.robot import dual_arm as da
-from clothfling.robot.feasibility import feasibility
-from clothfling.task import limits as lim
+from clothfling.robot import retime as lim
 
 torch.set_num_threads(1)
 
@@ -31,14 +30,9 @@ def both():
     a = 0.5 * torch.randn(E, 55, generator=torch.Generator().manual_seed(3))
     xz, vel = placement_trajectory(a, start, CFG.dmp, CFG.episode_s, dt)  # (E, T+1, 2)
 
-    def track(path, envs):
-        return da.track(path, robot, q0[envs], scene)
-
-    def check(tr):
-        rc = CFG.reward
-        return feasibility(tr, robot, rc.gripper_distance_band, rc.gripper_min_height, dt=dt)
-
-    out = {m: lim.time_scale(xz, vel, track, check, dt, robot.model, retrack=m) for m in (False, True)}
+    rc = CFG.reward
+    arms = lim.Arms(robot, scene, q0, rc.gripper_distance_band, rc.gripper_min_height, dt)
+    out = {m: lim.time_scale(xz, vel, arms, retrack=m) for m in (False, True)}
     return out, xz
 
 

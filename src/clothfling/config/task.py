@@ -96,7 +96,7 @@ class EnvCfg:
     settle_s: float = 0.5
     """Settling time after release [s]."""
     limits: LimitsMode = "time-scale"
-    """Panda joint limits in the loop (``task.limits``). time-scale: every placement is checked with
+    """Panda joint limits in the loop (``robot.retime``). time-scale: every placement is checked with
     ``robot.feasibility`` (joint position, velocity, acceleration at the control rate) and an
     infeasible one is slowed down where it is too fast until it passes; the path is kept, each env's
     episode grows by its added time (3.0 s commanded: median 4.4-4.6 s, longest 5.8-7.7 s on 512 random

@@ -144,7 +144,7 @@ def rollout_cloths(
 
 def _motion_row(r, i: int) -> dict:
     """Cloth i's dynamics, limit ratios (executed, and the request's velocity/acceleration) and stretch."""
-    from clothfling.task.limits import within_limits
+    from clothfling.robot.retime import within_limits
 
     row = {
         "mesh_area_ratio": float(r.mesh_area_ratio[i]),

@@ -30,16 +30,20 @@ def rows_bytes(rows: list[dict]) -> bytes:
     return gzip.compress(text.encode(), compresslevel=9, mtime=0)
 
 
-def write_results(result: dict, json_path: Path) -> None:
-    """Write the eval atomically: rows first, then the summary that names them, then a Markdown page.
-
-    The summary is written last, so a reader that finds it finds its rows complete."""
-    from clothfling.eval.report import eval_markdown
-
+def save_results(result: dict, json_path: Path) -> None:
+    """Write the eval data atomically: rows first, then the summary that names them (so a reader that
+    finds the summary finds its rows complete)."""
     rows = rows_path(json_path)
     atomic_write_bytes(rows, rows_bytes(result[ROWS_KEY]))
     summary = {k: v for k, v in result.items() if k != ROWS_KEY} | {ROWS_FILE_KEY: rows.name}
     atomic_write_text(json_path, json.dumps(summary, indent=2))
+
+
+def write_results(result: dict, json_path: Path) -> None:
+    """``save_results`` and a Markdown page of Tables I and II beside them."""
+    from clothfling.eval.report import eval_markdown
+
+    save_results(result, json_path)
     atomic_write_text(json_path.with_suffix(".md"), eval_markdown(result))
 
 
@@ -60,4 +64,4 @@ def read_results(json_path: Path) -> dict:
     return result | {ROWS_KEY: [json.loads(line) for line in text.splitlines()]}
 
 
-__all__ = ["read_results", "rows_path", "write_results"]
+__all__ = ["read_results", "rows_path", "save_results", "write_results"]

@@ -9,13 +9,12 @@ from tensordict import TensorDict
 from clothfling.config import ClothCfg, EnvCfg
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.motion.probing import probe_trajectory, sample_frames
-from clothfling.robot.dual_arm import Tracking, make_scene, start_posture, track
-from clothfling.robot.feasibility import Feasibility, feasibility
+from clothfling.robot import retime as lim
+from clothfling.robot.dual_arm import make_scene, start_posture
 from clothfling.sim import EnvMaterials, draw_materials, make_cloth
 from clothfling.sim.base import collapse_padding, grid_triangles
 from clothfling.sim.materials import material_span
 from clothfling.task import coverage as cov
-from clothfling.task import limits as lim
 from clothfling.task import mesh
 from clothfling.task import rewards as rew
 from clothfling.task.episode import EpisodeResult, Recording, fling_measures, peak_speed
@@ -64,7 +63,7 @@ class FlingEnv(VecEnv):
     restore the snapshot.
     ``step(actions)``: check actions -> DMP placement trajectory (E, T+1, 2) -> dual-arm IK -> limits
     (``cfg.limits``: "time-scale" checks every placement with ``robot.feasibility`` and slows the
-    infeasible ones down where they are too fast, ``task.limits``, so env e's motion lasts J_e >= T frames;
+    infeasible ones down where they are too fast, ``robot.retime``, so env e's motion lasts J_e >= T frames;
     "velocity" does so for joint position and velocity alone; "off" runs the commanded motion) ->
     restore the start snapshot -> J_e frames with the grasped corners on the TCPs -> release env e at its
     own frame and settle ``settle_s`` -> terminal state of env e at its own end frame -> rewards, safety
@@ -74,7 +73,7 @@ class FlingEnv(VecEnv):
     Limits: time-scaling, not a rejection penalty, because the zero action and 512 of 512 random actions
     break the Panda's joint velocity (2.9x for the zero action) and acceleration (7.6x) limits as
     commanded: rejecting them would give PPO one reward for every action it starts from, while slowing
-    them keeps their path and their reward signal (``task.limits``, ``EnvCfg.limits``).
+    them keeps their path and their reward signal (``robot.retime``, ``EnvCfg.limits``).
     ``dones`` is 1 on every step and ``time_outs`` is never reported, so RSL-RL's GAE reduces to
     A = r_T - V(s0) (Eq. 9). The runner never calls ``reset``; the env restores itself in ``step``.
     """
@@ -105,7 +104,11 @@ class FlingEnv(VecEnv):
         self._start_xz = home.expand(self.num_envs, 2).contiguous()  # (E, 2) [m] world
         self._scene = make_scene(cfg.robot, self.device)
         self.q0 = start_posture(self._start_xz, cfg.robot, self._scene)  # (E, 14) [rad]
-        tcp0_w = self._track(self._start_xz.unsqueeze(1)).tcp_w[:, 0]  # (E, 2, 3) [m]
+        rc = cfg.reward
+        self._arms = lim.Arms(
+            cfg.robot, self._scene, self.q0, rc.gripper_distance_band, rc.gripper_min_height, self._frame_dt
+        )
+        tcp0_w = self._arms.track(self._start_xz.unsqueeze(1)).tcp_w[:, 0]  # (E, 2, 3) [m]
         self._tcp0_w = tcp0_w.to(torch.float32)
         span = env_span(cfg)
         self.cloth = make_cloth(cfg.cloth, cfg.sim, self.lengths, tcp0_w, self.materials, span)
@@ -118,38 +121,18 @@ class FlingEnv(VecEnv):
         self.recording: Recording | None = None
 
     # -- construction helpers -------------------------------------------------------------------------
-    def _track(self, abs_xz: torch.Tensor, envs: torch.Tensor | None = None) -> Tracking:
-        """Dual-arm IK of an absolute trajectory (E', T, 2) of ``envs`` (E',) (default all) from the start
-        posture; TCPs as float32."""
-        q0 = self.q0 if envs is None else self.q0[envs]
-        tr = track(abs_xz, self.cfg.robot, q0, self._scene)
-        tr.tcp_w = tr.tcp_w.to(torch.float32)
-        return tr
-
-    def _check(self, tr: Tracking) -> Feasibility:
-        """``robot.feasibility`` of a tracking with this env's safety rules and control rate."""
-        rc = self.cfg.reward
-        return feasibility(
-            tr, self.cfg.robot, rc.gripper_distance_band, rc.gripper_min_height, dt=self._frame_dt
-        )
-
     def _plan(self, actions: torch.Tensor) -> lim.Scaled:
         """Actions (E, 55) -> the placement as it will run: DMP, IK, and the limits of ``cfg.limits``."""
         abs_xz, vel = placement_trajectory(
             actions, self._start_xz, self.cfg.dmp, self.cfg.episode_s, self._frame_dt
         )  # (E, T+1, 2) [m], [m/s]
         if self.cfg.limits == "off":
-            return lim.untouched(abs_xz, self._track, self._check)
-        model = self.cfg.robot.model
-        cap = self.cfg.max_time_scale
+            return lim.untouched(abs_xz, self._arms)
         return lim.time_scale(
             abs_xz,
             vel,
-            self._track,
-            self._check,
-            self._frame_dt,
-            model,
-            max_scale=cap,
+            self._arms,
+            max_scale=self.cfg.max_time_scale,
             velocity_only=self.cfg.limits == "velocity",
             speedup=self.cfg.limits_speedup,
         )
@@ -236,7 +219,7 @@ class FlingEnv(VecEnv):
     def _probe(self) -> torch.Tensor:
         """Run the scripted probing motion and return the (E, 92) observation."""
         probe_xz = probe_trajectory(self._start_xz, self.cfg.probe, self._frame_dt)  # (E, Tp+1, 2)
-        ik = self._track(probe_xz)
+        ik = self._arms.track(probe_xz)
         samples = set(int(i) for i in sample_frames(self.cfg.probe, self._frame_dt))
         free = self.cloth.corner_indices()[:, 2:]  # (E, 2)
         rows = torch.arange(self.num_envs, device=self.device).unsqueeze(1)

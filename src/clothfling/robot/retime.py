@@ -1,5 +1,8 @@
 """Time-scaling placements into the robot's joint limits (issue 15 item 3; ``RobotCfg.model``: Panda or FR3).
 
+The robot layer's own business: it needs the two arms (``Arms``: their IK start, scene and the rules a
+placement is checked by), not the env that owns them.
+
 Why time-scaling and not rejection: measured on main 533d9e2 (``EnvCfg()`` defaults, 120 Hz), the zero
 action breaks the joint-velocity limit 2.9x and the acceleration limit 7.6x, and so do 512 of 512 random
 actions at PPO's initial std 0.5 and 1.0 (median 2.9x / 8.4x, worst 7.2x / 49x): a penalty for every
@@ -22,18 +25,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
+from clothfling.config import RobotCfg
 from clothfling.robot import panda
-from clothfling.robot.dual_arm import Tracking, residuals
-from clothfling.robot.feasibility import Feasibility, joint_limits
+from clothfling.robot.dual_arm import Scene, Tracking, residuals, track
+from clothfling.robot.feasibility import Feasibility, feasibility, joint_limits
 
 __all__ = [
     "HOLD_FRAMES",
+    "Arms",
     "TARGET_RATIO",
     "Scaled",
     "hold",
@@ -220,17 +224,37 @@ class Scaled:
     rejected: torch.Tensor  # bool: slowed past ``max_scale``, so the arms stood still
 
 
-TrackFn = Callable[[torch.Tensor, torch.Tensor], Tracking]
-"""(path (E', J+1, 2) [m], env index (E',)) -> the dual-arm IK of those envs."""
-CheckFn = Callable[[Tracking], Feasibility]
-"""``robot.feasibility`` with the env's safety rules and control rate."""
+@dataclass(frozen=True)
+class Arms:
+    """The two arms a placement runs on: where their IK starts and the rules it is checked by.
+
+    An explicit record, so that retiming calls the robot layer's ``track`` and ``feasibility`` itself
+    instead of being handed an env's methods."""
+
+    robot: RobotCfg
+    scene: Scene
+    q0: torch.Tensor  # (E, 14) [rad] start posture of each env, arm 1 then arm 2
+    distance_band: tuple[float, float]  # [m] safe gripper distance (the safety penalty's band)
+    min_height: float  # [m] lowest safe gripper height
+    dt: float  # [s] control period
+
+    def track(self, xz: torch.Tensor, envs: torch.Tensor | None = None) -> Tracking:
+        """Dual-arm IK of paths xz (E', T, 2) [m] of ``envs`` (E',) (default all) from their start
+        postures; TCPs as float32, the cloth's precision."""
+        tr = track(xz, self.robot, self.q0 if envs is None else self.q0[envs], self.scene)
+        tr.tcp_w = tr.tcp_w.to(torch.float32)
+        return tr
+
+    def check(self, tr: Tracking) -> Feasibility:
+        """``robot.feasibility`` of a tracking with these arms' safety rules and control rate."""
+        return feasibility(tr, self.robot, self.distance_band, self.min_height, dt=self.dt)
 
 
-def untouched(xz: torch.Tensor, track: TrackFn, check: CheckFn) -> Scaled:
+def untouched(xz: torch.Tensor, arms: Arms) -> Scaled:
     """The placement xz (E, T+1, 2) [m] as requested, tracked and checked (env.limits = "off")."""
     e, t1, _ = xz.shape
-    tr = _held(track(xz, torch.arange(e, device=xz.device)), t1 + HOLD_FRAMES)
-    f = check(tr)
+    tr = _held(arms.track(xz, torch.arange(e, device=xz.device)), t1 + HOLD_FRAMES)
+    f = arms.check(tr)
     last = torch.full((e,), t1 - 1, dtype=torch.long, device=xz.device)
     ones = torch.ones(e, dtype=torch.float64, device=xz.device)
     rejected = torch.zeros(e, dtype=torch.bool, device=xz.device)
@@ -240,10 +264,7 @@ def untouched(xz: torch.Tensor, track: TrackFn, check: CheckFn) -> Scaled:
 def time_scale(
     xz: torch.Tensor,
     vel: torch.Tensor,
-    track: TrackFn,
-    check: CheckFn,
-    dt: float,
-    model: str,
+    arms: Arms,
     retrack: bool = False,
     max_scale: float = 0.0,
     velocity_only: bool = False,
@@ -251,10 +272,10 @@ def time_scale(
 ) -> Scaled:
     """Slow the infeasible placements xz (E, T+1, 2) [m] (velocities vel, [m/s]) down into the limits.
 
-    ``track(path (E', J+1, 2), env_index (E',))`` runs the dual-arm IK of those envs, ``check`` is
-    ``feasibility`` with the env's settings for robot ``model``, whose tables (``panda.limits``) the
-    factors start from and each pass checks q, qd and qdd against (``joint_limits``: ``check``'s numbers
-    for them without the FK); the check of what runs is ``check``'s. Placements within the limits keep
+    ``arms.track(path (E', J+1, 2), env_index (E',))`` runs the dual-arm IK of those envs at the control
+    period ``arms.dt``; the tables of ``arms.robot.model`` (``panda.limits``) are what the factors start
+    from and each pass checks q, qd and qdd against (``joint_limits``: ``arms.check``'s numbers for them
+    without the FK); the check of what runs is ``arms.check``'s. Placements within the limits keep
     their exact tracking. The warped paths get the base joint path re-timed (``warp_joints``, with its
     exact residuals in the last pass) unless ``retrack`` or the base tracking has no scene: then the IK
     is re-run on every warped path (~4x the IK time).
@@ -265,7 +286,7 @@ def time_scale(
     ``speedup`` >= 1 lets placements run that many times as fast as the limits allow (velocity limits
     x speedup, acceleration x speedup^2: ``env.limits_speedup``, a training curriculum's relaxation).
     """
-    base = untouched(xz, track, check)
+    base, dt = untouched(xz, arms), arms.dt
     req = base.requested
     qdd = torch.zeros_like(req.qdd_ratio) if velocity_only else req.qdd_ratio / speedup**2
     todo = ~_within(req.q_excess, req.qd_ratio / speedup, qdd)  # (E,)
@@ -273,7 +294,7 @@ def time_scale(
         return base
     t1, joints = xz.shape[1], base.tracking.q
     idx = todo.nonzero().squeeze(1)  # (E',)
-    tables = panda.limits(xz.device, joints.dtype, model)
+    tables = panda.limits(xz.device, joints.dtype, arms.robot.model)
     qdd_max = torch.full_like(tables.qdd_max, torch.inf) if velocity_only else tables.qdd_max * speedup**2
     tables = dataclasses.replace(tables, qd_max=tables.qd_max * speedup, qdd_max=qdd_max)
     qd_max, qdd_max = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
@@ -288,17 +309,17 @@ def time_scale(
         base.time_scale = base.time_scale.clone()
         base.time_scale[slow] = s[early].mean(1).to(base.time_scale.dtype)
         if bool(early.all()):
-            return reject_slow(base, max_scale, slow, check, t1 - 1)
+            return reject_slow(base, max_scale, slow, arms, t1 - 1)
         keep = ~early
         idx, s, knots = idx[keep], s[keep], tuple(k[keep] for k in knots)
         q_knots = tuple(k[keep] for k in q_knots) if q_knots is not None else None
-    out = _warped(xz, base, idx, s, knots, q_knots, track, check, dt, tables, width)
-    return reject_slow(out, max_scale, slow, check, t1 - 1) if max_scale > 0 else out
+    out = _warped(xz, base, idx, s, knots, q_knots, arms, tables, width)
+    return reject_slow(out, max_scale, slow, arms, t1 - 1) if max_scale > 0 else out
 
 
-def _warped(xz, base: Scaled, idx, s, knots, q_knots, track, check, dt, tables, width) -> Scaled:
+def _warped(xz, base: Scaled, idx, s, knots, q_knots, arms: Arms, tables, width) -> Scaled:
     """``time_scale``'s passes: warp envs idx (E',) of base from their factors s (E', T) into the limits."""
-    t1, joints = xz.shape[1], base.tracking.q
+    t1, joints, dt = xz.shape[1], base.tracking.q, arms.dt
     qd_max, qdd_max = tables.qd_max.repeat(2), tables.qdd_max.repeat(2)  # (14,) arm 1 then arm 2
     retime = q_knots is not None
     for p in range(PASSES):
@@ -309,7 +330,7 @@ def _warped(xz, base: Scaled, idx, s, knots, q_knots, track, check, dt, tables, 
             warped, tr = _hermite(*q_knots, k, u).to(joints.dtype), None  # (E', J+1, 14)
             q = hold(warped, frames)
         else:
-            tr = _held(track(wx, idx), frames)
+            tr = _held(arms.track(wx, idx), frames)
             q = tr.q  # (E', J+1+H, 14) as checked
         q_excess, qd_ratio, qdd_ratio = joint_limits(q, tables, dt)  # (E',)
         ok = _within(q_excess, qd_ratio, qdd_ratio)
@@ -323,7 +344,7 @@ def _warped(xz, base: Scaled, idx, s, knots, q_knots, track, check, dt, tables, 
         tr = _held(_retimed(warped, wx, base.tracking), frames)
     if idx.numel() == xz.shape[0]:  # every env re-timed: what runs is the last pass, as checked
         scale = n.double() / (t1 - 1)
-        return Scaled(hold(wx, frames), tr, n, scale, base.requested, check(tr), base.rejected)
+        return Scaled(hold(wx, frames), tr, n, scale, base.requested, arms.check(tr), base.rejected)
     out_xz, out_tr = hold(base.xz, frames), _held(base.tracking, frames)
     if out_xz is base.xz:
         out_xz = out_xz.clone()
@@ -333,10 +354,10 @@ def _warped(xz, base: Scaled, idx, s, knots, q_knots, track, check, dt, tables, 
     last, scale = base.last.clone(), base.time_scale.clone()
     last[idx] = n
     scale[idx] = n.double() / (t1 - 1)
-    return Scaled(out_xz, out_tr, last, scale, base.requested, check(out_tr), base.rejected)
+    return Scaled(out_xz, out_tr, last, scale, base.requested, arms.check(out_tr), base.rejected)
 
 
-def reject_slow(plan: Scaled, max_scale: float, also: torch.Tensor, check: CheckFn, t_last: int) -> Scaled:
+def reject_slow(plan: Scaled, max_scale: float, also: torch.Tensor, arms: Arms, t_last: int) -> Scaled:
     """``plan`` with every env slowed more than ``max_scale`` x (and envs ``also`` (E'',)) replaced by the
     arms standing still at their start until the commanded last frame ``t_last``; ``rejected`` marks
     them (the env adds the safety penalty); their ``time_scale`` stays the slow-down they needed.
@@ -355,5 +376,5 @@ def reject_slow(plan: Scaled, max_scale: float, also: torch.Tensor, check: Check
     last = plan.last.clone()
     last[r] = t_last
     return dataclasses.replace(
-        plan, xz=xz, tracking=out_tr, last=last, executed=check(out_tr), rejected=rejected
+        plan, xz=xz, tracking=out_tr, last=last, executed=arms.check(out_tr), rejected=rejected
     )
