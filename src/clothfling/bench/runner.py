@@ -25,6 +25,8 @@ from clothfling.bench.fidelity import (
     fidelity_summary,
 )
 from clothfling.bench.host import host_info
+from clothfling.bench.peers import ROWS as PEER_ROWS
+from clothfling.bench.peers import peers_section
 from clothfling.bench.scenes import (
     HANG_Z,
     TIME_SCALES,
@@ -118,6 +120,8 @@ class BenchOpts:
     frontier_air: Literal["off", "drag-lift"] | None = None
     frontier_limits: Literal["time-scale", "velocity", "off"] | None = None
     """The ``frontier``'s physics, overriding its preset's ``cloth.air`` and ``env.limits`` (None: keep)."""
+    peers: tuple[str, ...] = ()
+    """Rows of the ``peers`` section to run (empty: all of ``bench.peers.ROWS``)."""
     quick: bool = False
     """Tiny sizes for a smoke run: 2 envs, 0.1 s phases, two suite motions on one length."""
 
@@ -147,6 +151,8 @@ class BenchOpts:
         check_range("bench.frontier_population", self.frontier_population, 4, 4096)
         check_choice("bench.frontier_search", self.frontier_search, ("cem", "cmaes"))
         check_range("bench.frontier_seed", self.frontier_seed, 0, 2**31 - 1)
+        for row in self.peers:
+            check_choice("bench.peers", row, tuple(PEER_ROWS))
         for x in (*(self.frontier_targets or ()), *self.frontier_fling_targets):
             check_range("bench.frontier_targets", x, 0.0, 1.5)
 
@@ -311,6 +317,7 @@ SECTIONS: dict[str, Callable[[BenchOpts], dict]] = {
     "convergence": convergence_section,
     "features": features_section,
     "startup": startup_section,
+    "peers": peers_section,
     **_task_sections(),
 }
 
@@ -338,6 +345,10 @@ def summary(results: dict) -> str:
         lines.append(f"xpbd  {big['envs']:5d} envs  {big['env_frames_per_s']:.0f} env-frames/s")
         if "speedup_xpbd_vs_vbd" in cloth:
             lines.append(f"speed-up xpbd vs vbd: {cloth['speedup_xpbd_vs_vbd']:.1f}x")
+    if results.get("peers"):
+        from clothfling.bench.peers import peers_summary
+
+        lines += peers_summary(results["peers"])
     if results.get("distributed"):
         from clothfling.bench.distributed import distributed_summary
 

@@ -1,0 +1,139 @@
+"""Genesis (``genesis-world``) PBD cloth on its CPU backend: the scene's grid as a ``PBD.Cloth`` mesh,
+its grasped corners fixed with ``fix_particles`` and moved with ``set_particles_pos``, envs batched
+by ``scene.build(n_envs=E)``.
+
+Settings, from Genesis's own docs and examples (docs/benchmarks.md, "Peers"):
+
+- the user guide's PBD cloth tutorial ("Beyond rigid bodies", ``examples/tutorials/pbd_cloth.py``):
+  ``SimOptions(dt=4e-3, substeps=10)``, ``PBDOptions(particle_size=1e-2)`` (the collision radius is
+  half of it), ``gs.materials.PBD.Cloth()`` at its defaults (``stretch_compliance=1e-7``,
+  ``bending_compliance=1e-5``, relaxations 0.3 / 0.1, ``air_resistance=1e-3``), corners held by
+  ``fix_particle``; here ``dt`` is half our 1/120 s frame (4.17 ms, 10 substeps of 0.42 ms), so the
+  grasp targets are written twice a frame;
+- our cloth's areal density (``rho``) and friction replace the defaults; the PBD solver's stretch
+  iterations are its default (``max_stretch_solver_iterations=4``); self-contact is the PBD solver's
+  particle-particle collision (spatial hash); air is its ``air_resistance`` damping.
+
+Genesis can be initialised once a process (``gs.init``), on the CPU backend here; a second call
+with another backend would raise, so the row shares the first initialisation.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from clothfling.bench.peers.scene import PeerScene
+
+STEPS_PER_FRAME = 2
+"""Genesis steps per 1/120 s frame (dt 4.17 ms, the tutorial's 4 ms)."""
+SUBSTEPS = 10
+PARTICLE_SIZE = 1.0e-2
+"""PBD particle size [m] (the tutorial's); radius = half."""
+
+
+def _init_cpu(gs) -> None:
+    """``gs.init`` on the CPU backend unless this process already did."""
+    if not gs._initialized:
+        gs.init(backend=gs.cpu, precision="32", logging_level="warning")
+
+
+def _write_obj(scene: PeerScene, path: Path) -> None:
+    """The scene's rest grid and triangles as a Wavefront OBJ (z up, world metres)."""
+    lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in scene.rest_grid()]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in scene.triangles()]
+    path.write_text("\n".join(lines) + "\n")
+
+
+class GenesisPbd:
+    """E PBD cloths of one Genesis scene, batched as its envs."""
+
+    def __init__(self, scene: PeerScene, envs: int) -> None:
+        import genesis as gs
+
+        _init_cpu(gs)
+        self.scene, self.envs = scene, envs
+        dt = scene.frame_dt / STEPS_PER_FRAME
+        pbd = gs.options.PBDOptions(particle_size=PARTICLE_SIZE)
+        self._gs_scene = gs.Scene(
+            sim_options=gs.options.SimOptions(dt=dt, substeps=SUBSTEPS, gravity=(0.0, 0.0, -9.81)),
+            pbd_options=pbd,
+            show_viewer=False,
+        )
+        self._gs_scene.add_entity(morph=gs.morphs.Plane())
+        material = gs.materials.PBD.Cloth(
+            rho=scene.areal_density, static_friction=scene.friction, kinetic_friction=scene.friction
+        )
+        with tempfile.TemporaryDirectory() as tmp:
+            obj = Path(tmp) / "cloth.obj"
+            _write_obj(scene, obj)
+            morph = gs.morphs.Mesh(file=str(obj), scale=1.0, pos=(0.0, 0.0, 0.0), file_meshes_are_zup=True)
+            self.cloth = self._gs_scene.add_entity(material=material, morph=morph)
+            self._gs_scene.build(n_envs=envs)
+        self._order = self._grid_order(scene)  # (N,) Genesis particle of each grid vertex
+        a, b = scene.grasp_corners()
+        self._held = np.array([self._order[a], self._order[b]])  # (2,) Genesis particle indices
+        self.cloth.fix_particles(self._held)
+        x = scene.rest_grid()
+        self._grasp = np.broadcast_to(x[[a, b]], (envs, 2, 3)).copy()  # (E, 2, 3) [m]
+        self._released = False
+        self.ground_offset = PARTICLE_SIZE / 2
+        self.settings = {
+            "engine": f"genesis-world {gs.__version__} (backend cpu)",
+            "dt": dt,
+            "substeps": SUBSTEPS,
+            "steps_per_frame": STEPS_PER_FRAME,
+            "particle_size": PARTICLE_SIZE,
+            "material": {
+                k: getattr(material, k)
+                for k in ("rho", "static_friction", "kinetic_friction", "stretch_compliance",
+                          "bending_compliance", "stretch_relaxation", "bending_relaxation", "air_resistance")
+            },
+            "max_stretch_solver_iterations": pbd.max_stretch_solver_iterations,
+            "max_bending_solver_iterations": pbd.max_bending_solver_iterations,
+            "grasp": "fix_particles + set_particles_pos each step",
+            "self_contact": "PBD particle-particle (spatial hash)",
+        }
+
+    def _grid_order(self, scene: PeerScene) -> np.ndarray:
+        """Genesis may reorder the mesh's vertices: match each grid vertex to its particle."""
+        p = _numpy(self.cloth.get_particles_pos())  # (E, N, 3) or (N, 3)
+        p = p.reshape(self.envs, -1, 3)[0].astype(np.float64)
+        x = scene.rest_grid()
+        d = np.linalg.norm(x[:, None] - p[None], axis=-1)  # (N, N) [m]
+        order = d.argmin(1)
+        if len(set(order.tolist())) != len(order) or float(d.min(1).max()) > 1e-4:
+            raise RuntimeError("Genesis cloth particles do not match the scene's grid vertices")
+        return order
+
+    def step(self, grasp_w: np.ndarray) -> None:
+        import torch
+
+        for s in range(STEPS_PER_FRAME):
+            if not self._released:
+                alpha = (s + 1) / STEPS_PER_FRAME
+                target = self._grasp + alpha * (grasp_w - self._grasp)  # (E, 2, 3)
+                self.cloth.set_particles_pos(torch.as_tensor(target, dtype=torch.float32), self._held)
+            self._gs_scene.step(update_visualizer=False)
+        self._grasp = grasp_w.copy()
+
+    def release(self) -> None:
+        self.cloth.release_particle(self._held)
+        self._released = True
+
+    def positions(self) -> np.ndarray:
+        p = _numpy(self.cloth.get_particles_pos()).reshape(self.envs, -1, 3)
+        return p[:, self._order].astype(np.float64)  # (E, N, 3) grid order
+
+
+def _numpy(t) -> np.ndarray:
+    return t.detach().cpu().numpy() if hasattr(t, "detach") else np.asarray(t)
+
+
+def maker(variant: str):
+    """The ``drive`` builder (one variant: ``pbd``)."""
+    if variant != "pbd":
+        raise ValueError(f"genesis variant {variant!r}: only 'pbd'")
+    return GenesisPbd
