@@ -51,7 +51,12 @@ def run_row(row: str, scene: PeerScene, env_counts: tuple[int, ...]) -> dict:
     if why:
         return {"skipped": why}
     make = row_maker(row)
-    runs = {str(e): drive(make, scene, e) for e in env_counts}
+    try:
+        runs = {str(e): drive(make, scene, e) for e in env_counts}
+    except Exception as err:  # a peer that fails here is reported, not fatal (ours are: a bug)
+        if ROWS[row][0] == "ours":
+            raise
+        return {"skipped": f"failed to run here: {type(err).__name__}: {err}"}
     first = runs[str(env_counts[0])]
     keys = ("max_stretch", "landed_flat", "coverage", "coverage_projected", "overlap_ratio",
             "flat_fraction", "final_mean_height")
