@@ -1,12 +1,17 @@
-"""Genesis (``genesis-world``) PBD cloth on its CPU backend: the scene's grid as a ``PBD.Cloth`` mesh,
+"""Genesis (``genesis-world``) PBD cloth on its CPU backend: the scene's sheet as a ``PBD.Cloth`` mesh,
 its grasped corners fixed with ``fix_particles`` and moved with ``set_particles_pos``, envs batched
 by ``scene.build(n_envs=E)``.
+
+Genesis remeshes every PBD cloth (``pymeshlab`` isotropic remeshing) to edges of ``particle_size``, and
+each particle is a collision sphere of half that size. So ``particle_size`` is our spacing here (the
+tutorial's 1e-2 turns our 0.7 m sheet into ~5,600 particles), the particles are Genesis's own mesh,
+not our grid, and the peak stretch is taken over that mesh's edges (``topology``).
 
 Settings, from Genesis's own docs and examples (docs/benchmarks.md, "Peers"):
 
 - the user guide's PBD cloth tutorial ("Beyond rigid bodies", ``examples/tutorials/pbd_cloth.py``):
-  ``SimOptions(dt=4e-3, substeps=10)``, ``PBDOptions(particle_size=1e-2)`` (the collision radius is
-  half of it), ``gs.materials.PBD.Cloth()`` at its defaults (``stretch_compliance=1e-7``,
+  ``SimOptions(dt=4e-3, substeps=10)``, ``PBDOptions(particle_size=1e-2)`` (here: our spacing, above),
+  ``gs.materials.PBD.Cloth()`` at its defaults (``stretch_compliance=1e-7``,
   ``bending_compliance=1e-5``, relaxations 0.3 / 0.1, ``air_resistance=1e-3``), corners held by
   ``fix_particle``; here ``dt`` is half our 1/120 s frame (4.17 ms, 10 substeps of 0.42 ms), so the
   grasp targets are written twice a frame;
@@ -30,8 +35,7 @@ from clothfling.bench.peers.scene import PeerScene
 STEPS_PER_FRAME = 2
 """Genesis steps per 1/120 s frame (dt 4.17 ms, the tutorial's 4 ms)."""
 SUBSTEPS = 10
-PARTICLE_SIZE = 1.0e-2
-"""PBD particle size [m] (the tutorial's); radius = half."""
+
 
 
 def _init_cpu(gs) -> None:
@@ -56,7 +60,7 @@ class GenesisPbd:
         _init_cpu(gs)
         self.scene, self.envs = scene, envs
         dt = scene.frame_dt / STEPS_PER_FRAME
-        pbd = gs.options.PBDOptions(particle_size=PARTICLE_SIZE)
+        pbd = gs.options.PBDOptions(particle_size=scene.spacing)
         self._gs_scene = gs.Scene(
             sim_options=gs.options.SimOptions(dt=dt, substeps=SUBSTEPS, gravity=(0.0, 0.0, -9.81)),
             pbd_options=pbd,
@@ -72,20 +76,22 @@ class GenesisPbd:
             morph = gs.morphs.Mesh(file=str(obj), scale=1.0, pos=(0.0, 0.0, 0.0), file_meshes_are_zup=True)
             self.cloth = self._gs_scene.add_entity(material=material, morph=morph)
             self._gs_scene.build(n_envs=envs)
-        self._order = self._grid_order(scene)  # (N,) Genesis particle of each grid vertex
-        a, b = scene.grasp_corners()
-        self._held = np.array([self._order[a], self._order[b]])  # (2,) Genesis particle indices
+        self._x0 = _numpy(self.cloth.get_particles_pos()).reshape(envs, -1, 3)[0].astype(np.float64)  # (N, 3)
+        self._tris = np.asarray(self.cloth.mesh.faces, dtype=np.int64)  # (F, 3)
+        self._edges = np.asarray(self.cloth.edges, dtype=np.int64)  # (K, 2)
+        self._rest = np.linalg.norm(self._x0[self._edges[:, 0]] - self._x0[self._edges[:, 1]], axis=-1)
+        self._held = self._corners(scene)  # (2,) Genesis particle indices
         self.cloth.fix_particles(self._held)
-        x = scene.rest_grid()
-        self._grasp = np.broadcast_to(x[[a, b]], (envs, 2, 3)).copy()  # (E, 2, 3) [m]
+        self._grasp = np.broadcast_to(self._x0[self._held], (envs, 2, 3)).copy()  # (E, 2, 3) [m]
         self._released = False
-        self.ground_offset = PARTICLE_SIZE / 2
+        self.ground_offset = scene.spacing / 2  # the particle radius
         self.settings = {
             "engine": f"genesis-world {gs.__version__} (backend cpu)",
             "dt": dt,
             "substeps": SUBSTEPS,
             "steps_per_frame": STEPS_PER_FRAME,
-            "particle_size": PARTICLE_SIZE,
+            "particle_size": scene.spacing,
+            "particles": int(self._x0.shape[0]),
             "material": {
                 k: getattr(material, k)
                 for k in ("rho", "static_friction", "kinetic_friction", "stretch_compliance",
@@ -97,16 +103,14 @@ class GenesisPbd:
             "self_contact": "PBD particle-particle (spatial hash)",
         }
 
-    def _grid_order(self, scene: PeerScene) -> np.ndarray:
-        """Genesis may reorder the mesh's vertices: match each grid vertex to its particle."""
-        p = _numpy(self.cloth.get_particles_pos())  # (E, N, 3) or (N, 3)
-        p = p.reshape(self.envs, -1, 3)[0].astype(np.float64)
-        x = scene.rest_grid()
-        d = np.linalg.norm(x[:, None] - p[None], axis=-1)  # (N, N) [m]
-        order = d.argmin(1)
-        if len(set(order.tolist())) != len(order) or float(d.min(1).max()) > 1e-4:
-            raise RuntimeError("Genesis cloth particles do not match the scene's grid vertices")
-        return order
+    def topology(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Genesis's own remeshed cloth: triangles (F, 3), edges (K, 2), rest lengths (K,) [m]."""
+        return self._tris, self._edges, self._rest
+
+    def _corners(self, scene: PeerScene) -> np.ndarray:
+        """(2,) the particles nearest the grasped corners (the remesh keeps the sheet's corners)."""
+        x = scene.rest_grid()[list(scene.grasp_corners())]  # (2, 3)
+        return np.linalg.norm(self._x0[None] - x[:, None], axis=-1).argmin(1)
 
     def step(self, grasp_w: np.ndarray) -> None:
         import torch
@@ -124,8 +128,8 @@ class GenesisPbd:
         self._released = True
 
     def positions(self) -> np.ndarray:
-        p = _numpy(self.cloth.get_particles_pos()).reshape(self.envs, -1, 3)
-        return p[:, self._order].astype(np.float64)  # (E, N, 3) grid order
+        x = _numpy(self.cloth.get_particles_pos()).reshape(self.envs, -1, 3)  # (E, N, 3) [m]
+        return x.astype(np.float64)
 
 
 def _numpy(t) -> np.ndarray:

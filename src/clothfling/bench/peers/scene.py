@@ -131,18 +131,24 @@ class PeerSim(Protocol):
         """Open both grippers of every env from the next frame on."""
 
     def positions(self) -> np.ndarray:
-        """(E, R*C, 3) [m] world, grid order."""
+        """(E, N, 3) [m] world: grid order (N = R*C), or the engine's own mesh (``topology``)."""
 
 
-def _final_metrics(scene: PeerScene, x: np.ndarray, offset: float) -> dict:
-    """Landing figures of the final positions (E, R*C, 3), heights taken above the engine's rest height."""
+def topology(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """An engine's own mesh, where it remeshes the cloth (Genesis): ``sim.topology()`` gives triangles
+    (F, 3), edges (K, 2) and their rest lengths (K,) [m]; None for the scene's grid."""
+    return sim.topology() if hasattr(sim, "topology") else None
+
+
+def _final_metrics(scene: PeerScene, x: np.ndarray, offset: float, topo) -> dict:
+    """Landing figures of the final positions (E, N, 3), heights taken above the engine's rest height."""
     from clothfling.task.coverage import coverage, overlap_ratio
 
     band = CoverageCfg().ground_band
     verts = torch.as_tensor(x, dtype=torch.float32).clone()  # (E, N, 3) [m]
     verts[..., 2] -= offset
     finite = bool(torch.isfinite(verts).all())
-    tris = torch.as_tensor(scene.triangles())
+    tris = torch.as_tensor(scene.triangles() if topo is None else topo[0])
     area = torch.full((verts.shape[0],), scene.width * scene.length)
     z = verts[..., 2]
     flat = float((z <= band).float().mean()) if finite else 0.0
@@ -161,8 +167,13 @@ def _final_metrics(scene: PeerScene, x: np.ndarray, offset: float) -> dict:
     return out
 
 
-def _stretch(scene: PeerScene, x: np.ndarray) -> float:
-    """Max structural edge length / rest length over every env, from positions (E, R*C, 3)."""
+def _stretch(scene: PeerScene, x: np.ndarray, topo=None) -> float:
+    """Max structural edge length / rest length over every env, from positions (E, N, 3); on an
+    engine's own mesh (``topology``), over all of its edges."""
+    if topo is not None:
+        _, edges, rest = topo
+        length = np.linalg.norm(x[:, edges[:, 0]] - x[:, edges[:, 1]], axis=-1)  # (E, K) [m]
+        return float(np.nan_to_num(length / rest, nan=np.inf).max())
     e = x.shape[0]
     rows = torch.full((e,), scene.rows)
     lengths = torch.full((e,), scene.length)
@@ -175,6 +186,7 @@ def drive(make: Callable[[PeerScene, int], PeerSim], scene: PeerScene, envs: int
     ``step`` calls (the build and the hang, where every engine compiles, are reported apart)."""
     t0 = time.perf_counter()
     sim = make(scene, envs)
+    topo = topology(sim)
     grasp0 = grasp_from_mid(swing_mid(0.0, envs), scene.width).double().numpy()  # (E, 2, 3) [m]
     for _ in range(round(scene.hang_s / scene.frame_dt)):
         sim.step(grasp0)
@@ -191,7 +203,7 @@ def drive(make: Callable[[PeerScene, int], PeerSim], scene: PeerScene, envs: int
         wall += time.perf_counter() - t
         frames += 1
         if n_jump <= k < n_swing:
-            peak = max(peak, _stretch(scene, sim.positions()))
+            peak = max(peak, _stretch(scene, sim.positions(), topo))
     return {
         "envs": envs,
         "frames": frames,
@@ -200,6 +212,6 @@ def drive(make: Callable[[PeerScene, int], PeerSim], scene: PeerScene, envs: int
         "s_per_sim_s_per_env": wall / (frames * scene.frame_dt) / envs,
         "env_frames_per_s": envs * frames / wall,
         "max_stretch": peak,
-        **_final_metrics(scene, sim.positions(), sim.ground_offset),
+        **_final_metrics(scene, sim.positions(), sim.ground_offset, topo),
         "settings": sim.settings,
     }
