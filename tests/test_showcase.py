@@ -4,7 +4,7 @@ import dataclasses
 
 import torch
 
-from clothfling.eval import reproduce as rep
+from clothfling.eval import evaluate
 from clothfling.eval.showcase import showcase_lines
 from clothfling.presets import train_preset
 from clothfling.rl.checkpoint import save_config
@@ -30,7 +30,7 @@ def test_the_shipped_fling_is_shown_only_when_it_applies(tmp_path, monkeypatch):
         env.last.fling[:2] = True
         return env
 
-    monkeypatch.setattr(rep, "record_rollout", recorded)
+    monkeypatch.setattr(evaluate, "record_rollout", recorded)
     assert showcase_lines(tmp_path, own, shipped, 0.25, video=False) == []  # the run flings itself
     assert showcase_lines(tmp_path, own, elsewhere, 0.0, video=False) == []  # another physics
     assert showcase_lines(tmp_path, own, own, 0.0, video=False) == []  # the shipped run itself

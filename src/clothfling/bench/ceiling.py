@@ -20,6 +20,7 @@ from scipy.optimize import linprog
 from clothfling.config import RobotCfg
 from clothfling.presets import env_preset
 from clothfling.robot import dual_arm, panda
+from clothfling.robot.scene import make_scene
 
 GRID_X = 7
 GRID_Z = 5
@@ -49,7 +50,7 @@ def forward_speed_ceiling(jac: np.ndarray, qd_max: np.ndarray, level: bool) -> t
 def ceiling_grid(robot: RobotCfg, xs: np.ndarray, zs: np.ndarray) -> dict:
     """Ceilings (Z, X) [m/s] (None: unreachable) at ``start_posture`` of every (x, z), level and free."""
     cfg = dataclasses.replace(robot, dtype="float64")
-    scene = dual_arm.make_scene(cfg)
+    scene = make_scene(cfg)
     qd_max = panda.limits(model=cfg.model).qd_max.numpy()
     out: dict = {"level": [], "free_vz": []}
     for z in zs:

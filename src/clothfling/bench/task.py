@@ -18,7 +18,8 @@ import torch
 from clothfling.config import ConfigError, EnvCfg, SimCfg
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.presets import env_preset
-from clothfling.robot.dual_arm import make_scene, start_posture, track
+from clothfling.robot.dual_arm import start_posture, track
+from clothfling.robot.scene import make_scene
 from clothfling.task.env import NUM_ACTIONS, FlingEnv
 
 MOTION_ENVS = (64, 4096)

@@ -72,7 +72,8 @@ def plot_motion(
     from clothfling.config import EnvCfg
     from clothfling.eval.plots import plot_motion as draw
     from clothfling.motion.dmp import placement_trajectory
-    from clothfling.robot.dual_arm import make_scene, start_posture, track
+    from clothfling.robot.dual_arm import start_posture, track
+    from clothfling.robot.scene import make_scene
 
     check_range("--scale", scale, 0.0, 100.0, lo_open=True)
     errs.check_output(out, "--out", (".png", ".pdf", ".svg"))

@@ -98,6 +98,17 @@ def run_policy(
     return env
 
 
+FIG_LENGTHS = (0.45, 0.53, 0.62, 0.70)  # four cloths for Fig. 4 and the video, shortest to longest
+RECORD_EVERY = 4  # frames: 120 Hz / 4 = 30 fps
+
+
+def record_rollout(cfg: TrainCfg, run_dir: Path):
+    """A recorded deterministic episode of the trained policy on the ``FIG_LENGTHS`` cloths (the
+    figures' and videos' rollout, for a report's own run and for the shipped showcase alike)."""
+    lengths = torch.tensor(FIG_LENGTHS, dtype=torch.float64)
+    return run_policy(cfg, lengths, resolve_checkpoint(run_dir)[1], RECORD_EVERY)
+
+
 def per_env_actions(policy, obs: TensorDict) -> torch.Tensor:
     """(E, 55) deterministic actions, one env at a time: a batched GEMM rounds each row differently
     for different batch sizes (torch 2.13 CPU, measured), and an env's action must not depend on its
@@ -287,4 +298,3 @@ def evaluate(target: Path, ev: EvalCfg, *, untrained: bool = False) -> dict:
         limits=cfg.env.limits,
         physics=physics_of(cfg.env),
     ) | provenance(cfg, checkpoint)
-

@@ -14,16 +14,15 @@ import json
 import sys
 from pathlib import Path
 
-import torch
-
 from clothfling.atomic import atomic_write_text
 from clothfling.config import ABLATIONS, ConfigError, EvalCfg, TrainCfg, ablation_of, with_ablation
 from clothfling.eval.evaluate import (
     EVAL_VERSION,
+    FIG_LENGTHS,
     evaluate,
     physics_of,
     provenance,
-    run_policy,
+    record_rollout,
 )
 from clothfling.eval.report import eval_markdown, length_table, physics_text, table_i, table_ii
 from clothfling.eval.results import read_results, write_results
@@ -34,8 +33,6 @@ from clothfling.rl.checkpoint import load_config, resolve_checkpoint, trained_it
 from clothfling.rl.train import train
 from clothfling.runlock import holding
 
-FIG_LENGTHS = (0.45, 0.53, 0.62, 0.70)  # four cloths for Fig. 4 and the video, shortest to longest
-RECORD_EVERY = 4  # frames: 120 Hz / 4 = 30 fps
 METHOD_ORDER = ABLATIONS
 EVAL_NAME = "eval.json"
 
@@ -120,12 +117,6 @@ def group_runs(run_dirs: list[Path]) -> Runs:
         by_seed[cfg.seed] = run_dir
     order = sorted(runs, key=lambda m: METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER))
     return {m: dict(sorted(runs[m].items())) for m in order}
-
-
-def record_rollout(cfg: TrainCfg, run_dir: Path):
-    """A recorded deterministic episode of the trained policy on the ``FIG_LENGTHS`` cloths."""
-    lengths = torch.tensor(FIG_LENGTHS, dtype=torch.float64)
-    return run_policy(cfg, lengths, resolve_checkpoint(run_dir)[1], RECORD_EVERY)
 
 
 def write_figures(

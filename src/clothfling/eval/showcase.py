@@ -21,7 +21,7 @@ def showcase_lines(
     """Markdown lines (and showcase_fig3.png, showcase_rollout.mp4 in ``out``) of ``shipped``'s rollout,
     when the run ``own`` flung no evaluated cloth and ``shipped`` is a run folder in ``own``'s physics
     whose rollout flings; none otherwise."""
-    from clothfling.eval.evaluate import physics_of
+    from clothfling.eval.evaluate import physics_of, record_rollout
 
     if shipped is None or own_fling_frac > 0 or not (shipped / "config.json").is_file():
         return []
@@ -31,7 +31,6 @@ def showcase_lines(
     if physics_of(cfg.env) != physics_of(own_cfg.env):
         return []
     from clothfling.eval import figures
-    from clothfling.eval.reproduce import record_rollout
     from clothfling.eval.video import render_rollout
 
     env = record_rollout(cfg, shipped)

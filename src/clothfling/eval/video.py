@@ -31,7 +31,7 @@ from tqdm import tqdm
 from clothfling.atomic import atomic_output
 from clothfling.config import RobotCfg
 from clothfling.robot import panda
-from clothfling.robot.dual_arm import make_scene
+from clothfling.robot.scene import make_scene
 
 VIEWS: dict[str, tuple[float, float]] = {"side": (-35.0, 12.0), "top": (0.0, 90.0)}
 """Camera (azimuth, elevation) [deg]: azimuth 0 looks along world +y, elevation 90 looks straight down."""

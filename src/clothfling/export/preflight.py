@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from clothfling.robot import panda
-from clothfling.robot.dual_arm import Scene
 from clothfling.robot.limits import LIMIT_KINDS, limit_use
+from clothfling.robot.scene import Scene
 
 DT = 1e-3
 """libfranka's control period [s]: one sample per cycle."""

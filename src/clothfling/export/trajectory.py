@@ -24,8 +24,9 @@ from clothfling.config import EnvCfg
 from clothfling.export.spline import REST_S, Resampled, resample, rest_frames, with_rest
 from clothfling.motion.probing import probe_trajectory
 from clothfling.robot import panda
-from clothfling.robot.dual_arm import Scene, arm_poses, make_scene, track
+from clothfling.robot.dual_arm import arm_poses, track
 from clothfling.robot.limits import Worst, limit_use
+from clothfling.robot.scene import Scene, make_scene
 
 TCP_TOL = 5e-4
 """Largest TCP distance [m] from the 120 Hz samples' FK, at the sample times, that an export may have."""

@@ -15,15 +15,11 @@ exact scalings (by 1/2 and -1) and products with 0 and 1 are rearranged.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 
 from clothfling.config import RobotCfg
+from clothfling.robot.scene import Scene
 from clothfling.robot.so3 import so3_log
-
-if TYPE_CHECKING:
-    from clothfling.robot.dual_arm import Scene
 
 _MIX = ((0.5, 0.5, 0, 0, 0), (0, 0, 0.5, 0.5, 0), (-1.0, 1.0, 0, 0, 0), (0, 0, 0, 0, 1.0))
 """Rows of (E, 5, 3) [p1; p2; -e_1; -e_2; -e_r] -> (E, 4, 3) [p_a; -e_a; p_r; -e_r]: each output sums at

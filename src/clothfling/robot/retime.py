@@ -32,8 +32,9 @@ import torch.nn.functional as F
 
 from clothfling.config import RobotCfg
 from clothfling.robot import panda
-from clothfling.robot.dual_arm import Scene, Tracking, residuals, track
+from clothfling.robot.dual_arm import Tracking, residuals, track
 from clothfling.robot.feasibility import Feasibility, feasibility, joint_limits
+from clothfling.robot.scene import Scene
 
 __all__ = [
     "HOLD_FRAMES",

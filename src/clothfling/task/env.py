@@ -10,7 +10,8 @@ from clothfling.config import ClothCfg, EnvCfg
 from clothfling.motion.dmp import placement_trajectory
 from clothfling.motion.probing import probe_trajectory, sample_frames
 from clothfling.robot import retime as lim
-from clothfling.robot.dual_arm import make_scene, start_posture
+from clothfling.robot.dual_arm import start_posture
+from clothfling.robot.scene import make_scene
 from clothfling.sim import EnvMaterials, draw_materials, make_cloth
 from clothfling.sim.base import collapse_padding, grid_triangles
 from clothfling.sim.materials import material_span

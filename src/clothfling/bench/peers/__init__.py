@@ -58,8 +58,15 @@ def run_row(row: str, scene: PeerScene, env_counts: tuple[int, ...]) -> dict:
             raise
         return {"skipped": f"failed to run here: {type(err).__name__}: {err}"}
     first = runs[str(env_counts[0])]
-    keys = ("max_stretch", "landed_flat", "coverage", "coverage_projected", "overlap_ratio",
-            "flat_fraction", "final_mean_height")
+    keys = (
+        "max_stretch",
+        "landed_flat",
+        "coverage",
+        "coverage_projected",
+        "overlap_ratio",
+        "flat_fraction",
+        "final_mean_height",
+    )
     return {
         "s_per_sim_s_per_env": {e: r["s_per_sim_s_per_env"] for e, r in runs.items()},
         **{k: first[k] for k in keys},

@@ -37,7 +37,6 @@ STEPS_PER_FRAME = 2
 SUBSTEPS = 10
 
 
-
 def _init_cpu(gs) -> None:
     """``gs.init`` on the CPU backend unless this process already did."""
     if not gs._initialized:
@@ -94,8 +93,16 @@ class GenesisPbd:
             "particles": int(self._x0.shape[0]),
             "material": {
                 k: getattr(material, k)
-                for k in ("rho", "static_friction", "kinetic_friction", "stretch_compliance",
-                          "bending_compliance", "stretch_relaxation", "bending_relaxation", "air_resistance")
+                for k in (
+                    "rho",
+                    "static_friction",
+                    "kinetic_friction",
+                    "stretch_compliance",
+                    "bending_compliance",
+                    "stretch_relaxation",
+                    "bending_relaxation",
+                    "air_resistance",
+                )
             },
             "max_stretch_solver_iterations": pbd.max_stretch_solver_iterations,
             "max_bending_solver_iterations": pbd.max_bending_solver_iterations,

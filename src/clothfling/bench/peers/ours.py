@@ -33,8 +33,11 @@ class OurCloth:
         self._cloth = make_cloth(cloth_cfg, sim, torch.full((envs,), scene.length), grasp0)
         self._envs, self._n = envs, scene.rows * scene.cols
         self.ground_offset = cloth_cfg.thickness
-        keys = ("substeps", "iterations", "cpu_threads") if sim.backend == "xpbd" else (
-            "vbd_substeps", "vbd_iterations", "vbd_material", "vbd_contact_ke")
+        keys = (
+            ("substeps", "iterations", "cpu_threads")
+            if sim.backend == "xpbd"
+            else ("vbd_substeps", "vbd_iterations", "vbd_material", "vbd_contact_ke")
+        )
         cfg = asdict(sim)
         self.settings = {
             **{k: cfg[k] for k in ("backend", "cpu_impl", *keys) if k in cfg},
