@@ -280,7 +280,8 @@ def _materialise(line: list, folder: Path, run: Path) -> list[str]:
 
 
 def _listing(path: Path) -> set[str]:
-    return {p.name for p in path.iterdir()}
+    """The names in ``path``, less hypothesis's own cache folder (made on a first run, not by the CLI)."""
+    return {p.name for p in path.iterdir()} - {".hypothesis"}
 
 
 def test_random_command_lines_exit_cleanly(trained, tmp_path, monkeypatch):
@@ -342,6 +343,11 @@ REGRESSIONS = [
     ("replay-pickled-q", ["replay", PathArg("npz-pickle", ".npz", 0)], 2, "is not a readable NPZ"),
     ("replay-npy", ["replay", PathArg("npy", ".npz", 0)], 2, "is not a readable NPZ"),
     ("replay-rest", ["replay", PathArg("npz-rest", ".npz", 0)], 0, ""),
+    # Python's "invalid literal for int() with base 10" named the flag but not the type it takes
+    ("int-flag-text", ["bench", "--envs", "x"], 2, r"--envs = 'x' has the wrong type; expected int$"),
+    ("float-flag-text", ["plot-motion", "--scale", "one"], 2, r"--scale = 'one' .*; expected float"),
+    # a type with spaces in it was cut at the first space
+    ("tuple-flag-text", ["bench", "--time-scales", "1", "a"], 2, r"allowed \S+\[FLOAT \[FLOAT \.+\]\]\}"),
     # a file name that is not UTF-8, printed to a strict UTF-8 stdout after the work: UnicodeEncodeError
     ("non-utf8-out", ["plot-motion", "--out", PathArg("nonutf8-missing", ".png", 0)], 0, ""),
     ("non-utf8-run", ["train", "--preset", "ci", "--out", PathArg("nonutf8-missing", "", 0)], 0, ""),

@@ -115,10 +115,17 @@ def _event_line(event) -> str | None:
     if isinstance(event, te.InstantiationFailure):
         name = _flag(event.argument) if event.argument is not None else "argument"
         got = re.search(r"from \[(.*?)\]", event.message)
-        want = re.search(r"no type matching (\S+)", event.message)
+        want = re.search(r"no type matching (.+?) could be instantiated", event.message)
         if got and want:
             return f"{name} = {got.group(1)} has the wrong type; allowed {want.group(1)}"
         first = event.message.strip().splitlines()[0] if event.message.strip() else "invalid value"
+        number = re.match(
+            r"(invalid literal for int\(\) with base \d+|could not convert string to float): (.*)",
+            first,
+        )
+        if number:  # Python's wording, not the user's: say which type the flag takes
+            kind = "int" if number.group(1).startswith("invalid") else "float"
+            return f"{name} = {number.group(2)} has the wrong type; expected {kind}"
         return f"{name}: {first}"
     if isinstance(event, te.UnrecognizedArgs):
         return f"unrecognized arguments {' '.join(event.tokens)}; see {event.prog} --help"
