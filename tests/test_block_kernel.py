@@ -20,7 +20,8 @@ import torch
 import warp as wp
 
 from clothfling.bench.gpu import _lengths, _targets, _with_kernel, suite_gaps
-from clothfling.bench.runner import BenchOpts, swing_scene
+from clothfling.bench.runner import BenchOpts
+from clothfling.bench.swing import swing_scene
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.presets import env_preset
 from clothfling.sim import make_cloth

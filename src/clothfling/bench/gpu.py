@@ -18,6 +18,7 @@ import torch
 import warp as wp
 
 from clothfling.bench.scenes import SUITE_LENGTHS, grasp_from_mid, motion_suite, swing_mid
+from clothfling.bench.swing import swing_scene
 from clothfling.config import ClothCfg, EnvCfg, SimCfg
 
 SWING_FRAMES = 60
@@ -183,8 +184,6 @@ def _with_kernel(opts, kernel: str):
 
 def block_parity_section(opts) -> dict:
     """Issue 14's statistical parity of the block kernel: swing-scene stretch and the motion suite."""
-    from clothfling.bench.runner import swing_scene
-
     names = [m.name for m in motion_suite() if not opts.motions or m.name in opts.motions]
     lengths_1, settle = (SUITE_LENGTHS[1:2], 0.1) if opts.quick else (SUITE_LENGTHS, 0.5)
     if opts.quick:

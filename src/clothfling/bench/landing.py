@@ -1,6 +1,6 @@
 """``clothfling bench`` section ``landing``: a released cloth's landing under solver refinement.
 
-The swing scene's 0.7 m cloth (``bench.swing_scene``: 1 s of 1 Hz swing, then released at 0.9 m) is
+The swing scene's 0.7 m cloth (``bench.swing``: 1 s of 1 Hz swing, then released at 0.9 m) is
 followed for ``LANDING_S`` after the release on each solver setting of ``LANDING_RUNS``, sampling the
 coverage, overlap, mean height and peak speed every 0.25 s. It answers which backend's landing is
 physically right: a landed cloth on a table with friction must keep losing energy, and a solver

@@ -20,6 +20,7 @@ from dataclasses import replace
 
 import torch
 
+from clothfling.bench.swing import swing_scene
 from clothfling.config import MATERIAL_FIELDS, MaterialCfg, MaterialRanges, ProbeCfg
 from clothfling.presets import env_preset
 from clothfling.sim import draw_materials
@@ -43,8 +44,6 @@ TARGETS: tuple[str, ...] = ("length", *MATERIAL_FIELDS)
 
 def materials_section(opts) -> dict:
     """Env-frames/s of the swing scene with fixed (cotton) and randomised materials on the xpbd backend."""
-    from clothfling.bench.runner import swing_scene
-
     envs = opts.big_envs
     mats = draw_materials(MaterialRanges(), envs, torch.Generator().manual_seed(0))
     runs: dict[str, list[dict]] = {"fixed": [], "random": []}

@@ -8,13 +8,10 @@ side; ``fidelity`` is issue 6's scripted motion suite, reporting coverage and it
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal
-
-import torch
 
 from clothfling import progress
 from clothfling.atomic import atomic_write_text
@@ -27,32 +24,18 @@ from clothfling.bench.fidelity import (
 from clothfling.bench.host import host_info
 from clothfling.bench.peers import ROWS as PEER_ROWS
 from clothfling.bench.peers import peers_section
-from clothfling.bench.scenes import (
-    HANG_Z,
-    TIME_SCALES,
-    edge_stretch,
-    grasp_from_mid,
-    hang,
-    motion_suite,
-    swing_mid,
-    swing_schedule,
-)
+from clothfling.bench.scenes import HANG_Z, TIME_SCALES, motion_suite
 from clothfling.bench.startup import startup_section
+from clothfling.bench.swing import swing_scene
 from clothfling.config import (
     ClothCfg,
     ConfigError,
-    CoverageCfg,
     SimCfg,
     check_choice,
     check_device,
     check_range,
 )
 from clothfling.presets import PRESETS
-from clothfling.sim import EnvMaterials, make_cloth
-
-JUMP_TRANSIENT_S = 0.1
-"""The 1 Hz sine starts with a 0.94 m/s velocity jump; ``max_stretch_pinned`` skips its first 0.1 s
-(reported separately as ``max_stretch_pinned_incl_start``)."""
 
 
 @dataclass(frozen=True)
@@ -178,77 +161,6 @@ class BenchOpts:
         return replace(
             self, envs=min(self.envs, 2), big_envs=min(self.big_envs, 4), swing_s=0.1, settle_s=0.1
         )
-
-
-def _sync(device: str) -> None:
-    if device.startswith("cuda"):
-        torch.cuda.synchronize()
-
-
-def _height_stats(cloth, band: float) -> tuple[float, float]:
-    """Mean height [m] and share of particles within ``band`` of the ground, over real particles."""
-    z = cloth.positions()[..., 2]  # (E, n_max) [m]
-    active = cloth.active_mask()
-    mean = float((z * active).sum() / active.sum())
-    flat = float(((z <= band) & active).sum() / active.sum())
-    return mean, flat
-
-
-def swing_scene(
-    backend: str,
-    envs: int,
-    opts: BenchOpts,
-    cloth_cfg: ClothCfg | None = None,
-    materials: EnvMaterials | None = None,
-) -> dict:
-    """The engine issue's scene: 0.7 m cloths swung ``swing_s``, released, settled ``settle_s``; per-env
-    ``materials`` (default: ``cloth_cfg``'s in every env)."""
-    cloth_cfg = cloth_cfg or ClothCfg()
-    sim = opts.sim(backend)
-    lengths = torch.full((envs,), cloth_cfg.length_max)
-    grasp0 = grasp_from_mid(swing_mid(0.0, envs), cloth_cfg.width)
-    t0 = time.perf_counter()
-    cloth = make_cloth(cloth_cfg, sim, lengths, grasp0.to(opts.device), materials)
-    start = cloth.snapshot()
-    cloth.step(grasp0.to(opts.device))  # loads/compiles every kernel
-    _sync(opts.device)
-    compile_s = time.perf_counter() - t0
-    cloth.restore(start, torch.ones(envs, dtype=torch.bool, device=opts.device))
-    hang(cloth, grasp0.to(opts.device), sim.frame_dt)
-    n_swing, n_jump = round(opts.swing_s / sim.frame_dt), round(JUMP_TRANSIENT_S / sim.frame_dt)
-    wall, max_stretch, max_stretch_jump, frames = 0.0, 1.0, 1.0, 0
-    schedule = swing_schedule(envs, cloth_cfg.width, opts.swing_s, opts.settle_s, sim.frame_dt)
-    for k, target, release in schedule:
-        if release:
-            cloth.set_grasped(torch.zeros(envs, 2, dtype=torch.bool, device=opts.device))
-        target = target.to(opts.device)
-        frames += 1
-        _sync(opts.device)
-        t = time.perf_counter()
-        cloth.step(target)
-        _sync(opts.device)
-        wall += time.perf_counter() - t
-        if k < n_swing:
-            s = float(edge_stretch(cloth.positions(), cloth.rows, cloth.cols, lengths, cloth_cfg.width).max())
-            max_stretch_jump = max(max_stretch_jump, s)
-            if k >= n_jump:
-                max_stretch = max(max_stretch, s)
-    mean_h, flat = _height_stats(cloth, CoverageCfg().ground_band)
-    return {
-        "device": opts.device,
-        "envs": envs,
-        "frames": frames,
-        "wall_s": wall,
-        "compile_s": compile_s,
-        "s_per_sim_s_per_env": wall / (frames * sim.frame_dt) / envs,
-        "env_frames_per_s": envs * frames / wall,
-        "max_stretch_pinned": max_stretch,
-        "max_stretch_pinned_incl_start": max_stretch_jump,
-        "final_mean_height": mean_h,
-        "flat_fraction": flat,
-        "diverged_envs": int(cloth.diverged().sum()),
-        "shortcuts": list(getattr(cloth, "shortcuts", ())),
-    }
 
 
 def cloth_section(opts: BenchOpts) -> dict:
