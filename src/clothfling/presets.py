@@ -15,18 +15,10 @@ material mode or observation for single-material and oracle).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
-from clothfling.config import (
-    ABLATIONS,
-    EnvCfg,
-    MaterialCfg,
-    PpoCfg,
-    SimCfg,
-    TrainCfg,
-    check_choice,
-    with_ablation,
-)
+from clothfling.config import METHOD_REGISTRY, EnvCfg, MaterialCfg, PpoCfg, SimCfg, TrainCfg
+from clothfling.config.registry import Entry, pick
 
 PAPER_AIR = "off"
 """``cloth.air`` of the paper's task presets (ci, quick, fling, paper): no aerodynamic force, what the
@@ -109,29 +101,25 @@ def _in_paper_air(build: Callable[[], TrainCfg]) -> Callable[[], TrainCfg]:
     return built
 
 
-@dataclass(frozen=True)
-class Preset:
-    """A named preset: how to build its config, and one line that says what it is for."""
-
-    build: Callable[[], TrainCfg]
-    description: str
-
-
-REGISTRY: dict[str, Preset] = {
-    "ci": Preset(_in_paper_air(_ci), "seconds: 4 envs, 2 iterations, for the tests"),
-    "quick": Preset(_in_paper_air(_quick), "a 2-core laptop: 32 envs, 100 iterations (3,200 episodes)"),
-    "fling": Preset(_in_paper_air(_fling), "quick with the DMP box widened forward, 400 iterations (12,800)"),
-    "paper": Preset(_in_paper_air(_paper), "the paper's Section V-A: 64 envs x 16 steps, 16,000 iterations"),
-    "variety": Preset(_variety, "fling at 3,200 episodes on randomised materials, with the drag-lift air"),
+REGISTRY: dict[str, Entry] = {
+    "ci": Entry(_in_paper_air(_ci), "seconds: 4 envs, 2 iterations, for the tests"),
+    "quick": Entry(_in_paper_air(_quick), "a 2-core laptop: 32 envs, 100 iterations, 3,200 episodes"),
+    "fling": Entry(
+        _in_paper_air(_fling), "quick with the DMP box widened forward, 400 iterations, 12,800 episodes"
+    ),
+    "paper": Entry(_in_paper_air(_paper), "the paper's Section V-A: 64 envs x 16 steps, 16,000 iterations"),
+    "variety": Entry(_variety, "fling at 3,200 episodes on randomised materials, with the drag-lift air"),
 }
-"""The one list of presets: the CLI's choices, ``clothfling config --list`` and the docs read it."""
+"""The one list of presets; each builder makes that preset's ``TrainCfg``."""
 PRESETS: tuple[str, ...] = tuple(REGISTRY)
+REGISTRIES: dict[str, dict[str, Entry]] = {"presets": REGISTRY, "methods": METHOD_REGISTRY}
+"""Every name a user picks a config by, presets then methods (``config.METHOD_REGISTRY``): what the
+CLI's choices and help, ``clothfling config --list`` and the table in docs/reproduction.md read."""
 
 
 def train_preset(name: str, method: str = "full") -> TrainCfg:
-    """The full training config of preset ``name`` for ``method`` (``config.ABLATIONS``: full,
+    """The full training config of preset ``name`` for ``method`` (``config.METHOD_REGISTRY``: full,
     static-start, single-length, single-material, oracle)."""
-    check_choice("method", method, ABLATIONS)
-    check_choice("preset", name, PRESETS)
-    cfg = REGISTRY[name].build()
-    return replace(cfg, env=with_ablation(cfg.env, method))
+    build_method = pick("method", method, METHOD_REGISTRY).build
+    cfg = pick("preset", name, REGISTRY).build()
+    return replace(cfg, env=build_method(cfg.env))

@@ -12,11 +12,14 @@ import tyro
 
 from clothfling.cli import errors as errs
 from clothfling.cli.overrides import Overrides, apply, pending
-from clothfling.config import ABLATION_NOTES, ABLATIONS, ConfigError, EvalCfg
-from clothfling.presets import PRESETS, REGISTRY
+from clothfling.config import ABLATIONS, METHOD_REGISTRY, METHODS, ConfigError, EvalCfg
+from clothfling.config import registry as reg
+from clothfling.presets import PRESETS, REGISTRIES, REGISTRY
 
-PresetName = Literal[PRESETS]  # the registries' names (presets.REGISTRY, config.ABLATION_NOTES)
+PresetName = Literal[PRESETS]  # the registries' names (presets.REGISTRY, config.METHOD_REGISTRY)
 MethodName = Literal[ABLATIONS]
+PresetFlag = Annotated[PresetName, tyro.conf.arg(help="Named preset: " + reg.help_text(REGISTRY))]
+MethodFlag = Annotated[MethodName, tyro.conf.arg(help="Method: " + reg.help_text(METHOD_REGISTRY))]
 AirName = Literal["off", "drag-lift"]
 LimitsName = Literal["time-scale", "velocity", "off"]
 
@@ -73,8 +76,8 @@ def _prepare_run(device: str, progress: bool = True) -> None:
 
 
 def config(
-    preset: PresetName = "quick",
-    method: MethodName = "full",
+    preset: PresetFlag = "quick",
+    method: MethodFlag = "full",
     air: AirName | None = None,
     limits: LimitsName | None = None,
     list: bool = False,
@@ -82,25 +85,20 @@ def config(
     """Print the resolved training config of a preset as JSON (with every flag applied).
 
     Args:
-        preset: Named preset: ci (seconds, tests), quick (a 2-core laptop), fling (the paper's fling
-            box, 4x the episodes), paper (Section V-A), variety (randomised materials).
-        method: Full, or an ablation: static-start (no probing), single-length (0.7 x 0.7 only),
-            single-material, oracle (true length and material observed).
         air: cloth.air: off (the paper's PhysX default) or drag-lift (None: the preset's).
         limits: env.limits: time-scale, velocity or off (None: the preset's).
         list: List the presets and methods, one line each, instead.
     """
     if list:
-        print("presets:\n" + "\n".join(f"  {n:8s} {p.description}" for n, p in REGISTRY.items()))
-        print("methods:\n" + "\n".join(f"  {n:16s} {d}" for n, d in ABLATION_NOTES.items()))
+        print("\n".join(line for title, names in REGISTRIES.items() for line in reg.listing(title, names)))
         return
     cfg = _resolved(preset, method, air=air, limits=limits)
     print(json.dumps(dataclasses.asdict(cfg), indent=2))
 
 
 def train(
-    preset: PresetName = "quick",
-    method: MethodName = "full",
+    preset: PresetFlag = "quick",
+    method: MethodFlag = "full",
     out: Path | None = None,
     seed: int = 0,
     device: str = "cpu",
@@ -116,8 +114,6 @@ def train(
     """Train PPO on FlingEnv. Writes checkpoints, config.json, metrics.csv and TensorBoard to --out.
 
     Args:
-        preset: Named preset: ci, quick, fling, paper or variety (clothfling config --preset P shows it).
-        method: Full, or an ablation: static-start, single-length, single-material, oracle.
         out: Run folder (default runs/<preset>-<method>-s<seed>); an existing one is never overwritten.
         seed: Training seed (cloth draws, network init, PPO sampling).
         device: cpu, or cuda / cuda:N.
@@ -288,8 +284,11 @@ def bench(
 
 
 def reproduce(
-    preset: PresetName = "quick",
-    methods: tuple[MethodName, ...] = ("full", "static-start", "single-length"),
+    preset: PresetFlag = "quick",
+    methods: Annotated[
+        tuple[MethodName, ...],
+        tyro.conf.arg(help="Methods to train, of these: " + reg.help_text(METHOD_REGISTRY)),
+    ] = METHODS,
     out: Path = Path("results/reproduce"),
     seeds: tuple[int, ...] = (0,),
     device: str = "cpu",
@@ -306,8 +305,6 @@ def reproduce(
     Re-running the same command resumes: finished runs and evaluations are reused, partial runs resumed.
 
     Args:
-        preset: Named preset: ci, quick, fling, paper or variety.
-        methods: Methods to train: full, static-start, single-length (single-material, oracle).
         out: Report folder; run folders go to <out>/<method>-s<seed>.
         seeds: Training seeds; several give mean +- std over all cloths and the s.e. over seeds.
         device: cpu, or cuda / cuda:N.
@@ -323,7 +320,7 @@ def reproduce(
     from clothfling.eval.reproduce import reproduce as run_reproduce
 
     if not methods:
-        raise ConfigError("--methods is empty; choose one or more of full, static-start, single-length")
+        raise ConfigError(f"--methods is empty; choose one or more of {', '.join(ABLATIONS)}")
     if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds {' '.join(map(str, seeds))}: give one or more distinct seeds")
     if out.exists() and not out.is_dir():

@@ -16,6 +16,7 @@ from clothfling.config.sim import ClothCfg, SimCfg
 from clothfling.config.task import (
     ABLATION_NOTES,
     ABLATIONS,
+    METHOD_REGISTRY,
     METHODS,
     CoverageCfg,
     EnvCfg,
@@ -29,6 +30,7 @@ __all__ = [
     "ABLATION_NOTES",
     "ABLATIONS",
     "MATERIAL_FIELDS",
+    "METHOD_REGISTRY",
     "METHODS",
     "ClothCfg",
     "ConfigError",

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from clothfling.config.checks import check_choice, check_range
 from clothfling.config.material import MaterialCfg
 from clothfling.config.motion import DmpCfg, ProbeCfg, RobotCfg
+from clothfling.config.registry import Entry, pick
 from clothfling.config.sim import ClothCfg, SimCfg
 
 
@@ -149,28 +151,46 @@ class EnvCfg:
         check_choice("env.observation", self.observation, ("probe", "oracle"))
 
 
-ABLATION_NOTES: dict[str, str] = {
-    "full": "the paper's method: probing observation, cloth lengths in [0.45, 0.70] m",
-    "static-start": "baseline: the probing observation zeroed (no probing)",
-    "single-length": "baseline: trained on the 0.7 x 0.7 m cloth only",
-    "single-material": "materials: trained on one material, evaluated on random ones",
-    "oracle": "materials: observes the true length and material",
+def _single_material(env: EnvCfg) -> EnvCfg:
+    return replace(env, method="full", material=replace(env.material, mode="single"))
+
+
+def _oracle(env: EnvCfg) -> EnvCfg:
+    return replace(env, method="full", observation="oracle")
+
+
+def _paper_method(name: str) -> Callable[[EnvCfg], EnvCfg]:
+    """The builder of the paper's method ``name``: ``env.method = name``."""
+    return lambda env: replace(env, method=name)
+
+
+METHOD_REGISTRY: dict[str, Entry] = {
+    "full": Entry(
+        _paper_method("full"), "the paper's method: probing observation, cloth lengths in [0.45, 0.70] m"
+    ),
+    "static-start": Entry(
+        _paper_method("static-start"), "baseline: no probing, the probing observation zeroed"
+    ),
+    "single-length": Entry(_paper_method("single-length"), "baseline: trained on the 0.7 x 0.7 m cloth only"),
+    "single-material": Entry(
+        _single_material, "materials: trained on one material, evaluated on random ones"
+    ),
+    "oracle": Entry(_oracle, "materials: observes the true length and material"),
 }
-"""The one list of methods (``with_ablation`` builds each), with what each is; the CLI reads it."""
-ABLATIONS: tuple[str, ...] = tuple(ABLATION_NOTES)
-"""What ``--method`` may name: the paper's methods (``METHODS``, first), and issue 19's two on randomised
-materials."""
+"""The one list of methods: the paper's three (``METHODS``) first, then issue 19's two on randomised
+materials; each builder maps an ``EnvCfg`` to that method's. The CLI, ``clothfling config --list`` and
+the docs read it (through ``clothfling.presets.REGISTRIES``)."""
+ABLATIONS: tuple[str, ...] = tuple(METHOD_REGISTRY)
+"""What ``--method`` may name."""
+ABLATION_NOTES: dict[str, str] = {name: entry.description for name, entry in METHOD_REGISTRY.items()}
+"""Each method's one line."""
 
 
 def with_ablation(env: EnvCfg, name: str) -> EnvCfg:
-    """``env`` set up as ablation ``name``: a paper method sets ``env.method``; single-material trains on
-    ``env.cloth``'s material and is evaluated on random ones; oracle observes the true length and material."""
-    check_choice("method", name, ABLATIONS)
-    if name == "single-material":
-        return replace(env, method="full", material=replace(env.material, mode="single"))
-    if name == "oracle":
-        return replace(env, method="full", observation="oracle")
-    return replace(env, method=name)
+    """``env`` set up as method ``name`` (``METHOD_REGISTRY``): a paper method sets ``env.method``;
+    single-material trains on ``env.cloth``'s material and is evaluated on random ones; oracle observes
+    the true length and material."""
+    return pick("method", name, METHOD_REGISTRY).build(env)
 
 
 def ablation_of(env: EnvCfg) -> str:
