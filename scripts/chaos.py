@@ -15,8 +15,14 @@ while planned kills remain, alternately killed
 and then run again as a user would after a crash (``train --resume DIR`` once config.json exists; the
 same ``reproduce`` or ``export`` command). After every kill each file under the job's folder is checked
 complete and valid or absent (``chaos_checks.check_tree``); at the end every file equals the reference's
-(``chaos_checks.compare_trees``). The RNG is seeded, so the plan of kills is the same on every run; where
-a kill lands depends on the machine's speed.
+(``chaos_checks.compare_trees``).
+
+A command that finishes before its planned kill (an instant drawn past its end: a faster machine, or a
+re-run that reuses what was done) is a miss, not a kill: its folder is put back as the command found it
+(a copy taken before each planned kill) and the kill is drawn again, with the window's end cut to 0.8 of
+the shortest duration seen, so every planned kill lands on any machine (at most ``MAX_REDRAWS``). The
+RNG is seeded, so the plan of kills is the same on every run; where a kill lands depends on the
+machine's speed.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ REPO = Path(__file__).resolve().parent.parent
 POLL_S = 0.0005
 MAX_LAG_S = 0.003  # [s] a checkpoint's write and fsync take a few ms here
 TIMEOUT_S = 900.0
+MAX_REDRAWS = 12  # per job: planned kills drawn again after their command finished first
 
 Argv = Callable[[Path], list[str]]
 """A command's arguments after ``clothfling``, given the job's folder (train resumes once it can)."""
@@ -85,12 +92,14 @@ class Report:
     events_cut: int  # TensorBoard files seen with a cut last record (append-only, read up to the cut)
     compared: dict[str, int]
     wall_s: float
+    redrawn: int = 0  # planned kills drawn again: their command finished first
 
     def line(self) -> str:
         inside = sum(k.inside_write for k in self.kills)
         c = self.compared
+        again = f" ({self.redrawn} drawn again: the command had finished)" if self.redrawn else ""
         return (
-            f"{self.job}: {len(self.kills)} kills landed ({inside} inside a write); "
+            f"{self.job}: {len(self.kills)} kills landed{again} ({inside} inside a write); "
             f"{self.files_checked} files checked after kills, all complete and valid; final: {c['files']} "
             f"files, {c['tensors']} tensors, {c['arrays']} arrays and {c['bytes_compared']:,} bytes compared "
             f"with the uninterrupted run, {c['bytes_differing']} bytes differ; wall {self.wall_s:.0f} s"
@@ -138,10 +147,24 @@ def _log(root: Path) -> Path:
     return root.with_name(f"{root.name}.log")
 
 
+def _snapshot(root: Path) -> Path:
+    """A copy of ``root`` as the next command finds it (beside it, not in it), to put back after a miss."""
+    snap = root.with_name(f"{root.name}.before")
+    shutil.rmtree(snap, ignore_errors=True)
+    shutil.copytree(root, snap, symlinks=True)  # copy2: contents and mtimes
+    return snap
+
+
+def _restore(root: Path, snap: Path) -> None:
+    shutil.rmtree(root)
+    snap.rename(root)
+
+
 def run_step(
     args: list[str], root: Path, mode: str | None, delay: float, lag: float = 0.0
-) -> tuple[int, Kill | None]:
-    """Run one command, killing it as ``mode`` says (None: let it finish); (exit code, the kill).
+) -> tuple[int, Kill | None, float]:
+    """Run one command, killing it as ``mode`` says (None: let it finish); (exit code, the kill, its
+    duration [s]).
 
     ``lag`` [s]: how long after a temporary file appears a "write" kill is sent, so that kills land at
     different points of a write (before its first byte, mid-bytes, in the fsync)."""
@@ -153,14 +176,14 @@ def run_step(
         p = _launch(args, root, log)
         try:
             if mode is None:
-                return p.wait(timeout=TIMEOUT_S), None
+                return p.wait(timeout=TIMEOUT_S), None, time.monotonic() - t0
             try:
-                return p.wait(timeout=delay), None  # it finished before the kill was due
+                return p.wait(timeout=delay), None, time.monotonic() - t0  # it ended before the kill
             except subprocess.TimeoutExpired:
                 pass
             if mode == "write":
                 if not _wait_for_write(p, root, before, t0 + TIMEOUT_S):
-                    return p.returncode, None
+                    return p.returncode, None, time.monotonic() - t0
                 time.sleep(lag)
             _kill(p)
         finally:
@@ -168,24 +191,29 @@ def run_step(
                 _kill(p)
     at = time.monotonic() - t0
     left = {str(t.relative_to(root)): t.stat().st_size for t in temporaries(root) - before if t.exists()}
-    return p.returncode, Kill(-1, mode, at, left)
+    return p.returncode, Kill(-1, mode, at, left), at
 
 
-def run_job(job: Job, root: Path, kills: int, rng: random.Random | None) -> tuple[list[Kill], int, int]:
-    """Run ``job`` in ``root`` with ``kills`` kills (rng None: uninterrupted); (kills, files, cut)."""
+def run_job(job: Job, root: Path, kills: int, rng: random.Random | None) -> tuple[list[Kill], int, int, int]:
+    """Run ``job`` in ``root`` with ``kills`` kills (rng None: uninterrupted); (kills, files checked,
+    TensorBoard files cut, kills drawn again)."""
     root.mkdir(parents=True, exist_ok=True)
     _log(root).unlink(missing_ok=True)
     job.setup(root)
     done: list[Kill] = []
-    checked = cut = step = mine = 0  # mine: kills landed in this step
+    checked = cut = step = mine = redrawn = 0  # mine: kills landed in this step
+    cap = None  # [s] 0.8 of this step's shortest finished duration under a planned kill: a window's end
     quotas = job.quotas(kills)
     while step < len(job.steps):
         todo = rng is not None and mine < quotas[step]
         mode = ("instant", "write")[len(done) % 2] if todo else None
-        window = job.steps[step].window
+        lo, hi = job.steps[step].window
+        window = (lo, hi) if cap is None else (min(lo, cap / 2), min(hi, cap))
         delay, lag = (rng.uniform(*window), rng.uniform(0.0, MAX_LAG_S)) if mode else (0.0, 0.0)
-        code, kill = run_step(job.steps[step].argv(root), root, mode, delay, lag)
+        snap = _snapshot(root) if mode else None
+        code, kill, took = run_step(job.steps[step].argv(root), root, mode, delay, lag)
         if kill is not None and code == -signal.SIGKILL:
+            shutil.rmtree(snap)
             kill.step = step
             done.append(kill)
             mine += 1
@@ -195,9 +223,16 @@ def run_job(job: Job, root: Path, kills: int, rng: random.Random | None) -> tupl
         if code != 0:
             tail = _log(root).read_text(errors="replace")[-3000:]
             raise ChaosError(f"{job.name} step {step} exited {code}:\n{tail}")
-        step, mine = step + 1, 0
+        if snap is not None:  # it finished before its planned kill: a miss, drawn again from where it began
+            redrawn += 1
+            if redrawn > MAX_REDRAWS:
+                raise ChaosError(f"{job.name} step {step}: {redrawn} planned kills missed (finished first)")
+            _restore(root, snap)
+            cap = 0.8 * min(took, cap or took)
+            continue
+        step, mine, cap = step + 1, 0, None
     _log(root).unlink()
-    return done, checked, cut
+    return done, checked, cut, redrawn
 
 
 def chaos(job: Job, work: Path, kills: int, seed: int) -> Report:
@@ -207,9 +242,9 @@ def chaos(job: Job, work: Path, kills: int, seed: int) -> Report:
     for folder in (ref, out):
         shutil.rmtree(folder, ignore_errors=True)
     run_job(job, ref, 0, None)
-    done, checked, cut = run_job(job, out, kills, random.Random(seed))
+    done, checked, cut, redrawn = run_job(job, out, kills, random.Random(seed))
     compared = compare_trees(ref, out)
-    return Report(job.name, done, checked, cut, compared, time.monotonic() - t0)
+    return Report(job.name, done, checked, cut, compared, time.monotonic() - t0, redrawn)
 
 
 # -- the jobs ---------------------------------------------------------------------------------------

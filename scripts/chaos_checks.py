@@ -3,10 +3,11 @@
 After a kill: every file under an output folder is complete and valid by its kind (JSON parses, a
 checkpoint loads with ``weights_only``, NPZ arrays read, PNG decodes, MP4 counts its frames, ONNX
 passes the checker, CSV rows are whole, text ends in a newline, TensorBoard records pass their CRCs) or
-is an atomic write's temporary file (``.<name>.<random>.tmp``, never read as data). At the end: every
-file equals the uninterrupted run's, tensors with ``torch.equal``, NPZ arrays with ``np.array_equal``
-(the zip members carry the time of writing), everything else byte for byte. TensorBoard event files are
-not compared: each holds the wall time of every scalar and the writer's start time in its name.
+is an atomic write's temporary file (``.<name>.<random>.tmp``, or a file in a temporary folder named
+alike; never read as data). At the end: every file equals the uninterrupted run's, tensors with
+``torch.equal``, NPZ arrays with ``np.array_equal`` (the zip members carry the time of writing),
+everything else byte for byte. TensorBoard event files are not compared: each holds the wall time of
+every scalar and the writer's start time in its name.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from clothfling.atomic import is_temporary
+from clothfling.atomic import within_temporary
 
 
 class ChaosError(AssertionError):
@@ -35,8 +36,9 @@ def files(root: Path) -> list[Path]:
 
 
 def temporaries(root: Path) -> set[Path]:
-    """Temporary files of atomic writes under ``root`` (a kill inside a write leaves one)."""
-    return {p for p in files(root) if is_temporary(p)}
+    """Temporary files of atomic writes under ``root``, and the files in temporary folders (a kill
+    inside a write leaves one)."""
+    return {p for p in files(root) if within_temporary(p, root)}
 
 
 def _is_events(path: Path) -> bool:
@@ -160,10 +162,11 @@ CHECKS = {
 
 def check_tree(root: Path) -> tuple[int, int]:
     """(files checked, TensorBoard files with a cut last record); raises ChaosError on the first file
-    that is not complete and valid. Temporary files are skipped: no reader ever opens them."""
+    that is not complete and valid. Temporary files (and those in temporary folders) are skipped: no
+    reader ever opens them."""
     checked = cut = 0
     for path in files(root):
-        if is_temporary(path):
+        if within_temporary(path, root):
             continue
         try:
             if _is_events(path):
@@ -209,7 +212,7 @@ def compare_trees(ref: Path, out: Path) -> dict[str, int]:
     """Every file of ``out`` against ``ref`` (same relative paths): counts of files, tensors and arrays
     compared and of bytes that differ (0, or this raises). ``out`` must hold no temporary file and no
     lock: the last command cleared what the kills left."""
-    left = [p for p in files(out) if is_temporary(p) or p.name == ".lock"]
+    left = [p for p in files(out) if within_temporary(p, out) or p.name == ".lock"]
     if left:
         raise ChaosError(f"left behind after the last run: {', '.join(map(str, left))}")
     names = {p.relative_to(ref) for p in files(ref) if not _is_events(p)}

@@ -109,17 +109,40 @@ def _write_replace(path: Path, data: bytes) -> None:
 
 def is_temporary(path: Path) -> bool:
     """A temporary file of an atomic write, ``.<name>.<random>.tmp`` (or ``....tmp.<suffix>`` from
-    ``atomic_output``): left only by a write that a kill cut short, never data."""
+    ``atomic_output``), or a temporary folder named alike (``temporary_folder``): left only by a write
+    that a kill cut short, never data. Files inside such a folder are temporary too (``within_temporary``)."""
     name = path.name
     return name.startswith(".") and (name.endswith(".tmp") or ".tmp." in name)
 
 
-def remove_temporaries(folder: Path) -> None:
-    """Delete the temporary files that killed writes left in ``folder`` (a writer does this on start)."""
-    if folder.is_dir():
-        for path in folder.iterdir():
-            if is_temporary(path) and path.is_file():
-                path.unlink(missing_ok=True)
+def within_temporary(path: Path, root: Path) -> bool:
+    """``path`` or one of its folders below ``root`` is temporary (a killed write's leftover)."""
+    rel = path.relative_to(root)
+    return any(is_temporary(p) for p in (rel, *rel.parents))
+
+
+def remove_temporaries(folder: Path, names: tuple[str, ...] | None = None) -> None:
+    """Delete the temporary files and folders that killed writes left in ``folder`` (a writer does this
+    on start). ``names``: only those of writes of these file names (``.<name>.<random>.tmp...``), for a
+    folder the writer does not own, where another program's ``.x.tmp`` must stay."""
+    if not folder.is_dir():
+        return
+    for path in folder.iterdir():
+        if not is_temporary(path):
+            continue
+        if names is not None and not any(path.name.startswith(f".{n}.") for n in names):
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        elif path.is_file():
+            path.unlink(missing_ok=True)
+
+
+def temporary_folder(path: Path) -> tempfile.TemporaryDirectory:
+    """A folder beside ``path`` for a library that writes several files in place (torch's ONNX exporter
+    puts the weights in a ``.data`` file beside the model), named as a temporary of ``path``, so that
+    what a kill leaves in it is known for a leftover and removed by ``remove_temporaries``."""
+    return tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
 
 
 @contextlib.contextmanager

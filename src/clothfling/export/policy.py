@@ -15,10 +15,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import tempfile
 from pathlib import Path
 
-from clothfling.atomic import atomic_write_bytes, atomic_write_text
+from clothfling.atomic import atomic_write_bytes, atomic_write_text, remove_temporaries, temporary_folder
 from clothfling.config import ConfigError, TrainCfg, ablation_of
 from clothfling.motion.dmp import action_dim
 from clothfling.rl.checkpoint import (
@@ -131,7 +130,7 @@ def _export_onnx(runner, folder: str, filename: str) -> None:
 
 def _write_via(export, path: Path, onnx_file: bool) -> None:
     """Run an RSL-RL exporter (which writes in place) into a temporary folder, then write atomically."""
-    with tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.name}.") as tmp:
+    with temporary_folder(path) as tmp:
         export(tmp, path.name)
         made = Path(tmp) / path.name
         atomic_write_bytes(path, _onnx_bytes(made) if onnx_file else made.read_bytes())
@@ -146,6 +145,8 @@ def export_policy(target: Path, onnx: Path | None, jit: Path | None, pt: Path | 
         raise ConfigError("export-policy needs --onnx PATH, --jit PATH, --pt PATH or several")
     run_dir, checkpoint = resolve_checkpoint(target)
     cfg = load_config(run_dir)
+    for path in (p for p in (pt, onnx, jit) if p is not None):  # what a killed export of them left
+        remove_temporaries(path.parent, names=(path.name, spec_path(path).name))
     written: list[Path] = []  # a shared spec path (same stem and folder) is listed once
     if pt is not None:
         pt.parent.mkdir(parents=True, exist_ok=True)
