@@ -8,7 +8,7 @@ position, velocity, acceleration and jerk stay within the range of the env's 120
 the env passes passes at 1 kHz. The interpolating quintic (scipy ``make_interp_spline``, k = 5, the
 export before) has no such bound: through the acceleration step where the DMP starts, it peaks 1.047x
 the samples' largest second difference (median of 20 ci-policy cloths; 1.04x the Panda limit where
-the env saw 0.995x), and 1.14-1.24x on a clean step (tests/test_export_spline.py).
+the env saw 0.995x), and 1.14-1.24x on a clean step (tests/export/test_export_spline.py).
 
 The price is that the spline passes near, not through, the samples (Schoenberg's variation-
 diminishing approximation): at sample j it is (q_{j-2} + 26 q_{j-1} + 66 q_j + 26 q_{j+1} + q_{j+2}) /

@@ -18,8 +18,9 @@ t = k dt, one step per output sample, but its ``dmp_step_rk4(last_t, t)`` takes 
 (t, t + dt/2, t + dt): one output step ahead of the state. Measured at 120 Hz on 200 draws with
 w ~ N(0, 100^2) and tau in [1.1, 2.75] s, that lead alone moves its trajectories by 0.93 % of their
 range (median; 2.7 % max) from ours; with its phase clock shifted back one step the two agree to 5e-15
-of the range at one substep and 1.5e-6 at our two (``tests/test_dmp.py``). Its ``arange(0, tau + dt, dt)``
-holds one sample more than round(tau / dt) + 1 in about half the draws; compare the common samples.
+of the range at one substep and 1.5e-6 at our two (``tests/motion/test_dmp.py``). Its
+``arange(0, tau + dt, dt)`` holds one sample more than round(tau / dt) + 1 in about half the draws;
+compare the common samples.
 
 For t > tau the system keeps integrating: x keeps decaying towards 0, the forcing term vanishes and
 the critically damped spring converges to g without overshoot, so the motion "holds" at g smoothly.

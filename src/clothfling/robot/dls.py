@@ -7,7 +7,7 @@ buffers once per call; then each update is ~45 ops: the per-joint transforms com
 (one vectorised loop), the FK chain writes only the frames' top three rows into one buffer, Eq. 4's
 stacked J is one gather from it and one exact scaling, and the three rotation errors are two ``bmm``.
 
-It performs every floating-point operation of the plain formulation (``tests/test_dls.py``) on the same
+It performs every floating-point operation of the plain formulation (``tests/robot/test_dls.py``) on the same
 operands, in the same order and with the same kernels (``bmm``'s small-matrix loop, ``addcmul``'s fused
 multiply-add, ``linalg.cross``, LAPACK's Cholesky), so the results are bitwise equal: only views, copies,
 exact scalings (by 1/2 and -1) and products with 0 and 1 are rearranged.

@@ -210,7 +210,7 @@ def chain_pose(q: torch.Tensor, coef: torch.Tensor) -> torch.Tensor:
     re-timed paths, N ~ 40,000 chains). Structure of arrays: each matrix entry is a contiguous (B, N)
     plane, so a product of the chain is four wide elementwise ops on the 3 x 4 affine part instead of a
     ``bmm`` over N tiny 4 x 4 matrices (~5x faster at N = 38,400 on one core). Same products in the same
-    order as ``_chain``, so the poses agree to float rounding (tests/test_dual_arm.py).
+    order as ``_chain``, so the poses agree to float rounding (tests/robot/test_dual_arm.py).
     """
     lead, b = q.shape[:-2], q.shape[-2]
     theta = q.reshape(-1, b, 7).permute(2, 1, 0)  # (7, B, N)

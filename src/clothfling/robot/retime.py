@@ -16,7 +16,7 @@ rate in the warped time by cubic Hermite interpolation of the DMP's positions an
 fast segments are slowed: the geometric path is unchanged, holds stay holds, and a placement already
 within the limits is not touched at all. The warped path's joint path is the base tracking's re-timed
 along the same warp (``warp_joints``: the IK of the same geometric path at other times; ``retrack=True``
-re-runs the IK instead, ~2x the time-scaling cost for 0.1-0.2 mm lower residuals, tests/test_retime.py),
+re-runs the IK instead, ~2x the time-scaling cost for 0.1-0.2 mm lower residuals, tests/robot/test_retime.py),
 and checked with ``robot.feasibility``; where it still fails, the factors are raised where the path
 needs it (``local_refine``) and, in the last pass, uniformly by the excess the check reports.
 """

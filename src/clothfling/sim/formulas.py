@@ -2,7 +2,7 @@
 
 Why one place: the Warp kernels (``sim.warp_funcs``), the numba LLVM of the CPU path
 (``sim.xpbd.numba``) and the host code of every backend evaluate these; each copy is tested bitwise
-against the definition here (tests/test_formulas.py), so a change to a formula is made here and in
+against the definition here (tests/sim/test_formulas.py), so a change to a formula is made here and in
 the kernels that the test names, nowhere else. The air coefficients 1/2 rho C themselves come from
 ``ClothCfg.air_coefficients`` (config), the one place that reads ``cloth.air``.
 """

@@ -1,6 +1,6 @@
 """The Warp funcs every Warp path shares: the air model and the pair-search radius.
 
-Each is the Warp form of its definition in ``sim.formulas`` (tests/test_formulas.py checks them
+Each is the Warp form of its definition in ``sim.formulas`` (tests/sim/test_formulas.py checks them
 bitwise): the env-thread and block XPBD kernels and the VBD backend's air kernel all call these, so
 the three fly the same aerodynamic model.
 """

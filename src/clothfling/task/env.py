@@ -157,7 +157,7 @@ class FlingEnv(VecEnv):
         Between two cloth frames it runs one tensor op (the corners' ``take`` into a buffer): right after
         a frame each op costs tens of microseconds, several times its cost in a warm loop. A backend with
         ``run_episode`` (the block kernel) runs the whole episode itself, as one graph on CUDA, unless
-        recording; the result is bitwise the same (tests/test_block_kernel.py).
+        recording; the result is bitwise the same (tests/sim/test_block_kernel.py).
         """
         if self.record_every == 0 and hasattr(self.cloth, "run_episode"):
             final, diverged, corners = self.cloth.run_episode(tcp_w, release_at, end_at)

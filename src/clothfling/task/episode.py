@@ -61,7 +61,7 @@ class EpisodeResult:
     def of_env(self, i: int) -> dict[str, torch.Tensor]:
         """Env ``i``'s fields by dotted name (``terms.area``, ``executed.worst.qd.ratio``, ...), the paths
         cut to its own frames: a batch pads them to its longest env, and what env i ran must not
-        depend on that (tests/test_batch_invariance.py)."""
+        depend on that (tests/task/test_batch_invariance.py)."""
         n_motion, n_end = int(self.last_frame[i]) + 1, int(self.end_frame[i]) + 1
         own = {"abs_xz": n_motion, "tcp_w": n_motion, "corners_path_w": n_end}
         out = _flat_row(self, i, "")

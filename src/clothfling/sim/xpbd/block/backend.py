@@ -5,7 +5,7 @@ lanes (``frame``, ``kernels``), so thousands of envs fill a GPU. Same constructi
 layout, configs, snapshot/restore and public API as ``XpbdCloth`` (it is a subclass); only the
 frame step and the pair search differ. The constraint order differs (colours instead of row-major
 structural edges), so results agree with the env-thread path statistically, not bitwise
-(tests/test_block_kernel.py).
+(tests/sim/test_block_kernel.py).
 
 ``run_frames`` steps a whole placement episode from a (E, F, 2, 3) target array. On CUDA it captures
 the episode's frame loop once (pair search, frame kernel, the release) in a CUDA graph

@@ -11,7 +11,7 @@ Where the state lives: in the flat global arrays of ``xpbd.warp.backend.XpbdClot
 shared-memory tiles as NvCloth does. Warp 1.19 synchronises the block after every write to a tile
 element (``tile_element_assign`` in warp/native/tile.h), which is undefined on CUDA inside the
 divergent lane loops used here, and measurably wrong with Warp's multi-lane CPU blocks
-(tests/test_block_kernel.py). Shared tiles hold only per-lane values that every lane writes exactly
+(tests/sim/test_block_kernel.py). Shared tiles hold only per-lane values that every lane writes exactly
 once (the guard's reduction, the pair search's prefix sum). Flat 1-D arrays and a scalar
 ``wp.tid()`` also let Warp compile the CPU build with its contiguous-stride specialisation (3-4x
 faster than 2-D per-env views, measured).

@@ -6,7 +6,7 @@ search, the substeps and the divergence guard for blocks of ``LANES`` envs laid 
 so each constraint projection is one vector operation across 16 envs (``simd``), and
 ``sim.cpu_threads`` threads step disjoint block ranges (numba releases the GIL). It repeats the Warp
 kernels' float32 operations in the same order, so both backends agree bitwise
-(tests/test_cpu_parity.py). Its speed is measured, not quoted here, because it moves with every kernel
+(tests/sim/test_cpu_parity.py). Its speed is measured, not quoted here, because it moves with every kernel
 change: ``clothfling bench --sections cloth`` times it on the swing scene (``--sections env`` times a
 FlingEnv step on this path and on the Warp kernels side by side, in one process).
 """

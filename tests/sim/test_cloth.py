@@ -1,4 +1,7 @@
-"""Numerical checks of the XPBD cloth engine against known answers (CPU, small scenes)."""
+"""Numerical checks of the XPBD cloth engine against known answers (CPU, small scenes).
+
+The checks that take ``xpbd_cls`` run on Warp's kernels and again on the numba CPU path (``sim/conftest.py``).
+"""
 
 from __future__ import annotations
 
@@ -14,17 +17,11 @@ from clothfling.sim.base import ClothState, flat_positions
 from clothfling.sim.materials import PAPER_PHYSX
 from clothfling.sim.xpbd.shortcuts import xpbd_shortcuts
 from clothfling.sim.xpbd.warp.backend import XpbdCloth
+from support.cloth import edge_stretch, grasp, swing
 
 G = 9.81
 SIM = SimCfg()
 NO_AIR = ClothCfg(air_density=0.0, self_contact=False)
-
-
-def grasp(e: int, z: float = 1.0) -> torch.Tensor:
-    """(E, 2, 3) [m] grasp points W apart along y at height z."""
-    g = torch.zeros(e, 2, 3)
-    g[:, 0, 1], g[:, 1, 1], g[:, :, 2] = -0.35, 0.35, z
-    return g
 
 
 def flat_state(c: XpbdCloth, z: float, lengths: torch.Tensor, vel=(0.0, 0.0, 0.0)) -> ClothState:
@@ -41,21 +38,9 @@ def run(c: XpbdCloth, frames: int, g: torch.Tensor) -> None:
         c.step(g)
 
 
-def edge_stretch(c: XpbdCloth) -> torch.Tensor:
-    """(E,) max structural edge length / rest length over each env's real edges."""
-    out = []
-    x = c.positions().view(c.num_envs, -1, c.cols, 3)
-    for e, r in enumerate(c.rows.tolist()):
-        dx, dy = (float(v) for v in c._t["rest"][e])
-        h = (x[e, :r, 1:] - x[e, :r, :-1]).norm(dim=-1).max() / dx
-        v = (x[e, 1:r] - x[e, : r - 1]).norm(dim=-1).max() / dy
-        out.append(max(float(h), float(v)))
-    return torch.tensor(out)
-
-
-def test_layout_masses_and_corners():
+def test_layout_masses_and_corners(xpbd_cls):
     lengths = torch.tensor([0.45, 0.7])
-    c = XpbdCloth(ClothCfg(), SIM, lengths, grasp(2))
+    c = xpbd_cls(ClothCfg(), SIM, lengths, grasp(2))
     assert c.cols == 21 and c.rows.tolist() == [14, 21] and c.n_max == 21 * 21
     total = c.masses().sum(1)  # Voronoi masses sum to density * W * L exactly
     torch.testing.assert_close(total, 0.2 * 0.7 * lengths, rtol=1e-5, atol=0)
@@ -77,10 +62,10 @@ def test_bad_input_raises_naming_the_field():
         ClothCfg(bend_compliance=-1.0)
 
 
-def test_free_fall_matches_half_g_t2():
+def test_free_fall_matches_half_g_t2(xpbd_cls):
     # symplectic Euler over n substeps falls g dt^2 n(n+1)/2: relative error 1/n = 0.2 % here
     cfg = replace(NO_AIR, damping=0.0, spacing=0.1)
-    c = XpbdCloth(cfg, SIM, torch.tensor([0.5, 0.7]), grasp(2, z=5.0))
+    c = xpbd_cls(cfg, SIM, torch.tensor([0.5, 0.7]), grasp(2, z=5.0))
     z0 = c.positions()[..., 2].clone()
     c.set_grasped(torch.zeros(2, 2, dtype=torch.bool))
     frames = 30
@@ -91,8 +76,8 @@ def test_free_fall_matches_half_g_t2():
     assert float((drop / expected - 1).abs().max()) < 0.01
 
 
-def test_hanging_cloth_comes_to_rest_with_small_stretch():
-    c = XpbdCloth(ClothCfg(self_contact=False), SIM, torch.tensor([0.7]), grasp(1))
+def test_hanging_cloth_comes_to_rest_with_small_stretch(xpbd_cls):
+    c = xpbd_cls(ClothCfg(self_contact=False), SIM, torch.tensor([0.7]), grasp(1))
     ke, stretch = [], []
     for k in range(240):
         c.step(grasp(1))
@@ -103,8 +88,8 @@ def test_hanging_cloth_comes_to_rest_with_small_stretch():
     assert ke[-1] < 0.05 * max(ke) and sum(ke[-30:]) < sum(ke[-60:-30])
 
 
-def test_flat_drop_lands_flat():
-    c = XpbdCloth(NO_AIR, SIM, torch.tensor([0.6]), grasp(1))
+def test_flat_drop_lands_flat(xpbd_cls):
+    c = xpbd_cls(NO_AIR, SIM, torch.tensor([0.6]), grasp(1))
     c.restore(flat_state(c, 0.2, torch.tensor([0.6])), torch.tensor([True]))
     run(c, 90, grasp(1))
     z = c.positions()[..., 2][c.active_mask()]
@@ -112,14 +97,14 @@ def test_flat_drop_lands_flat():
     assert abs(float(z.mean()) - th) < 1e-4 and float(z.max()) < th + 1e-3
 
 
-def test_friction_slide_distance():
+def test_friction_slide_distance(xpbd_cls):
     # Ground contact removes mu * depth of slide per substep with depth = g dt^2 from gravity, i.e. a
     # deceleration of exactly mu g (error < one substep's slide, ~0.5 mm). Velocity damping 0.2/s adds
     # ~ (2/3) d v0 / (mu g) = 2.7 % shorter slide; aero does nothing to in-plane motion of a flat
     # sheet. Hence a 5 % tolerance at the default material.
     cfg = replace(ClothCfg(), self_contact=False)
     v0 = 1.0
-    c = XpbdCloth(cfg, SIM, torch.tensor([0.5]), grasp(1))
+    c = xpbd_cls(cfg, SIM, torch.tensor([0.5]), grasp(1))
     c.restore(flat_state(c, cfg.thickness, torch.tensor([0.5]), (v0, 0.0, 0.0)), torch.tensor([True]))
     x0 = c.positions()[..., 0][c.active_mask()].mean()
     run(c, 60, grasp(1))
@@ -129,24 +114,14 @@ def test_friction_slide_distance():
     assert abs(slide / expected - 1) < 0.05
 
 
-def swing(k: int, e: int) -> torch.Tensor:
-    """(E, 2, 3) [m] a smooth per-env swing of the grasp points (env e swings with its own phase)."""
-    g = grasp(e)
-    ph = torch.arange(e, dtype=torch.float32)
-    s = 0.5 - 0.5 * torch.cos(2 * math.pi * (k / 120.0) + ph)
-    g[:, :, 0] += 0.15 * s[:, None]
-    g[:, :, 2] += 0.15 * s[:, None]
-    return g
-
-
-def test_heterogeneous_batch_equals_each_cloth_alone():
+def test_heterogeneous_batch_equals_each_cloth_alone(xpbd_cls):
     lengths = torch.tensor([0.45, 0.58, 0.7])
-    batch = XpbdCloth(ClothCfg(), SIM, lengths, swing(0, 3))
+    batch = xpbd_cls(ClothCfg(), SIM, lengths, swing(0, 3))
     run_swing = [swing(k, 3) for k in range(40)]
     for g in run_swing:
         batch.step(g)
     for e in range(3):
-        alone = XpbdCloth(ClothCfg(), SIM, lengths[e : e + 1], swing(0, 3)[e : e + 1])
+        alone = xpbd_cls(ClothCfg(), SIM, lengths[e : e + 1], swing(0, 3)[e : e + 1])
         for g in run_swing:
             alone.step(g[e : e + 1])
         assert torch.equal(alone.positions()[0], batch.positions()[e])
@@ -173,8 +148,8 @@ def test_restore_reproduces_state_and_runs_are_deterministic():
     assert torch.equal(b.positions(), first)
 
 
-def test_release_and_reshape_subset():
-    c = XpbdCloth(NO_AIR, SIM, torch.tensor([0.5, 0.6]), grasp(2))
+def test_release_and_reshape_subset(xpbd_cls):
+    c = xpbd_cls(NO_AIR, SIM, torch.tensor([0.5, 0.6]), grasp(2))
     c.set_grasped(torch.tensor([[True, False], [True, True]]))
     run(c, 12, grasp(2))
     x = c.positions()
@@ -187,10 +162,10 @@ def test_release_and_reshape_subset():
     torch.testing.assert_close(c.masses()[0].sum(), torch.tensor(0.2 * 0.7 * 0.7))
 
 
-def test_divergence_guard_flags_only_the_poisoned_env():
+def test_divergence_guard_flags_only_the_poisoned_env(xpbd_cls):
     lengths = torch.tensor([0.5, 0.6, 0.7])
-    clean = XpbdCloth(ClothCfg(), SIM, lengths, swing(0, 3))
-    bad = XpbdCloth(ClothCfg(), SIM, lengths, swing(0, 3))
+    clean = xpbd_cls(ClothCfg(), SIM, lengths, swing(0, 3))
+    bad = xpbd_cls(ClothCfg(), SIM, lengths, swing(0, 3))
     snap = bad.snapshot()
     bad.positions()[1, 30, 0] = float("nan")
     for k in range(5):
@@ -330,11 +305,11 @@ def test_xpbd_shortcut_thresholds():
     assert exact.shortcuts == (0, 0)
 
 
-def test_shortcuts_keep_the_hanging_cloths_shape():
+def test_shortcuts_keep_the_hanging_cloths_shape(xpbd_cls):
     # a hanging cotton cloth sags for 1 s with and without the shortcuts: measured 1-4 um apart,
     # while a 1 um nudge of the start alone moves the same cloth ~1 cm (it buckles another way)
     lengths = torch.tensor([0.7, 0.45])
-    fast, exact = (XpbdCloth(ClothCfg(), SimCfg(xpbd_shortcuts=f), lengths, grasp(2)) for f in (True, False))
+    fast, exact = (xpbd_cls(ClothCfg(), SimCfg(xpbd_shortcuts=f), lengths, grasp(2)) for f in (True, False))
     run(fast, 120, grasp(2))
     run(exact, 120, grasp(2))
     assert float((fast.positions() - exact.positions()).norm(dim=-1).max()) < 2e-5

@@ -2,21 +2,18 @@
 
 The CPU path repeats the Warp kernels' float32 operations in the same order, so each check runs the
 same scene on both and asks for bitwise equal states; where a feature has a known answer (free fall,
-a Coulomb slide, the stretch bound) the CPU path is also checked against it. The physics suites of
-test_cloth.py and test_fidelity.py run once more at the end with the CPU path in place of Warp's.
+a Coulomb slide, the stretch bound) the CPU path is also checked against it. The physics checks of
+test_cloth.py and test_fidelity.py that take ``xpbd_cls`` run on both paths (``sim/conftest.py``).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import pytest
 import torch
 import warp as wp
 
-import test_cloth
-import test_fidelity
 from clothfling.bench import scenes
 from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim import make_cloth
@@ -24,26 +21,11 @@ from clothfling.sim.base import flat_positions
 from clothfling.sim.materials import SILK, TOWEL, EnvMaterials
 from clothfling.sim.xpbd.numba.backend import XpbdCpuCloth
 from clothfling.sim.xpbd.warp.backend import XpbdCloth
+from support.cloth import edge_stretch, grasp, swing, z_folded
 
 G = 9.81
 SIM = SimCfg()
 WARP = replace(SIM, cpu_impl="warp")
-
-
-def grasp(e: int, z: float = 1.0) -> torch.Tensor:
-    """(E, 2, 3) [m] grasp points W apart along y at height z."""
-    g = torch.zeros(e, 2, 3)
-    g[:, 0, 1], g[:, 1, 1], g[:, :, 2] = -0.35, 0.35, z
-    return g
-
-
-def swing(k: int, e: int) -> torch.Tensor:
-    """(E, 2, 3) [m] test_cloth's smooth swing of the grasp points, a phase per env."""
-    g = grasp(e)
-    s = 0.5 - 0.5 * torch.cos(2 * math.pi * (k / 120.0) + torch.arange(e, dtype=torch.float32))
-    g[:, :, 0] += 0.15 * s[:, None]
-    g[:, :, 2] += 0.15 * s[:, None]
-    return g
 
 
 def both(cloth: ClothCfg, lengths: torch.Tensor, g0: torch.Tensor, sim: SimCfg = SIM):
@@ -121,7 +103,7 @@ def test_stretch_at_the_defaults_stays_small_and_matches_warp():
         cpu.step(swing(k, 2))
         ref.step(swing(k, 2))
         if k >= 30:  # past the build's release-from-rest transient
-            peak = max(peak, float(test_cloth.edge_stretch(cpu).max()))
+            peak = max(peak, float(edge_stretch(cpu).max()))
     assert peak <= 1.05
     assert_same(cpu, ref)
 
@@ -132,7 +114,7 @@ def pair_lists(c, n: int) -> list[torch.Tensor]:
 
 
 def test_self_contact_fold_matches_warp_pair_for_pair():
-    ref = test_fidelity.z_folded(ClothCfg(), 0.15)  # three layers falling onto each other (Warp)
+    ref = z_folded(ClothCfg(), 0.15)  # three layers falling onto each other (Warp)
     cpu = XpbdCpuCloth(ClothCfg(), SIM, torch.tensor([0.6]), grasp(1))
     cpu.restore(ref.snapshot(), torch.tensor([True]))
     seen = 0
@@ -209,35 +191,6 @@ def test_two_threads_equal_one():
         one.step(swing(k, 33))
         two.step(swing(k, 33))
     assert_same(one, two)
-
-
-PHYSICS = [
-    test_cloth.test_layout_masses_and_corners,
-    test_cloth.test_free_fall_matches_half_g_t2,
-    test_cloth.test_hanging_cloth_comes_to_rest_with_small_stretch,
-    test_cloth.test_flat_drop_lands_flat,
-    test_cloth.test_friction_slide_distance,
-    test_cloth.test_heterogeneous_batch_equals_each_cloth_alone,
-    test_cloth.test_release_and_reshape_subset,
-    test_cloth.test_divergence_guard_flags_only_the_poisoned_env,
-    test_cloth.test_shortcuts_keep_the_hanging_cloths_shape,
-    test_fidelity.test_flat_drop_with_air_is_slower_than_free_fall_and_lands_flat,
-    test_fidelity.test_z_fold_keeps_layers_apart_with_self_contact,
-]
-
-
-@pytest.mark.parametrize("physics_test", PHYSICS, ids=lambda f: f.__name__)
-def test_physics_suite_on_the_cpu_path(physics_test, monkeypatch):
-    """The Warp backend's own physics tests, run with the CPU path built in its place."""
-    monkeypatch.setattr(test_cloth, "XpbdCloth", XpbdCpuCloth)
-    monkeypatch.setattr(test_fidelity, "XpbdCloth", XpbdCpuCloth)
-    physics_test()
-
-
-@pytest.mark.parametrize("name", ["cotton", "silk"])
-def test_terminal_velocity_on_the_cpu_path(name, monkeypatch):
-    monkeypatch.setattr(test_fidelity, "XpbdCloth", XpbdCpuCloth)
-    test_fidelity.test_terminal_velocity_of_a_flat_sheet(name)
 
 
 def test_two_materials_in_one_batch_match_warp():

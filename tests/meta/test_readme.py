@@ -14,7 +14,7 @@ from pathlib import Path
 
 from clothfling.cli import main
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 OUTPUTS = (
     "REPORT.md",
     "results.json",

@@ -1,4 +1,7 @@
-"""Fidelity of the XPBD cloth: air drag against the analytic drag balance, materials (CPU, small scenes)."""
+"""Fidelity of the XPBD cloth: air drag against the analytic drag balance, materials (CPU, small scenes).
+
+The checks that take ``xpbd_cls`` run on Warp's kernels and again on the numba CPU path.
+"""
 
 from __future__ import annotations
 
@@ -12,22 +15,16 @@ from clothfling.config import ClothCfg, ConfigError, SimCfg
 from clothfling.sim.base import flat_positions, grid_triangles
 from clothfling.sim.materials import MATERIALS, material, physx_to_compliance
 from clothfling.sim.xpbd.warp.backend import XpbdCloth
+from support.cloth import grasp, z_folded
 
 G = 9.81
 SIM = SimCfg()
 
 
-def grasp(e: int) -> torch.Tensor:
-    """(E, 2, 3) [m] grasp points W apart along y at 1 m (unused once released)."""
-    g = torch.zeros(e, 2, 3)
-    g[:, 0, 1], g[:, 1, 1], g[:, :, 2] = -0.35, 0.35, 1.0
-    return g
-
-
-def dropped(cfg: ClothCfg, length: float, z: float) -> XpbdCloth:
-    """One released cloth laid flat at height z [m], at rest."""
+def dropped(cfg: ClothCfg, length: float, z: float, cls: type) -> XpbdCloth:
+    """One released cloth of backend ``cls`` laid flat at height z [m], at rest."""
     lengths = torch.tensor([length])
-    c = XpbdCloth(cfg, SIM, lengths, grasp(1))
+    c = cls(cfg, SIM, lengths, grasp(1))
     s = c.snapshot()
     s.positions = flat_positions(c.rows, c.cols, c.n_max, cfg.width, lengths, z)
     s.grasped[:] = False
@@ -46,9 +43,9 @@ def terminal_velocity(cfg: ClothCfg) -> float:
 
 
 @pytest.mark.parametrize("name", ["cotton", "silk"])
-def test_terminal_velocity_of_a_flat_sheet(name):
+def test_terminal_velocity_of_a_flat_sheet(name, xpbd_cls):
     cfg = replace(material(name), self_contact=False)
-    c = dropped(cfg, 0.5, 3.0)
+    c = dropped(cfg, 0.5, 3.0, xpbd_cls)
     run(c, 120)  # 1 s >> the drag time constant v_t / g ~ 0.1-0.17 s
     vz = c.velocities()[..., 2][c.active_mask()]
     v_t = terminal_velocity(cfg)
@@ -56,9 +53,9 @@ def test_terminal_velocity_of_a_flat_sheet(name):
     assert float(c.positions()[..., 2][c.active_mask()].min()) > 1.0  # still in the air
 
 
-def time_to_land(cfg: ClothCfg, z0: float) -> tuple[float, XpbdCloth]:
+def time_to_land(cfg: ClothCfg, z0: float, cls: type) -> tuple[float, XpbdCloth]:
     """[s] until the sheet's mean height is within 1 mm of the ground, and the cloth after 1.5 s."""
-    c = dropped(cfg, 0.6, z0)
+    c = dropped(cfg, 0.6, z0, cls)
     landed = None
     for k in range(180):
         c.step(grasp(1))
@@ -69,10 +66,10 @@ def time_to_land(cfg: ClothCfg, z0: float) -> tuple[float, XpbdCloth]:
     return landed, c
 
 
-def test_flat_drop_with_air_is_slower_than_free_fall_and_lands_flat():
+def test_flat_drop_with_air_is_slower_than_free_fall_and_lands_flat(xpbd_cls):
     cfg = replace(ClothCfg(), self_contact=False)
-    t_air, c = time_to_land(cfg, 0.5)
-    t_vacuum, _ = time_to_land(replace(cfg, air_density=0.0), 0.5)
+    t_air, c = time_to_land(cfg, 0.5, xpbd_cls)
+    t_vacuum, _ = time_to_land(replace(cfg, air_density=0.0), 0.5, xpbd_cls)
     t_free = math.sqrt(2 * (0.5 - cfg.thickness) / G)  # 0.318 s
     assert t_vacuum == pytest.approx(t_free, abs=2 * SIM.frame_dt)
     assert t_air > 1.3 * t_free  # drag-limited: ~0.5 m / 1.65 m/s plus the speed-up phase
@@ -92,29 +89,6 @@ def test_materials_are_valid_distinct_and_mapped():
     assert material("towel", width=0.5).width == 0.5
     with pytest.raises(ConfigError, match="material"):
         material("denim")
-
-
-def z_folded(cfg: ClothCfg, z0: float) -> XpbdCloth:
-    """A 0.6 m cloth (18 rows) folded in three layers of 6 rows, one row spacing apart, at z0 [m].
-
-    Fold edges are vertical, so layer 1's row 11 - r and layer 2's row 12 + r sit exactly above row r.
-    """
-    lengths = torch.tensor([0.6])
-    c = XpbdCloth(cfg, SIM, lengths, grasp(1))
-    assert int(c.rows[0]) == 18
-    dy = float(c._t["rest"][0, 1])
-    s = c.snapshot()
-    full = flat_positions(c.rows, c.cols, c.n_max, cfg.width, lengths, 0.0)  # (1, n_max, 3)
-    flat = full[0, : 18 * c.cols].view(18, c.cols, 3)
-    r = torch.arange(18)
-    layer, pos = r // 6, r % 6
-    along = torch.where(layer == 1, 5 - pos, pos).float() * dy
-    flat[:, :, 0] = along[:, None]
-    flat[:, :, 2] = z0 + layer[:, None].float() * dy
-    s.positions = full
-    s.grasped[:] = False
-    c.restore(s, torch.tensor([True]))
-    return c
 
 
 def _vertical_gap(x: torch.Tensor, verts: torch.Tensor, tris: torch.Tensor, sign: float) -> torch.Tensor:
@@ -160,9 +134,9 @@ def min_layer_gap(c: XpbdCloth) -> float:
     return float(torch.stack(gaps).min())
 
 
-def test_z_fold_keeps_layers_apart_with_self_contact():
+def test_z_fold_keeps_layers_apart_with_self_contact(xpbd_cls):
     cfg = ClothCfg()
-    c = z_folded(cfg, 0.15)
+    c = z_folded(cfg, 0.15, xpbd_cls)
     gaps = []
     for _ in range(30):  # the gap every 4th frame (1/30 s) through the fall, landing and rest
         run(c, 4)
@@ -172,7 +146,7 @@ def test_z_fold_keeps_layers_apart_with_self_contact():
     assert min(gaps) >= cfg.thickness / 2
     assert int(c.contact_pairs()[1].sum()) == 0  # no pair dropped for capacity
     # negative control: without self-contact the layers fall through each other onto the ground
-    off = z_folded(replace(cfg, self_contact=False), 0.15)
+    off = z_folded(replace(cfg, self_contact=False), 0.15, xpbd_cls)
     run(off, 120)
     assert min_layer_gap(off) < cfg.thickness / 2
 

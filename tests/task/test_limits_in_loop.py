@@ -15,7 +15,7 @@ from clothfling.rl.checkpoint import config_json, parse_config
 from clothfling.robot import panda
 from clothfling.robot import retime as lim
 from clothfling.task.env import FlingEnv
-from test_fling_metrics import dmp_action
+from support.actions import dmp_action
 
 torch.set_num_threads(1)
 

@@ -15,7 +15,7 @@ from clothfling.rl.checkpoint import (
     load_config,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TREE_LIMIT = 40 * 2**20  # bytes: a fresh clone's working tree
 POLICY_LIMIT = 500 * 2**10  # bytes: one shipped policy file
 

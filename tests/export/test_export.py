@@ -1,7 +1,7 @@
 """1 kHz trajectory export: the spline along the samples, rest at both ends, derivatives, limit report.
 
 The bounded quintic's own properties (derivative bound, error at the samples, the acceleration step the
-interpolating quintic overshoots) are in tests/test_export_spline.py.
+interpolating quintic overshoots) are in tests/export/test_export_spline.py.
 """
 
 import json

@@ -3,7 +3,7 @@
 Each must exit 0 or 2, print no traceback and at most one error line, and touch nothing outside its
 own folder. The subcommands, their flags and types, and the nested config fields come from the real
 CLI (``SUBCOMMANDS``' signatures, ``overrides.leaves``), so a new flag is fuzzed without a change here.
-Commands run in-process with the heavy work faked (``cli_fuzz_support.install_fakes``); what a user's
+Commands run in-process with the heavy work faked (``support.cli_fuzz.install_fakes``); what a user's
 command line meets before the work (parsing, config building, every check) is real.
 ``CLOTHFLING_FUZZ_EXAMPLES=N`` runs N cases instead (more cases explore further; CI runs 500), and
 ``CLOTHFLING_FUZZ_LOG=FILE`` appends every case to FILE.
@@ -30,13 +30,13 @@ import tyro
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import cli_fuzz_support as fz
 from clothfling.cli import SUBCOMMANDS, main
 from clothfling.cli import overrides as ov
+from support import cli_fuzz as fz
 
 EXAMPLES = int(os.environ.get("CLOTHFLING_FUZZ_EXAMPLES", "500"))
 LOG = os.environ.get("CLOTHFLING_FUZZ_LOG")  # a file to append each case's line, exit code and stderr to
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,7 +4,8 @@
 into randomly chosen envs through the backend's ``positions()`` / ``velocities()`` views (zero-copy
 torch views, so the next frame integrates the corrupted state). Nothing else is touched: the backend's
 own divergence guard must notice, ``FlingEnv`` must give the divergence penalty and reset the env, and
-training must count it. Used by tests only (``clothfling.rl.train.train(env_hook=...)``).
+training must count it. It reaches training through ``clothfling.rl.train.train(env_hook=...)``; a test
+hook, so it lives under tests/, not in the package.
 """
 
 from __future__ import annotations

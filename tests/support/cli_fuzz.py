@@ -1,4 +1,4 @@
-"""Support for the fuzzed CLI (tests/test_cli_fuzz.py): recording fakes for the heavy work, the path
+"""Support for the fuzzed CLI (tests/cli/test_cli_fuzz.py): recording fakes for the heavy work, the path
 kinds a command line may name, and a watch on every file the command writes.
 
 The fakes replace only what simulates, renders, exports or talks to a robot; the parsing, the config

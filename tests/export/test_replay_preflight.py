@@ -10,11 +10,11 @@ import json
 import numpy as np
 import pytest
 
-import fake_franka
 from clothfling.cli import main
 from clothfling.config import ConfigError
 from clothfling.export.replay import replay
 from clothfling.robot import panda
+from support import fake_franka
 
 HOSTS = ("arm-a", "arm-b")
 T = 4001  # 4 s at 1 kHz
@@ -84,7 +84,7 @@ def test_a_bad_stream_is_refused_in_one_line_and_nothing_is_sent(case, tmp_path,
     q, named = CASES[case]
     path = _file(tmp_path, q)
     with pytest.raises(ConfigError, match="replay refused, nothing sent") as err:
-        replay(path, HOSTS, client="fake_franka")
+        replay(path, HOSTS, client="support.fake_franka")
     assert named in str(err.value), str(err.value)
     assert all(not fake_franka.received(arms, h) for h in HOSTS)  # not even a connection
     assert main(["replay", str(path), "--hosts", *HOSTS]) == 2  # the command: exit 2, one line
@@ -95,31 +95,31 @@ def test_a_bad_stream_is_refused_in_one_line_and_nothing_is_sent(case, tmp_path,
 def test_the_limit_checks_are_the_chosen_robots(tmp_path, arms):
     """0.4 rad in 0.45 s on arm 1 joint 6: 11.4 rad/s^2, within the Panda's 20 and over the FR3's 10."""
     path = _file(tmp_path, _moved({5: 0.4}, 0.5, 0.95))
-    replay(path, HOSTS, robot="panda", client="fake_franka")
+    replay(path, HOSTS, robot="panda", client="support.fake_franka")
     with pytest.raises(ConfigError, match="fr3 qdd limit broken at arm 1 joint 6"):
-        replay(path, HOSTS, robot="fr3", client="fake_franka")
+        replay(path, HOSTS, robot="fr3", client="support.fake_franka")
 
 
 def test_speed_above_one_needs_the_limit_test_flag(tmp_path, arms):
     path = _file(tmp_path, _moved({0: 0.2}))
     with pytest.raises(ConfigError, match="only with --limit-test"):
-        replay(path, HOSTS, speed=2.0, client="fake_franka")
+        replay(path, HOSTS, speed=2.0, client="support.fake_franka")
     assert all(not fake_franka.received(arms, h) for h in HOSTS)
-    results = replay(path, HOSTS, speed=2.0, limit_test=True, client="fake_franka")
+    results = replay(path, HOSTS, speed=2.0, limit_test=True, client="support.fake_franka")
     assert all(r.finished for r in results)
 
 
 def test_a_first_sample_far_from_either_arm_stops_both(tmp_path, arms):
     (arms / f"pose_{HOSTS[1]}.json").write_text(json.dumps((Q0[7:] + [0, 0, 0.8, 0, 0, 0, 0]).tolist()))
     with pytest.raises(ConfigError, match="arm 2 joint 3 is 0.800 rad from the trajectory's first sample"):
-        replay(_file(tmp_path, _moved({0: 0.2})), HOSTS, client="fake_franka")
+        replay(_file(tmp_path, _moved({0: 0.2})), HOSTS, client="support.fake_franka")
     for h in HOSTS:  # both connected and read their pose; neither was started or commanded
         assert fake_franka.received(arms, h) == [{"event": "connect"}]
 
 
 def test_a_valid_stream_reaches_both_arms_whole(tmp_path, arms):
     q = _moved({0: 0.3, 7: -0.3})
-    results = replay(_file(tmp_path, q), HOSTS, client="fake_franka")
+    results = replay(_file(tmp_path, q), HOSTS, client="support.fake_franka")
     for i, (r, h) in enumerate(zip(results, HOSTS, strict=True)):
         got = fake_franka.received(arms, h)
         commands = [e for e in got if "q" in e]

@@ -26,7 +26,7 @@ from clothfling.robot.feasibility import Feasibility
 from clothfling.robot.limits import LIMIT_KINDS, Worst, limit_use
 from clothfling.sim.base import grid_triangles
 from clothfling.task import coverage as cov
-from test_fling_metrics import dmp_action
+from support.actions import dmp_action
 
 torch.set_num_threads(1)
 CFG = env_preset("quick")

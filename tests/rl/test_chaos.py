@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 import chaos  # noqa: E402
 from chaos_checks import ChaosError, check_tree, compare_trees  # noqa: E402
 

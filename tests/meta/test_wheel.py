@@ -20,7 +20,7 @@ import pytest
 
 import clothfling
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _run(args, env=None) -> subprocess.CompletedProcess:

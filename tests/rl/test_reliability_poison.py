@@ -1,5 +1,5 @@
 """Poisoned simulations are counted, not fatal: NaN positions and huge velocities written into random envs'
-cloth state mid-training (through the backend's zero-copy views, ``task.poison``) give those envs the
+cloth state mid-training (through the backend's zero-copy views, ``support.poison``) give those envs the
 divergence penalty and a reset; metrics.csv counts them per iteration; repeat offenders are named."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from clothfling.presets import env_preset, train_preset
 from clothfling.rl.checkpoint import load_checkpoint
 from clothfling.rl.runlog import DIVERGENCE_NAME, REPEAT_DIVERGENCE
 from clothfling.rl.train import train
-from clothfling.task.poison import poison, poison_hook
+from support.poison import poison, poison_hook
 
 ITERATIONS = 3
 

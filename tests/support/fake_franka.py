@@ -1,6 +1,6 @@
 """A stand-in for pylibfranka that records everything it receives (tests of ``clothfling replay``).
 
-``replay(..., client="fake_franka")`` imports it in each arm's process. Each arm appends to
+``replay(..., client="support.fake_franka")`` imports it in each arm's process. Each arm appends to
 ``$FAKE_FRANKA_DIR/<host>.jsonl``: its connection, the start of joint position control and every
 command; its present pose comes from ``$FAKE_FRANKA_DIR/pose_<host>.json`` (7 joint angles).
 """
