@@ -100,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     if not _wants_help(argv):
         errs.quiet_libraries(verbose)  # imports Warp: not for a --help
     try:
-        _dispatch(argv)
+        with errs.config_warnings_as_lines():
+            _dispatch(argv)
     except TrainingInterrupted as err:
         print(f"clothfling: {err}", file=sys.stderr)
         return 128 + err.signum

@@ -17,7 +17,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from clothfling.config import ConfigError
+from clothfling.config import ConfigError, ConfigWarning
 
 VERBOSE_FLAG = "--verbose"
 
@@ -157,6 +157,24 @@ def one_line_parse_errors():
             raise UsageError(line)
 
     with hook(handle):
+        yield
+
+
+@contextlib.contextmanager
+def config_warnings_as_lines():
+    """Each ``ConfigWarning`` once, as one ``clothfling: warning:`` line on stderr like the CLI's other
+    warnings (not Python's two-line file:line form); any other warning is shown as it was."""
+    shown, seen = warnings.showwarning, set()
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        if not issubclass(category, ConfigWarning):
+            shown(message, category, filename, lineno, file, line)
+        elif str(message) not in seen:
+            seen.add(str(message))
+            print(f"clothfling: warning: {one_line(str(message))}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
         yield
 
 

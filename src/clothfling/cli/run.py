@@ -12,8 +12,9 @@ import tyro
 
 from clothfling.cli import errors as errs
 from clothfling.cli.overrides import Overrides, apply, pending
-from clothfling.config import ABLATIONS, METHOD_REGISTRY, METHODS, ConfigError, EvalCfg
+from clothfling.config import ABLATIONS, METHOD_REGISTRY, METHODS, ConfigError, EvalCfg, check_pairs
 from clothfling.config import registry as reg
+from clothfling.config.cross import named_fields
 from clothfling.presets import PRESETS, REGISTRIES, REGISTRY
 
 PresetName = Literal[PRESETS]  # the registries' names (presets.REGISTRY, config.METHOD_REGISTRY)
@@ -36,10 +37,12 @@ def _resolved(
     air: str | None = None,
     limits: str | None = None,
 ):
-    """The preset's TrainCfg with CLI overrides applied (each override re-validated by the dataclasses)."""
+    """The preset's TrainCfg with CLI overrides applied (each override re-validated by the dataclasses),
+    its cross-field pairs checked (``config.cross``)."""
     from clothfling.presets import train_preset
 
-    cfg = apply(train_preset(preset, method), pending())
+    over = pending()
+    cfg = apply(train_preset(preset, method), over)
     env = cfg.env
     if device is not None:
         env = dataclasses.replace(env, sim=dataclasses.replace(env.sim, device=device))
@@ -58,7 +61,7 @@ def _resolved(
         cfg = dataclasses.replace(cfg, iterations=iterations)
     if seed is not None:
         cfg = dataclasses.replace(cfg, seed=seed)
-    return cfg
+    return check_pairs(cfg, named_fields(over.fields))  # after the shortcuts: one may make a field moot
 
 
 def _prepare_run(device: str, progress: bool = True) -> None:

@@ -4,6 +4,8 @@ Torch-free, so the CLI can parse and check a config before any heavy import. Rea
 missing, unknown, mistyped or non-finite field) and every failure is a ``ConfigError`` naming the
 dotted field. An override (``--env.cloth.drag 0``, or a partial JSON via ``--config FILE``) is merged
 into the full config's JSON and read back the same strict way, so it is checked like a saved config.
+Fields that another field makes moot (``config.cross``) are checked once a config is whole: here for a
+saved one, by the CLI for the one it resolves (after its shortcut flags, with the fields it named).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import typing
 from typing import Any
 
 from clothfling.config.checks import ConfigError
+from clothfling.config.cross import check_pairs
 from clothfling.config.run import TrainCfg
 
 ADDED_FIELDS = (
@@ -138,8 +141,9 @@ def _named(source: str, build, *args):
 
 
 def parse_config(text: str, source: str = "config") -> TrainCfg:
-    """A TrainCfg from JSON text; every problem is a ConfigError naming ``source`` and the field."""
-    return _named(source, _build, TrainCfg, _json_object(text, source))
+    """A saved TrainCfg from JSON text; every problem is a ConfigError naming ``source`` and the field.
+    A field that another makes moot is a ``config.cross`` warning, never an error: a saved run loads."""
+    return check_pairs(_named(source, _build, TrainCfg, _json_object(text, source)))
 
 
 def _merge(base: dict, over: dict, prefix: str = "") -> dict:
