@@ -56,3 +56,19 @@ def test_eval_never_replaces_an_eval_json_unasked(tmp_path, capsys):
     assert hashlib.sha256(path.read_bytes()).hexdigest() == before
     assert main(["eval", str(run), "--untrained", "--cloths", "1", "--no-progress", "--force"]) == 0
     assert "kept" not in path.read_text() and '"env_sha256"' in path.read_text()
+
+
+def test_reproduce_applies_every_method_to_the_preset_itself(monkeypatch, tmp_path):
+    """A first ablation's changes (single-material's fixed material) must not outlive it: each method's
+    run is the preset's full config with that method applied, whatever the order of --methods."""
+    from clothfling.eval import reproduce as rep
+    from clothfling.presets import train_preset
+
+    seen = {}
+    monkeypatch.setattr(rep, "reproduce", lambda cfg, methods, *a, **k: seen.update(cfg=cfg) or tmp_path)
+    methods = ["--methods", "single-material", "full"]
+    argv = ["reproduce", "--preset", "variety", *methods, "--out", str(tmp_path)]
+    assert main(argv) == 0
+    full = rep.cfg_for(seen["cfg"], "full").env
+    assert full.material == train_preset("variety").env.material
+    assert rep.cfg_for(seen["cfg"], "single-material").env.material != full.material

@@ -329,8 +329,10 @@ def reproduce(
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; pass a folder for the report")
     ev = EvalCfg(n_cloths=cloths, batch_envs=max(1, min(cloths, 100)))
+    # the base is the preset's full method: each method is applied to it (a first ablation's changes,
+    # e.g. single-material's fixed material, would otherwise outlive it in the later methods' runs)
     cfg = _resolved(
-        preset, methods[0], device=device, iterations=iterations, seed=seeds[0], air=air, limits=limits
+        preset, "full", device=device, iterations=iterations, seed=seeds[0], air=air, limits=limits
     )
     _prepare_run(device, progress=not no_progress)
     path = run_reproduce(
