@@ -215,6 +215,12 @@ CASES: list[Case] = [
         "train-range", "flags", "clothfling train --preset ci --envs 0", r"env\.num_envs = 0 is out of range"
     ),
     Case(
+        "moot-field",
+        "flags",
+        "clothfling train --preset ci --ppo.schedule fixed --ppo.desired-kl 0.02",
+        r"ppo\.desired_kl = 0\.02 has no effect with ppo\.schedule",
+    ),
+    Case(
         "train-preset", "flags", "clothfling train --preset nope", r"--preset = 'nope' is not allowed; choose"
     ),
     Case("train-method", "flags", "clothfling train --method nope", r"--method = 'nope' is not allowed"),
@@ -343,7 +349,7 @@ CASES: list[Case] = [
         "ckpt-empty-folder",
         "checkpoint",
         "clothfling eval TMP/emptyrun",
-        r"no model_<iteration>\.pt checkpoint in",
+        r"no model_<iteration>\.pt checkpoint or policy\.pt in",
         _with_dir("clothfling eval TMP/emptyrun", "emptyrun"),
     ),
     # -- output paths ---------------------------------------------------------------------------------
@@ -378,7 +384,7 @@ CASES: list[Case] = [
         "out-full-disk",
         "--out",
         "clothfling eval RUN --json TMP/out/e.json  (disk full: ENOSPC)",
-        r"cannot write or read .*e\.json: No space left on device \[ENOSPC\]",
+        r"cannot write or read .*e\.(json|cloths\.jsonl\.gz): No space left on device \[ENOSPC\]",
         _no_space,
     ),
     Case(
