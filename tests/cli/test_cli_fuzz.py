@@ -2,7 +2,8 @@
 
 Each must exit 0 or 2, print no traceback and at most one error line, and touch nothing outside its
 own folder. The subcommands, their flags and types, and the nested config fields come from the real
-CLI (``SUBCOMMANDS``' signatures, ``overrides.leaves``), so a new flag is fuzzed without a change here.
+CLI (``SUBCOMMANDS``' signatures, ``overrides.leaves``), so a new flag is fuzzed without a change here;
+since 500 random lines leave some flags out, every flag and config field also gets two lines of its own.
 Commands run in-process with the heavy work faked (``support.cli_fuzz.install_fakes``); what a user's
 command line meets before the work (parsing, config building, every check) is real.
 ``CLOTHFLING_FUZZ_EXAMPLES=N`` runs N cases instead (more cases explore further; CI runs 500), and
@@ -284,6 +285,35 @@ def _listing(path: Path) -> set[str]:
     return {p.name for p in path.iterdir()} - {".hypothesis"}
 
 
+def _run_in_own_folder(line: list, base: Path, trained: Path, monkeypatch) -> tuple[list[str], Outcome]:
+    """Run one line in a fresh folder under ``base`` (its cwd and HOME), then remove the folder."""
+    folder = Path(tempfile.mkdtemp(dir=base))
+    (folder / "home").mkdir()
+    argv = _materialise(line, folder, trained)
+    with monkeypatch.context() as mp:
+        mp.chdir(folder)
+        mp.setenv("HOME", str(folder / "home"))
+        outcome = run_line(argv, folder)
+    fz.chmod_back(folder)
+    shutil.rmtree(folder)
+    return argv, outcome
+
+
+def every_flag() -> list[tuple[str, Param]]:
+    """(subcommand, flag) for every flag of every subcommand and every nested config field (each under
+    one of the subcommands that take them, in turn)."""
+    out = [(name, p) for name in sorted(SUBCOMMANDS) for p in params(name) if not p.positional]
+    takers = sorted(ov.OVERRIDABLE)
+    for i, (field, hint, _) in enumerate(ov.leaves()):
+        name = next(n for n in takers[i % len(takers) :] + takers if field.split(".")[0] not in _own(n))
+        out.append((name, Param("--" + field, hint, False)))
+    return out
+
+
+def _own(name: str) -> set[str]:
+    return {p.flag[2:] for p in params(name)}
+
+
 def test_random_command_lines_exit_cleanly(trained, tmp_path, monkeypatch):
     base = Path(tempfile.mkdtemp(dir=tmp_path))
     fz.install_fakes(monkeypatch)
@@ -302,15 +332,7 @@ def test_random_command_lines_exit_cleanly(trained, tmp_path, monkeypatch):
     )
     @given(command_lines())
     def check(line):
-        folder = Path(tempfile.mkdtemp(dir=base))
-        (folder / "home").mkdir()
-        argv = _materialise(line, folder, trained)
-        with monkeypatch.context() as mp:
-            mp.chdir(folder)
-            mp.setenv("HOME", str(folder / "home"))
-            outcome = run_line(argv, folder)
-        fz.chmod_back(folder)
-        shutil.rmtree(folder)
+        argv, outcome = _run_in_own_folder(line, base, trained, monkeypatch)
         seen[(argv[0], outcome.code)] += 1
         worked[argv[0]] += bool(outcome.reached)
         if LOG:
@@ -329,6 +351,47 @@ def test_random_command_lines_exit_cleanly(trained, tmp_path, monkeypatch):
     print(f"\nfuzzed {total} command lines ({summary}); reached the work: {dict(worked)}", file=sys.stderr)
     assert total >= EXAMPLES
     assert len({k[0] for k in seen}) == len(SUBCOMMANDS)
+
+
+def test_every_flag_and_config_field_exits_cleanly(trained, tmp_path, monkeypatch):
+    """The random lines name a few flags each, so 500 of them leave some out (82 of the 97 flags and 31
+    of the 123 config fields, measured). Here each gets two lines of its own, with a plausible value and
+    with hypothesis's simplest draw of any value (0, nan, a missing path, an empty list, ...), held to the
+    same property."""
+    base = Path(tempfile.mkdtemp(dir=tmp_path))
+    fz.install_fakes(monkeypatch)
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)
+    flags = every_flag()
+    done = []
+
+    @settings(
+        max_examples=1,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(st.data())
+    def check(data):
+        done.clear()
+        for name, p in flags:
+            for clean in (True, False):
+                line = [name, *_flag_tokens(p, data.draw(values(p.hint, clean)), inline=False)]
+                argv, outcome = _run_in_own_folder(line, base, trained, monkeypatch)
+                if LOG:
+                    with open(LOG, "a", encoding="utf-8", errors="backslashreplace") as f:
+                        f.write(f"{outcome.code} {argv!r}\n    {outcome.err.strip()[-300:]!r}\n")
+                bad = problems(outcome)
+                assert not bad, (
+                    f"clothfling {' '.join(map(repr, argv))}:\n" + "\n".join(bad) + f"\n{outcome.err}"
+                )
+                done.append(argv)
+
+    check()
+    assert len(done) == 2 * len(flags) and _listing(base) == set()
+    print(
+        f"\nevery flag: {len(done)} command lines over {len(flags)} flags and config fields", file=sys.stderr
+    )
 
 
 # -- what the fuzz found, kept as cases -----------------------------------------------------------------
