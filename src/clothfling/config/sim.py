@@ -94,7 +94,7 @@ class SimCfg:
     xpbd_kernel: Literal["env-thread", "block"] = "env-thread"
     """Warp kernel shape of the xpbd backend: one thread per env (the reference), or one block per env
     with lanes over particles and constraint colours (``sim.xpbd.block``, shaped for thousands of envs
-    on a GPU; statistically equal to the reference, tests/test_block_kernel.py). Stays "env-thread" on
+    on a GPU; statistically equal to the reference, tests/sim/test_block_kernel.py). Stays "env-thread" on
     CUDA too until scripts/device-check.sh has run the block kernel on a GPU."""
     vbd_material: Literal["springs", "neo-hookean"] = "springs"
     """VBD constitutive model: the XPBD backend's springs (woven cloth, the default) or Newton's
@@ -135,7 +135,7 @@ class SimCfg:
     ctypes drops the GIL). Bitwise equal to 1 thread; 1.46x wall speed-up at 64 envs on 2 cores."""
     cpu_impl: Literal["numba", "warp"] = "numba"
     """Code that steps the xpbd backend on ``cpu``: numba, with 16 envs per vector instruction and the
-    same float32 operations as Warp's kernels (``sim.xpbd.numba``; bitwise equal, tests/test_cpu_parity.py),
+    same float32 operations as Warp's kernels (``sim.xpbd.numba``; bitwise equal, tests/sim/test_cpu_parity.py),
     or Warp's scalar CPU kernels, the reference. Why numba by default: ~6x Warp's speed per core on
     AVX-512 (``clothfling bench --sections env`` runs both). CUDA always runs Warp."""
     xpbd_shortcuts: bool = True
