@@ -135,7 +135,7 @@ class SimCfg:
     ctypes drops the GIL). Bitwise equal to 1 thread; 1.46x wall speed-up at 64 envs on 2 cores."""
     cpu_impl: Literal["numba", "warp"] = "numba"
     """Code that steps the xpbd backend on ``cpu``: numba, with 16 envs per vector instruction and the
-    same float32 operations as Warp's kernels (``sim.xpbd.numba``; bitwise equal, tests/sim/test_cpu_parity.py),
+    same float32 operations as Warp's kernels (``sim.xpbd.numba``; bitwise equal: tests/sim/test_cpu_parity),
     or Warp's scalar CPU kernels, the reference. Why numba by default: ~6x Warp's speed per core on
     AVX-512 (``clothfling bench --sections env`` runs both). CUDA always runs Warp."""
     xpbd_shortcuts: bool = True
