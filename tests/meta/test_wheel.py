@@ -7,7 +7,6 @@ the dependencies through a path file pointing at this venv's site-packages (dire
 clothfling it imports is the wheel's, which the test checks.
 """
 
-import json
 import os
 import site
 import subprocess
@@ -19,6 +18,7 @@ from pathlib import Path
 import pytest
 
 import clothfling
+from clothfling.eval.results import read_results
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -89,5 +89,5 @@ def test_wheel_installs_alone_and_runs(tmp_path):
     done = _run([str(cli), "eval", str(run), "--untrained", "--cloths", "2", "--no-progress"], env=env)
     assert "compiling the cloth kernels, first run only" in done.stderr  # an empty numba cache
     assert "CUDA driver" not in done.stderr  # Warp's native no-driver line only with --verbose
-    result = json.loads((run / "eval_untrained.json").read_text())
+    result = read_results(run / "eval_untrained.json")  # the per-cloth rows sit beside it, gzipped
     assert result["n_cloths"] == 2 and len(result["per_cloth"]) == 2
