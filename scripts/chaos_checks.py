@@ -5,9 +5,10 @@ checkpoint loads with ``weights_only``, NPZ arrays read, PNG decodes, MP4 counts
 passes the checker, CSV rows are whole, text ends in a newline, TensorBoard records pass their CRCs) or
 is an atomic write's temporary file (``.<name>.<random>.tmp``, or a file in a temporary folder named
 alike; never read as data). At the end: every file equals the uninterrupted run's, tensors with
-``torch.equal``, NPZ arrays with ``np.array_equal`` (the zip members carry the time of writing),
-everything else byte for byte. TensorBoard event files are not compared: each holds the wall time of
-every scalar and the writer's start time in its name.
+``torch.equal``, NPZ arrays with ``np.array_equal`` (the zip members carry the time of writing), a
+TorchScript file record by record (``_script_record``: its id and the order of its constant lines vary
+from process to process), everything else byte for byte. TensorBoard event files are not compared:
+each holds the wall time of every scalar and the writer's start time in its name.
 """
 
 from __future__ import annotations
@@ -208,6 +209,33 @@ def _bytes_differing(a: bytes, b: bytes) -> int:
     return abs(len(a) - len(b)) + sum(x != y for x, y in zip(a, b, strict=False))
 
 
+def _script_record(name: str, a: bytes, b: bytes) -> bool:
+    """Two records of a TorchScript archive hold the same. Its ``.data/serialization_id`` is a hash of
+    the records, so it is not compared; generated code declares a module's ``Final`` constants in the
+    order of a Python set, which changes with the process's string hashing (``in_features`` before or
+    after ``out_features``), so those lines are compared as a set. Everything else, byte for byte."""
+    if a == b or name.endswith("/.data/serialization_id"):
+        return True
+    if not ("/code/" in name and name.endswith(".py")):
+        return False
+    lines_a, lines_b = a.splitlines(), b.splitlines()
+    final_a, final_b = ([x for x in lines if b": Final[" in x] for lines in (lines_a, lines_b))
+    rest_a, rest_b = ([x for x in lines if b": Final[" not in x] for lines in (lines_a, lines_b))
+    return rest_a == rest_b and sorted(final_a) == sorted(final_b)
+
+
+def _compare_script(a: Path, b: Path, rel: Path) -> int:
+    """A TorchScript file against the reference's, record by record; the bytes compared."""
+    with zipfile.ZipFile(a) as za, zipfile.ZipFile(b) as zb:
+        if za.namelist() != zb.namelist():
+            raise ChaosError(f"{rel}: records {za.namelist()} vs {zb.namelist()}")
+        for name in za.namelist():
+            da, db = za.read(name), zb.read(name)
+            if not _script_record(name, da, db):
+                raise ChaosError(f"{rel}: record {name}: {_bytes_differing(da, db)} bytes differ")
+        return a.stat().st_size
+
+
 def compare_trees(ref: Path, out: Path) -> dict[str, int]:
     """Every file of ``out`` against ``ref`` (same relative paths): counts of files, tensors and arrays
     compared and of bytes that differ (0, or this raises). ``out`` must hold no temporary file and no
@@ -238,6 +266,9 @@ def compare_trees(ref: Path, out: Path) -> dict[str, int]:
             counts["tensors"] += _equal(
                 torch.load(a, weights_only=True), torch.load(b, weights_only=True), str(rel)
             )
+            continue
+        if rel.suffix == ".pt":  # TorchScript: its records (weights, pickles, code)
+            counts["bytes_compared"] += _compare_script(a, b, rel)
             continue
         da, db = a.read_bytes(), b.read_bytes()
         counts["bytes_compared"] += len(da)

@@ -108,6 +108,35 @@ def test_compare_finds_a_changed_tensor_byte_or_array(tmp_path):
         compare_trees(ref, out)
 
 
+def _script_saved(path: Path, hash_seed: int, weight: float = 0.0) -> None:
+    """A TorchScript Linear saved by a fresh process with ``PYTHONHASHSEED=hash_seed``."""
+    code = (
+        "import sys, torch\n"
+        "torch.manual_seed(0)\n"
+        "m = torch.nn.Sequential(torch.nn.Linear(4, 3))\n"
+        "m[0].weight.data[0, 0] += float(sys.argv[2])\n"
+        "torch.jit.save(torch.jit.script(m), sys.argv[1])\n"
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "PYTHONHASHSEED": str(hash_seed)}
+    subprocess.run([sys.executable, "-c", code, str(path), str(weight)], env=env, check=True)
+
+
+def test_compare_takes_torchscript_files_record_by_record(tmp_path):
+    """The same module scripted by two processes: TorchScript writes a module's constant lines in the
+    order of a Python set (hash seeds 0 and 2 give the two orders) and an id hashed from its records, so
+    the bytes differ; the chaos export failed on it once (``policy_jit.pt: 6952 bytes differ``). Compared
+    record by record they are equal, and a changed weight is still found."""
+    ref, out = tmp_path / "ref" / "policy_jit.pt", tmp_path / "out" / "policy_jit.pt"
+    _script_saved(ref, 0)
+    _script_saved(out, 2)
+    assert ref.read_bytes() != out.read_bytes()
+    assert compare_trees(ref.parent, out.parent)["bytes_differing"] == 0
+    _script_saved(out, 0, weight=0.5)
+    with pytest.raises(ChaosError, match=r"policy_jit\.pt: record .*/data/0: \d bytes differ"):
+        compare_trees(ref.parent, out.parent)
+
+
 def _slow_writer(target: Path) -> subprocess.Popen:
     """A process that writes ``target`` through ``atomic_output`` for ever (a video encoder's pace)."""
     code = (
