@@ -6,7 +6,8 @@
 #
 # Writes OUT_DIR/bench_peers.json (clothfling bench --sections peers: every row at 1 and 8 envs, the
 # full swing scene; ~1 h on 2 cores, most of it Newton VBD and Style3D) and OUT_DIR/roofline.json
-# (scripts/roofline.py: the 16-env numba frame against the cores' ceilings; ~2 min).
+# (scripts/roofline.py: the 16-env numba frame against the cores' ceilings), then prints the docs'
+# Markdown of both (scripts/peers_table.py) to paste where docs/benchmarks.md's marker comments stand.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-docs/data}"
@@ -20,5 +21,8 @@ if missing:
 PY
 uptime
 clothfling bench --sections peers --json "$out/bench_peers.json" --no-progress
-python scripts/roofline.py > "$out/roofline.json"
+python scripts/roofline.py --json "$out/roofline.json"
 uptime
+python scripts/peers_table.py "$out/bench_peers.json"
+echo
+python scripts/peers_table.py --roofline "$out/roofline.json"
