@@ -17,7 +17,9 @@ Settings, from Genesis's own docs and examples (docs/benchmarks.md, "Peers"):
   grasp targets are written twice a frame;
 - our cloth's areal density (``rho``) and friction replace the defaults; the PBD solver's stretch
   iterations are its default (``max_stretch_solver_iterations=4``); self-contact is the PBD solver's
-  particle-particle collision (spatial hash); air is its ``air_resistance`` damping.
+  particle-particle collision (spatial hash); air is its ``air_resistance`` damping;
+- the PBD domain is the scene's (``DOMAIN``), as ``PBDOptions``' docstring asks: it sizes the spatial
+  hash.
 
 Genesis can be initialised once a process (``gs.init``), on the CPU backend here; a second call
 with another backend would raise, so the row shares the first initialisation.
@@ -35,6 +37,13 @@ from clothfling.bench.peers.scene import PeerScene
 STEPS_PER_FRAME = 2
 """Genesis steps per 1/120 s frame (dt 4.17 ms, the tutorial's 4 ms)."""
 SUBSTEPS = 10
+DOMAIN = ((-2.0, -2.0, 0.0), (2.0, 2.0, 2.0))
+"""``PBDOptions`` lower and upper bound [m]: the grasped edge swings +-0.15 m in x and z around
+(0, 0, 0.9), the sheet is 0.7 m, and 2 m leaves room for the landing. The bounds size the spatial
+hash of the self-contact (``PBDOptions``: "if a small bound is given, it's used for the hash grid;
+otherwise, we use a default value of a 150^3 cube ... not ideal"), which the default +-100 m gets.
+Measured on the smoke scene, 1 env, machine loaded (2026-12-22): 651 ms a ``scene.step`` with the
+default bounds (hash grid 150^3), 15.6 ms with these (32 x 32 x 16)."""
 
 
 def _init_cpu(gs) -> None:
@@ -59,7 +68,7 @@ class GenesisPbd:
         _init_cpu(gs)
         self.scene, self.envs = scene, envs
         dt = scene.frame_dt / STEPS_PER_FRAME
-        pbd = gs.options.PBDOptions(particle_size=scene.spacing)
+        pbd = gs.options.PBDOptions(particle_size=scene.spacing, lower_bound=DOMAIN[0], upper_bound=DOMAIN[1])
         self._gs_scene = gs.Scene(
             sim_options=gs.options.SimOptions(dt=dt, substeps=SUBSTEPS, gravity=(0.0, 0.0, -9.81)),
             pbd_options=pbd,
@@ -90,6 +99,7 @@ class GenesisPbd:
             "substeps": SUBSTEPS,
             "steps_per_frame": STEPS_PER_FRAME,
             "particle_size": scene.spacing,
+            "domain": [list(DOMAIN[0]), list(DOMAIN[1])],
             "particles": int(self._x0.shape[0]),
             "material": {
                 k: getattr(material, k)
