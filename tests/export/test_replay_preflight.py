@@ -59,6 +59,15 @@ CASES = {
     "table": (_moved({1: 2.3, 3: 0.5, 5: 1.2}), "arm 1 TCP at z = "),
     "workspace": (_moved({0: -2.8}), "arm 1 TCP y = "),
     "arm-arm": (_moved({1: 1.4, 3: 1.4, 8: 1.4, 10: 1.4}), "arm 1 link"),
+    # every joint within its velocity, acceleration and jerk limits, the TCP over its own (searched for)
+    "tcp-speed": (
+        _moved({0: 0.516, 1: -0.288, 2: 0.348, 3: 0.591, 4: 0.478, 5: 0.47, 6: 0.622}, 0.5, 1.1),
+        "panda cart_speed limit broken at arm 1 TCP",
+    ),
+    "tcp-acceleration": (
+        _moved({0: 0.049, 1: -0.028, 2: 0.036, 3: 0.046, 4: 0.055, 5: 0.066}, 0.5, 0.65),
+        "panda cart_acc limit broken at arm 1 TCP",
+    ),
 }
 
 
