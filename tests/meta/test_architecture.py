@@ -212,3 +212,9 @@ def test_the_walk_sees_hidden_relative_and_submodule_imports(tmp_path):
         ("p.c", "p.sub.b", 1),
         ("p.c", "p.sub", 1),  # ``__name__`` is no submodule: the package itself
     }
+
+
+def test_the_readmes_flow_line_is_the_layout_pages():
+    """The README shows the same flow line, so the front page cannot drift from the tested one."""
+    readme = (ROOT / "README.md").read_text()
+    assert flow_layers(readme) == flow_layers(LAYOUT.read_text())
