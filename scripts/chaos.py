@@ -10,7 +10,9 @@ while planned kills remain, alternately killed
 - at a random instant: ``uniform(window)`` seconds after its start, wherever it is, or
 - inside a write: after a random delay, when a temporary file of an atomic write appears (polled
   every 0.5 ms, killed 0-3 ms later, drawn); the kill counts as inside a write only if that temporary
-  file is still there once the process is dead, i.e. the kill landed before the rename,
+  file is still there once the process is dead, i.e. the kill landed before the rename. One that came
+  after the rename is a kill all the same (checked, and the run goes on from it) but is not counted
+  among the planned kills: the next kill is again a write kill,
 
 and then run again as a user would after a crash (``train --resume DIR`` once config.json exists; the
 same ``reproduce`` or ``export`` command). After every kill each file under the job's folder is checked
@@ -47,6 +49,7 @@ POLL_S = 0.0005
 MAX_LAG_S = 0.003  # [s] a checkpoint's write and fsync take a few ms here
 TIMEOUT_S = 900.0
 MAX_REDRAWS = 12  # per job: planned kills drawn again after their command finished first
+MAX_LATE = 30  # per job: write kills that landed after the rename (drawn again as write kills)
 
 Argv = Callable[[Path], list[str]]
 """A command's arguments after ``clothfling``, given the job's folder (train resumes once it can)."""
@@ -93,11 +96,14 @@ class Report:
     compared: dict[str, int]
     wall_s: float
     redrawn: int = 0  # planned kills drawn again: their command finished first
+    late: list[Kill] = field(default_factory=list)  # write kills after the rename: survived, drawn again
 
     def line(self) -> str:
         inside = sum(k.inside_write for k in self.kills)
         c = self.compared
         again = f" ({self.redrawn} drawn again: the command had finished)" if self.redrawn else ""
+        if self.late:
+            again += f" (and {len(self.late)} write kills that came after the rename, drawn again)"
         return (
             f"{self.job}: {len(self.kills)} kills landed{again} ({inside} inside a write); "
             f"{self.files_checked} files checked after kills, all complete and valid; final: {c['files']} "
@@ -194,13 +200,16 @@ def run_step(
     return p.returncode, Kill(-1, mode, at, left), at
 
 
-def run_job(job: Job, root: Path, kills: int, rng: random.Random | None) -> tuple[list[Kill], int, int, int]:
+def run_job(
+    job: Job, root: Path, kills: int, rng: random.Random | None
+) -> tuple[list[Kill], int, int, int, list[Kill]]:
     """Run ``job`` in ``root`` with ``kills`` kills (rng None: uninterrupted); (kills, files checked,
-    TensorBoard files cut, kills drawn again)."""
+    TensorBoard files cut, kills drawn again after a miss, write kills that came after the rename)."""
     root.mkdir(parents=True, exist_ok=True)
     _log(root).unlink(missing_ok=True)
     job.setup(root)
     done: list[Kill] = []
+    late: list[Kill] = []  # write kills that landed after the rename
     checked = cut = step = mine = redrawn = 0  # mine: kills landed in this step
     cap = None  # [s] 0.8 of this step's shortest finished duration under a planned kill: a window's end
     quotas = job.quotas(kills)
@@ -215,10 +224,15 @@ def run_job(job: Job, root: Path, kills: int, rng: random.Random | None) -> tupl
         if kill is not None and code == -signal.SIGKILL:
             shutil.rmtree(snap)
             kill.step = step
-            done.append(kill)
-            mine += 1
             n, c = check_tree(root)
             checked, cut = checked + n, cut + c
+            if mode == "write" and not kill.inside_write:  # after the rename: a kill, not a write's
+                late.append(kill)
+                if len(late) > MAX_LATE:
+                    raise ChaosError(f"{job.name}: {len(late)} write kills came after the rename")
+                continue
+            done.append(kill)
+            mine += 1
             continue
         if code != 0:
             tail = _log(root).read_text(errors="replace")[-3000:]
@@ -232,7 +246,7 @@ def run_job(job: Job, root: Path, kills: int, rng: random.Random | None) -> tupl
             continue
         step, mine, cap = step + 1, 0, None
     _log(root).unlink()
-    return done, checked, cut, redrawn
+    return done, checked, cut, redrawn, late
 
 
 def chaos(job: Job, work: Path, kills: int, seed: int) -> Report:
@@ -242,9 +256,9 @@ def chaos(job: Job, work: Path, kills: int, seed: int) -> Report:
     for folder in (ref, out):
         shutil.rmtree(folder, ignore_errors=True)
     run_job(job, ref, 0, None)
-    done, checked, cut, redrawn = run_job(job, out, kills, random.Random(seed))
+    done, checked, cut, redrawn, late = run_job(job, out, kills, random.Random(seed))
     compared = compare_trees(ref, out)
-    return Report(job.name, done, checked, cut, compared, time.monotonic() - t0, redrawn)
+    return Report(job.name, done, checked, cut, compared, time.monotonic() - t0, redrawn, late)
 
 
 # -- the jobs ---------------------------------------------------------------------------------------
@@ -313,6 +327,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"inside a write ({', '.join(f'{n} {b:,} B' for n, b in k.left.items())})" if k.left else ""
             )
             print(f"  step {k.step} {k.mode:7s} at {k.at_s:6.2f} s {where}")
+        for k in report.late:
+            print(f"  step {k.step} write   at {k.at_s:6.2f} s after the rename (not counted; drawn again)")
     return 1 if failed else 0
 
 

@@ -1,7 +1,9 @@
 """A planned chaos kill always lands: a command that finished before its kill was due is a miss, its
 folder is put back as the command found it, and the kill is drawn again before the shortest duration
 seen (``scripts/chaos.py``). Before, a miss ended the job with fewer kills than planned: on a machine
-faster than the one the windows were set on, ``reproduce`` finished after 3 of its 6 kills.
+faster than the one the windows were set on, ``reproduce`` finished after 3 of its 6 kills. Likewise a
+write kill that fired after its file was renamed is survived but drawn again, so the planned write kills
+all land inside writes.
 
 The commands here are tiny Python programs (launched like the CLI, in their own process group), so the
 test checks the scheduling in seconds, not the CLI.
@@ -36,8 +38,10 @@ def _launch(args, root, log):
 def test_a_kill_due_after_the_end_is_drawn_again_from_where_the_command_began(tmp_path, monkeypatch):
     monkeypatch.setattr(chaos, "_launch", _launch)
     job = chaos.Job("t", (chaos.Step(lambda root: ["x"], (30.0, 40.0)),))  # far past its 0.6 s
-    done, checked, cut, redrawn = chaos.run_job(job, tmp_path / "t", 1, random.Random(0))
-    assert redrawn == 1 and len(done) == 1 and done[0].mode == "instant" and checked == cut == 0
+    done, checked, cut, redrawn, late = chaos.run_job(job, tmp_path / "t", 1, random.Random(0))
+    assert (
+        redrawn == 1 and len(done) == 1 and done[0].mode == "instant" and checked == cut == 0 and late == []
+    )
     # the missed run's out_0.txt was taken back with its folder; the last run wrote out_0.txt again
     assert sorted(p.name for p in (tmp_path / "t").iterdir()) == ["out_0.txt"]
     assert not (tmp_path / "t.before").exists()
@@ -49,3 +53,32 @@ def test_a_job_whose_kills_never_land_fails(tmp_path, monkeypatch):
     job = chaos.Job("t", (chaos.Step(lambda root: ["x"], (30.0, 40.0)),))
     with pytest.raises(chaos.ChaosError, match="planned kills missed"):
         chaos.run_job(job, tmp_path / "t", 1, random.Random(0))
+
+
+def test_a_write_kill_after_the_rename_is_survived_but_not_counted(tmp_path, monkeypatch):
+    """A write kill that fired after its file was renamed into place killed a command all the same (the
+    tree is checked and the run goes on from it), but not inside a write: the next kill is again a write
+    kill, so a job's planned write kills all land inside writes (the slow train test needs 3)."""
+    modes, script = (
+        [],
+        iter(
+            [
+                (-9, chaos.Kill(-1, "instant", 1.0)),
+                (-9, chaos.Kill(-1, "write", 2.0)),  # its temporary file was gone: after the rename
+                (-9, chaos.Kill(-1, "write", 3.0, {"run/.model_3.pt.x.tmp": 10})),
+                (0, None),
+            ]
+        ),
+    )
+
+    def run_step(args, root, mode, delay, lag=0.0):
+        modes.append(mode)
+        chaos._log(root).touch()  # the commands' log, which the job removes at its end
+        code, kill = next(script)
+        return code, kill, 1.0
+
+    monkeypatch.setattr(chaos, "run_step", run_step)
+    job = chaos.Job("t", (chaos.Step(lambda root: ["x"], (1.0, 2.0)),))
+    done, checked, cut, redrawn, late = chaos.run_job(job, tmp_path / "t", 2, random.Random(0))
+    assert modes == ["instant", "write", "write", None]
+    assert [k.at_s for k in done] == [1.0, 3.0] and [k.at_s for k in late] == [2.0] and redrawn == 0
