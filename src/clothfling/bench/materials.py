@@ -21,7 +21,7 @@ from dataclasses import replace
 import torch
 
 from clothfling.bench.swing import swing_scene
-from clothfling.config import MATERIAL_FIELDS, MaterialCfg, MaterialRanges, ProbeCfg
+from clothfling.config import MATERIAL_FIELDS, EnvCfg, MaterialCfg, MaterialRanges, ProbeCfg
 from clothfling.presets import env_preset
 from clothfling.sim import draw_materials
 
@@ -59,12 +59,18 @@ def materials_section(opts) -> dict:
     }
 
 
-def probe_dataset(probe: ProbeCfg, n: int, seed: int, device: str) -> tuple[torch.Tensor, torch.Tensor]:
+def probe_env(probe: ProbeCfg, device: str, air: str | None = None) -> EnvCfg:
+    """The ``variety`` env probed by ``probe`` on random materials, in ``air`` (None: the preset's)."""
+    base = env_preset("variety")
+    cloth = base.cloth if air is None else replace(base.cloth, air=air)
+    sim = replace(base.sim, device=device)
+    return replace(base, probe=probe, sim=sim, cloth=cloth, material=MaterialCfg("random"))
+
+
+def probe_dataset(base: EnvCfg, n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(n, 64) probing observations and (n, 6) targets (``TARGETS``) of ``n`` randomised cloths."""
     from clothfling.task.env import FlingEnv
 
-    base = env_preset("variety")
-    base = replace(base, probe=probe, sim=replace(base.sim, device=device), material=MaterialCfg("random"))
     xs, ys = [], []
     for k in range(math.ceil(n / BATCH)):
         env = FlingEnv(replace(base, num_envs=min(BATCH, n - k * BATCH), seed=seed + k))
@@ -96,8 +102,10 @@ def probe_material_section(opts) -> dict:
     out: dict = {"train_cloths": n_fit, "test_cloths": n_test, "ridge": RIDGE, "targets": list(TARGETS)}
     out["ranges"] = {k: list(getattr(MaterialRanges(), k)) for k in MATERIAL_FIELDS}
     for name, probe in PROBES.items():
-        x_fit, y_fit = probe_dataset(probe, n_fit, 100, opts.device)
-        x_test, y_test = probe_dataset(probe, n_test, 900, opts.device)
+        base = probe_env(probe, opts.device, opts.probe_air)
+        out["air"] = base.cloth.air
+        x_fit, y_fit = probe_dataset(base, n_fit, 100)
+        x_test, y_test = probe_dataset(base, n_test, 900)
         r2 = ridge_r2(x_fit, y_fit, x_test, y_test)
         out[name] = {"probe": vars(probe), "r2": dict(zip(TARGETS, r2.tolist(), strict=True))}
     return out
@@ -117,5 +125,8 @@ def materials_summary(results: dict) -> list[str]:
     probe = results.get("probe_material")
     for name in PROBES if probe else ():
         r2 = probe[name]["r2"]
-        lines.append(f"probe {name}: held-out R^2 " + ", ".join(f"{k} {v:.2f}" for k, v in r2.items()))
+        lines.append(
+            f"probe {name} (air {probe.get('air', 'drag-lift')}): held-out R^2 "
+            + ", ".join(f"{k} {v:.2f}" for k, v in r2.items())
+        )
     return lines

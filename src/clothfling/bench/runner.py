@@ -103,6 +103,9 @@ class BenchOpts:
     frontier_air: Literal["off", "drag-lift"] | None = None
     frontier_limits: Literal["time-scale", "velocity", "off"] | None = None
     """The ``frontier``'s physics, overriding its preset's ``cloth.air`` and ``env.limits`` (None: keep)."""
+    probe_air: Literal["off", "drag-lift"] | None = None
+    """The ``probe_material`` section's ``cloth.air`` (None: the ``variety`` preset's, drag-lift): the
+    probe regression in the paper's physics (off) or in the one the lay-down ablation was made in."""
     peers: tuple[str, ...] = ()
     """Rows of the ``peers`` section to run (empty: all of ``bench.peers.ROWS``)."""
     quick: bool = False
