@@ -230,6 +230,7 @@ def bench(
     frontier_seed: int = 0,
     frontier_air: AirName | None = None,
     frontier_limits: LimitsName | None = None,
+    probe_air: AirName | None = None,
     quick: bool = False,
     no_progress: bool = False,
     sections: tuple[str, ...] = (
@@ -279,6 +280,7 @@ def bench(
         frontier_seed=frontier_seed,
         frontier_air=frontier_air,
         frontier_limits=frontier_limits,
+        probe_air=probe_air,
         quick=quick,
         sections=sections,
         **scales,
