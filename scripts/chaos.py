@@ -20,11 +20,12 @@ complete and valid or absent (``chaos_checks.check_tree``); at the end every fil
 (``chaos_checks.compare_trees``).
 
 A command that finishes before its planned kill (an instant drawn past its end: a faster machine, or a
-re-run that reuses what was done) is a miss, not a kill: its folder is put back as the command found it
-(a copy taken before each planned kill) and the kill is drawn again, with the window's end cut to 0.8 of
-the shortest duration seen, so every planned kill lands on any machine (at most ``MAX_REDRAWS``). The
-RNG is seeded, so the plan of kills is the same on every run; where a kill lands depends on the
-machine's speed.
+re-run that reuses what was done), or whose work was all on disk when the kill came (``Step.finished``:
+train's last checkpoint; a resume of a finished run is refused as "nothing to train"), is a miss, not a
+kill: its folder is put back as the command found it (a copy taken before each planned kill) and the
+kill is drawn again, with the window's end cut to 0.8 of the shortest duration seen, so every planned
+kill lands on any machine (at most ``MAX_REDRAWS``). The RNG is seeded, so the plan of kills is the same
+on every run; where a kill lands depends on the machine's speed.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ Argv = Callable[[Path], list[str]]
 class Step:
     argv: Argv
     window: tuple[float, float]  # [s] after the command's start: its random instants and write delays
+    finished: Callable[[Path], bool] = lambda root: False  # its work is all on disk (a kill came late)
 
 
 @dataclass(frozen=True)
@@ -222,10 +224,14 @@ def run_job(
         snap = _snapshot(root) if mode else None
         code, kill, took = run_step(job.steps[step].argv(root), root, mode, delay, lag)
         if kill is not None and code == -signal.SIGKILL:
-            shutil.rmtree(snap)
             kill.step = step
             n, c = check_tree(root)
             checked, cut = checked + n, cut + c
+            if job.steps[step].finished(root):  # it came after the work (in the exit): a miss all the same
+                code, took = 0, kill.at_s
+            else:
+                shutil.rmtree(snap)
+        if kill is not None and code == -signal.SIGKILL:
             if mode == "write" and not kill.inside_write:  # after the rename: a kill, not a write's
                 late.append(kill)
                 if len(late) > MAX_LATE:
@@ -273,7 +279,10 @@ def train_job(iterations: int = 40, window: tuple[float, float] = (2.0, 16.0)) -
         base = ["train", "--preset", "ci", "--envs", "2", "--seed", "3", "--no-progress"]
         return [*base, "--iterations", str(iterations), "--out", "run"]
 
-    return Job("train", (Step(argv, window),))
+    def finished(root: Path) -> bool:  # the last checkpoint, written after its metrics row
+        return (root / "run" / f"model_{iterations - 1}.pt").is_file()
+
+    return Job("train", (Step(argv, window, finished),))
 
 
 def reproduce_job(iterations: int = 4, cloths: int = 2, window: tuple[float, float] = (1.0, 45.0)) -> Job:

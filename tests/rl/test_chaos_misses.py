@@ -82,3 +82,27 @@ def test_a_write_kill_after_the_rename_is_survived_but_not_counted(tmp_path, mon
     done, checked, cut, redrawn, late = chaos.run_job(job, tmp_path / "t", 2, random.Random(0))
     assert modes == ["instant", "write", "write", None]
     assert [k.at_s for k in done] == [1.0, 3.0] and [k.at_s for k in late] == [2.0] and redrawn == 0
+
+
+def test_a_kill_after_the_work_was_done_is_a_miss(tmp_path, monkeypatch):
+    """A kill that lands once the command's work is all on disk (train killed in its exit, after its
+    last checkpoint) interrupted nothing, and a resume of the finished run is refused as "nothing to
+    train": it is a miss like a command that finished first (put back, drawn again before it)."""
+    calls = []
+
+    def run_step(args, root, mode, delay, lag=0.0):
+        calls.append((mode, delay))
+        chaos._log(root).touch()
+        if len(calls) == 2:  # killed before the work was done
+            return -9, chaos.Kill(-1, "instant", 0.5), 0.5
+        (root / "model_1.pt").write_bytes(b"done")  # the work, on disk
+        return (-9, chaos.Kill(-1, "instant", 1.0), 1.0) if len(calls) == 1 else (0, None, 2.0)
+
+    monkeypatch.setattr(chaos, "run_step", run_step)
+    monkeypatch.setattr(chaos, "check_tree", lambda root: (0, 0))  # the fake checkpoint is not one
+    finished = lambda root: (root / "model_1.pt").is_file()  # noqa: E731
+    job = chaos.Job("t", (chaos.Step(lambda root: ["x"], (1.0, 2.0), finished),))
+    done, checked, cut, redrawn, late = chaos.run_job(job, tmp_path / "t", 1, random.Random(0))
+    assert [m for m, _ in calls] == ["instant", "instant", None] and calls[1][1] <= 0.8
+    assert redrawn == 1 and [k.at_s for k in done] == [0.5] and late == []
+    assert (tmp_path / "t" / "model_1.pt").is_file()  # made again by the last, uninterrupted run
