@@ -3,10 +3,10 @@ folder is put back as the command found it, and the kill is drawn again before t
 seen (``scripts/chaos.py``). Before, a miss ended the job with fewer kills than planned: on a machine
 faster than the one the windows were set on, ``reproduce`` finished after 3 of its 6 kills. Likewise a
 write kill that fired after its file was renamed is survived but drawn again, so the planned write kills
-all land inside writes.
+all land inside writes, and a kill that came once the work was all on disk is a miss too.
 
-The commands here are tiny Python programs (launched like the CLI, in their own process group), so the
-test checks the scheduling in seconds, not the CLI.
+The commands here are tiny Python programs (launched like the CLI, in their own process group) or a
+scripted ``run_step``, so the tests check the scheduling in seconds, not the CLI.
 """
 
 import random
