@@ -209,7 +209,7 @@ def test_reproduce_two_seeds_then_report_from_shipped_folders(tmp_path):
     for name, src in (("full", "full-s0"), ("full-s1", "full-s1"), ("static-start", "static-start-s0")):
         dst = tmp_path / "policies" / name
         dst.mkdir(parents=True)
-        for f in ("config.json", "model_1.pt", "metrics.csv", "eval.json"):
+        for f in ("config.json", "model_1.pt", "metrics.csv", "eval.json", "eval.cloths.jsonl.gz"):
             shutil.copy(out / src / f, dst / f)
         shipped.append(dst)
     before = (shipped[0] / "eval.json").stat().st_mtime_ns

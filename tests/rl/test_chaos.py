@@ -57,7 +57,7 @@ def _complete_files(folder: Path) -> list[Path]:
     graph = helper.make_graph([helper.make_node("Relu", ["obs"], ["actions"])], "g", [x], [y])
     onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), folder / "policy.onnx")
     (folder / "REPORT.md").write_text("# report\n" + "line\n" * 40)
-    (folder / "rows.jsonl.gz").write_bytes(gzip.compress(b'{"a": 1}\n' * 200))
+    (folder / "rows.jsonl.gz").write_bytes(gzip.compress(b'{"a": 1}\n' * 200, mtime=0))
     (folder / LOCK_NAME).write_text(json.dumps({"pid": 1, "host": "h", "started": "t"}))
     writer = SummaryWriter(str(folder / "tb"))
     for i in range(30):
