@@ -205,3 +205,15 @@ def test_roofline_bound_is_the_nearest_ceiling_and_never_an_upper_bound():
     assert set(out["shares"]) == {"divider", "l2_bandwidth_upper", "flops_spec_peak"}
     assert abs(out["shares"]["flops_spec_peak"] - 0.4) < 1e-12 and abs(out["shares"]["divider"] - 0.1) < 1e-12
     assert out["bound"] == "latency"  # 90 % of L2 bandwidth at most, but no known share reaches half
+
+
+def test_the_docs_show_the_committed_measurements():
+    """docs/benchmarks.md's peers and roofline tables are the generators' output of the committed JSON."""
+    import json
+
+    root = Path(__file__).resolve().parents[2]
+    doc = (root / "docs" / "benchmarks.md").read_text()
+    peers = json.loads((root / "docs" / "data" / "bench_peers.json").read_text())
+    roof = json.loads((root / "docs" / "data" / "roofline.json").read_text())
+    assert peers_table(peers).strip() in doc
+    assert roofline_table(roof).strip() in doc
