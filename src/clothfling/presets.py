@@ -7,7 +7,9 @@ under the full Panda limits it did not keep its fling, issue 32), ``paper`` is t
 (Section V-A: 64 envs x 16 steps, 8 epochs x 8 mini-batches, 16,000 iterations). ``variety`` is
 ``fling`` at ``quick``'s 3,200 episodes on cloths of randomised materials (``config.material``), redrawn
 with new lengths every ``resample_every`` episodes (``probe_mode = "resample"``), so training meets many
-materials, not ``num_envs`` of them (docs/materials.md).
+materials, not ``num_envs`` of them (docs/materials.md). ``headline`` is ``fling`` with joint velocity
+limits and a limits curriculum, the recipe of the headline set in the paper's physics (issue 32), and
+``variety-fling`` is ``headline`` on ``variety``'s randomised materials (issue 38).
 The baselines are the same presets through ``config.with_ablation`` (``EnvCfg.method``, or the
 material mode or observation for single-material and oracle).
 """
@@ -36,6 +38,12 @@ VARIETY_RESAMPLE_EVERY = 10
 """Episodes between redraws in ``variety``: 100 iterations x 1 step see 10 draws of 32 cloths."""
 VARIETY_ITERATIONS = 100
 """``variety``'s PPO iterations: the budget its shipped ablation (policies/variety) was trained with."""
+HEADLINE_LIMITS = "velocity"
+"""``headline``'s ``env.limits``: joint velocity limits only, what a PhysX articulation enforces, since
+the fling frontier finds no flat fling at >= 0.80 m on every length within the full limits (issue 32)."""
+HEADLINE_CURRICULUM = (3.0, 250)
+"""``headline``'s limits curriculum (start speed-up, ramp iterations): placements may first run 3x as
+fast as the limits allow, where PPO finds flings, and reach the limits at iteration 250 of 400."""
 
 
 def env_preset(name: str) -> EnvCfg:
@@ -87,6 +95,25 @@ def _variety() -> TrainCfg:
     return replace(fling, env=env, iterations=VARIETY_ITERATIONS)
 
 
+def _headline() -> TrainCfg:
+    fling = _in_paper_air(_fling)()
+    start, ramp = HEADLINE_CURRICULUM
+    env = replace(fling.env, limits=HEADLINE_LIMITS)
+    return replace(fling, env=env, limits_curriculum_start=start, limits_curriculum_iterations=ramp)
+
+
+def _variety_fling() -> TrainCfg:
+    headline = _headline()
+    variety = _variety().env
+    env = replace(
+        headline.env,
+        probe_mode=variety.probe_mode,
+        resample_every=variety.resample_every,
+        material=variety.material,
+    )
+    return replace(headline, env=env)
+
+
 def _paper() -> TrainCfg:
     return TrainCfg(env=EnvCfg(num_envs=64), ppo=PpoCfg(), iterations=16000, save_every=50)
 
@@ -109,6 +136,10 @@ REGISTRY: dict[str, Entry] = {
     ),
     "paper": Entry(_in_paper_air(_paper), "the paper's Section V-A: 64 envs x 16 steps, 16,000 iterations"),
     "variety": Entry(_variety, "fling at 3,200 episodes on randomised materials, with the drag-lift air"),
+    "headline": Entry(
+        _headline, "fling with joint velocity limits and a limits curriculum (3x to 1x over 250 iterations)"
+    ),
+    "variety-fling": Entry(_variety_fling, "headline on randomised materials, resampled as in variety"),
 }
 """The one list of presets; each builder makes that preset's ``TrainCfg``."""
 PRESETS: tuple[str, ...] = tuple(REGISTRY)

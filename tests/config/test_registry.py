@@ -132,14 +132,14 @@ def _name(cell: str) -> str:
 def test_docs_preset_table_is_the_registry():
     rows = _table(DOCS.read_text(), "preset")
     assert [_name(r[0]) for r in rows] == list(REGISTRY)
-    for name, description, envs_steps, ppo, iterations, air in rows:
+    for name, description, envs_steps, ppo, iterations, air, limits in rows:
         cfg = train_preset(_name(name))
         assert description == REGISTRY[_name(name)].description, name
         assert envs_steps == f"{cfg.env.num_envs} × {cfg.ppo.num_steps_per_env}", name
         epochs, batches = map(int, re.match(r"(\d+) epochs × (\d+) mini-batches", ppo).groups())
         assert (epochs, batches) == (cfg.ppo.num_learning_epochs, cfg.ppo.num_mini_batches), name
         assert int(iterations.replace(",", "")) == cfg.iterations, name
-        assert air == cfg.env.cloth.air, name
+        assert air == cfg.env.cloth.air and limits == cfg.env.limits, name
 
 
 def _assignments(cell: str) -> dict:
