@@ -142,6 +142,13 @@ def test_cli_export_writes_files_and_a_consistent_report(run, tmp_path, capsys):
     assert set(report["tables"]) == {"panda", "fr3"}
     lines = capsys.readouterr().out.splitlines()
     assert sum(line.startswith("cloth_") for line in lines) == 2
+    for model in ("panda", "fr3"):  # each limit counted on its own; every limit met = passed
+        by_limit = report["passed_by_limit"][model]
+        for kind, n in by_limit.items():
+            assert n == sum(c["limits"][model][kind]["ok"] for c in report["cloths"]), (model, kind)
+        assert report["passed"][model] <= min(by_limit.values())
+    within = ", ".join(f"{k} {n}" for k, n in report["passed_by_limit"]["panda"].items())
+    assert f"clothfling: within each panda limit: {within}" in lines
     for i, c in enumerate(report["cloths"]):
         data = np.load(out / c["file"])
         assert set(data.files) == {"t", "q", "dq", "ddq", "jerk", "tcp"}

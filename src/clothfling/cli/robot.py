@@ -122,6 +122,11 @@ def export(
     for line in res.broken:
         print(f"clothfling: {line}", file=sys.stderr)
     written = sum(c["file"] is not None for c in res.report["cloths"])
+    within = res.report["passed_by_limit"][res.report["robot_checked"]]
+    print(
+        f"clothfling: within each {res.report['robot_checked']} limit: "
+        + ", ".join(f"{k} {n}" for k, n in within.items())
+    )
     print(f"clothfling: wrote {written} of {cloths} trajectories and {out / 'report.json'}")
     if res.broken and not allow_violations:
         print("clothfling: over-limit trajectories were not written (--allow-violations)", file=sys.stderr)

@@ -32,6 +32,7 @@ from clothfling.export.trajectory import (
 )
 from clothfling.rl.checkpoint import load_config, resolve_checkpoint
 from clothfling.robot import panda
+from clothfling.robot.limits import LIMIT_KINDS
 
 
 @dataclass
@@ -87,6 +88,12 @@ def _entry(ex: Exported, length: float, coverage: float) -> dict:
 def _passes(entry: dict, model: str) -> bool:
     """Whether a report entry meets every limit of ``model``."""
     return all(w["ok"] for w in entry["limits"][model].values())
+
+
+def passed_by_limit(cloths: list[dict], model: str) -> dict[str, int]:
+    """Cloths meeting each limit of ``model`` on its own: which limit a set of trajectories breaks, since
+    a run trained with ``env.limits = velocity`` is held to q and qd only and ``passed`` to them all."""
+    return {kind: sum(c["limits"][model][kind]["ok"] for c in cloths) for kind in LIMIT_KINDS}
 
 
 def _episodes(cfg, lengths: torch.Tensor, checkpoint: Path, placement_only: bool, batch: int):
@@ -153,6 +160,7 @@ def export_trajectories(
         "rest_s": REST_S,
         "tables": {m: table_json(m) for m in panda.MODELS},
         "passed": {m: sum(_passes(c, m) for c in cloths) for m in panda.MODELS},
+        "passed_by_limit": {m: passed_by_limit(cloths, m) for m in panda.MODELS},
         "cloths": cloths,
     }
     atomic_write_text(out / "report.json", json.dumps(report, indent=2, allow_nan=False))
