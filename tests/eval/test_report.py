@@ -219,3 +219,20 @@ def test_reproduce_two_seeds_then_report_from_shipped_folders(tmp_path):
     assert table["full"]["train_seeds"] == [0, 1] and table["static-start"]["train_seeds"] == [0]
     assert table["full"]["rewards"] == results["full"]["rewards"]
     assert main(["eval", str(shipped[0]), "--cloths", "2", "--json", str(tmp_path / "e.json")]) == 0
+
+
+def test_a_field_added_at_its_default_keeps_the_stored_evals_matched():
+    """``env_sha256`` of a committed run is the one its eval.json recorded before ``probe.pause_s``
+    existed; a pause hashes differently, so an eval of the paper's probe is not reused for it."""
+    from pathlib import Path
+
+    from clothfling.eval.evaluate import env_sha256
+    from clothfling.rl.checkpoint import load_config
+
+    run = Path(__file__).parents[2] / "policies" / "full"
+    cfg = load_config(run)
+    assert env_sha256(cfg) == json.loads((run / "eval.json").read_text())["env_sha256"]
+    probe = dataclasses.replace(cfg.env.probe, pause_s=1.0)
+    assert env_sha256(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, probe=probe))) != env_sha256(
+        cfg
+    )

@@ -39,6 +39,30 @@ def test_within_panda_limits_and_amplitudes():
     assert -p[:, 1].max() < 1e-7 and -p[:, 1].min() == pytest.approx(cfg.dip_amplitude, rel=0.02)
 
 
+def test_a_pause_holds_still_after_the_motion_and_the_motion_keeps_its_shape():
+    cfg, paused = ProbeCfg(), ProbeCfg(pause_s=1.0)
+    t = torch.arange(0.0, 3.0 + 1e-9, 1e-3, dtype=torch.float64)
+    off = probe_offset(t, paused)  # (K, 2)
+    assert off[t >= 2.0].abs().max() < 1e-12 and off[t < 2.0].abs().max() > 0.09
+    h = 1e-4  # at rest where the motion ends: velocity and acceleration ~0
+    q = probe_offset(torch.tensor([2.0 - 2 * h, 2.0 - h, 2.0], dtype=torch.float64), paused)
+    assert (q[2] - q[1]).abs().max() / h < 1e-6 and (q[2] - 2 * q[1] + q[0]).abs().max() / h**2 < 1e-3
+    # the paused probe is the paper's probe of a 2 s duration, then rest
+    short = ProbeCfg(duration=2.0, n_samples=6)
+    assert torch.equal(off[t <= 2.0], probe_offset(t[t <= 2.0], short))
+    assert torch.equal(probe_offset(t, ProbeCfg(pause_s=0.0)), probe_offset(t, cfg))
+    speed, acc = check_limits(paused)
+    assert speed < PANDA_MAX_SPEED and acc < PANDA_MAX_ACC
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"), [({"pause_s": 3.0}, "probe.pause_s"), ({"pause_s": 2.2}, "probe.ramp_s")]
+)
+def test_a_pause_leaves_room_for_the_ramps(kwargs, field):
+    with pytest.raises(ConfigError, match=field):
+        ProbeCfg(**kwargs)
+
+
 def test_too_violent_probe_is_rejected():
     with pytest.raises(ConfigError, match="shake_amplitude"):
         probe_trajectory(torch.zeros(1, 2), ProbeCfg(shake_amplitude=0.3, shake_hz=3.0), DT)

@@ -30,10 +30,12 @@ REPEATS = 3
 PROBES: dict[str, ProbeCfg] = {
     "paper": ProbeCfg(),
     "brisk": ProbeCfg(shake_amplitude=0.12, shake_hz=1.5, dip_amplitude=0.2),
+    "pause": ProbeCfg(pause_s=1.0),
 }
 """Probing motions scored by ``probe_material``: the paper's (1 Hz 10 cm shake, 10 cm dip; 0.63 m/s,
-6.3 m/s^2 peak) and a brisker one (1.5 Hz 12 cm shake, 20 cm dip; 1.15 m/s, 11.5 m/s^2), which drives
-the cloth faster through the air, where drag separates light from heavy."""
+6.3 m/s^2 peak), a brisker one (1.5 Hz 12 cm shake, 20 cm dip; 1.15 m/s, 11.5 m/s^2), which drives
+the cloth faster through the air, where drag separates light from heavy, and the paper's motion in
+2 s followed by a 1 s pause (0.65 m/s, 6.3 m/s^2), whose last three samples see the free ring-down."""
 TRAIN_CLOTHS, TEST_CLOTHS, BATCH = 256, 128, 64
 """Cloths fitted and scored per probe, and envs per FlingEnv batch."""
 RIDGE = 1e-2

@@ -32,10 +32,11 @@ ADDED_FIELDS = (
     "ppo.final_std",
     "curriculum_front",
     "curriculum_iterations",
+    "env.probe.pause_s",
 )
 """Fields added after runs were saved whose defaults reproduce those runs exactly (the probing
 observation, the fixed cloth material, the Panda's limit tables, the air model they flew with, the
-learned std, no curriculum):
+learned std, no curriculum, the probe without a pause):
 an older config without them loads with the defaults."""
 
 

@@ -153,6 +153,10 @@ class ProbeCfg:
     """Shake frequency [Hz]."""
     ramp_s: float = 0.5
     """Envelope ramp-up and ramp-down time [s]."""
+    pause_s: float = 0.0
+    """Hold still for the last pause_s [s] of the probe (0: the paper's probe, no pause). The motion ends
+    at duration - pause_s and the last samples see the cloth swing freely: its ring-down, which carries
+    damping and the swing's own frequency that a driven swing hides (issue 38 item 3)."""
 
     def __post_init__(self) -> None:
         check_range("probe.duration", self.duration, 0.0, 30.0, lo_open=True)
@@ -162,4 +166,5 @@ class ProbeCfg:
         check_range("probe.dip_amplitude", self.dip_amplitude, 0.0, 0.3)
         check_range("probe.shake_amplitude", self.shake_amplitude, 0.0, 0.3)
         check_range("probe.shake_hz", self.shake_hz, 0.0, 5.0)
-        check_range("probe.ramp_s", self.ramp_s, 0.0, self.duration / 2, lo_open=True)
+        check_range("probe.pause_s", self.pause_s, 0.0, self.duration, hi_open=True)
+        check_range("probe.ramp_s", self.ramp_s, 0.0, (self.duration - self.pause_s) / 2, lo_open=True)

@@ -265,9 +265,22 @@ def summarise(
     }
 
 
+UNHASHED_AT_DEFAULT: dict[tuple[str, ...], object] = {("probe", "pause_s"): 0.0}
+"""Env fields added after the stored evals were hashed, left out of ``env_sha256`` at their default
+(which reproduces those runs): a new option then keeps every stored eval matched, and its other
+values hash as they should."""
+
+
 def env_sha256(cfg: TrainCfg) -> str:
     """The SHA-256 of the resolved env config's canonical JSON: the physics, robot and task evaluated."""
-    return hashlib.sha256(json.dumps(dataclasses.asdict(cfg.env), sort_keys=True).encode()).hexdigest()
+    tree = dataclasses.asdict(cfg.env)
+    for *parents, name in UNHASHED_AT_DEFAULT:
+        node = tree
+        for key in parents:
+            node = node[key]
+        if node[name] == UNHASHED_AT_DEFAULT[(*parents, name)]:
+            del node[name]
+    return hashlib.sha256(json.dumps(tree, sort_keys=True).encode()).hexdigest()
 
 
 def provenance(cfg: TrainCfg, checkpoint: Path | None) -> dict[str, str | None]:

@@ -4,7 +4,8 @@ A horizontal shake x = A_x sin(2 pi f t) e(t) plus one vertical dip z = -A_z sin
 absolute frame around its start position, for T = ProbeCfg.duration. The envelope e(t) is a product of
 two quintic smoothsteps (ramp up over ramp_s, down over the last ramp_s); e, e' and e'' vanish at both
 ends, so the motion starts and ends at rest (zero velocity and acceleration) at the start position, as
-libfranka requires. The offset is the same for every env; only the start differs.
+libfranka requires. With ``pause_s`` the motion (T = duration - pause_s) ends early and the hands hold
+still for the rest of the probe. The offset is the same for every env; only the start differs.
 """
 
 from __future__ import annotations
@@ -29,9 +30,10 @@ def _smoothstep(u: torch.Tensor) -> torch.Tensor:
 
 def probe_offset(t: torch.Tensor, cfg: ProbeCfg) -> torch.Tensor:
     """Offset (K, 2) [m] (world x, z) of the absolute frame from its start at times t (K,) [s]."""
-    env = _smoothstep(t / cfg.ramp_s) * _smoothstep((cfg.duration - t) / cfg.ramp_s)  # (K,)
+    moving = cfg.duration - cfg.pause_s  # [s] the hands hold still after this
+    env = _smoothstep(t / cfg.ramp_s) * _smoothstep((moving - t) / cfg.ramp_s)  # (K,) 0 from ``moving`` on
     x = cfg.shake_amplitude * torch.sin(2 * math.pi * cfg.shake_hz * t) * env
-    z = -cfg.dip_amplitude * torch.sin(math.pi * t / cfg.duration) ** 2 * env
+    z = -cfg.dip_amplitude * torch.sin(math.pi * t / moving) ** 2 * env
     return torch.stack((x, z), -1)
 
 
