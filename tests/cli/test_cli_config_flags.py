@@ -97,8 +97,9 @@ def test_presets_and_methods_come_from_one_registry(capsys):
     assert get_args(PresetName) == tuple(REGISTRY) and get_args(MethodName) == tuple(ABLATION_NOTES)
     assert main(["config", "--list"]) == 0
     text = capsys.readouterr().out
+    rows = [line.split(maxsplit=1) for line in text.splitlines()]
     for name, preset in REGISTRY.items():
-        assert f"{name:8s} {preset.description}" in text
+        assert [name, preset.description] in rows, name
     assert all(name in text for name in ABLATION_NOTES)
 
 
