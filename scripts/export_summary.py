@@ -12,6 +12,7 @@ import statistics
 from pathlib import Path
 
 from clothfling.atomic import atomic_write_text
+from clothfling.export.run import passed_by_limit
 from clothfling.robot.limits import LIMIT_KINDS
 
 
@@ -25,7 +26,7 @@ def summary(report: dict, model: str = "panda") -> dict:
         "n_cloths": report["n_cloths"],
         "placement_only": report["placement_only"],
         "passed_all": report["passed"][model],
-        "passed_by_limit": {k: sum(c["limits"][model][k]["ok"] for c in cloths) for k in LIMIT_KINDS},
+        "passed_by_limit": passed_by_limit(cloths, model),
         "ratio_median": {k: statistics.median(v) for k, v in ratios.items()},
         "ratio_max": {k: v[-1] for k, v in ratios.items()},
         "q_broken": [i for i, c in enumerate(cloths) if not c["limits"][model]["q"]["ok"]],
