@@ -16,6 +16,7 @@ from pathlib import Path
 
 from clothfling.atomic import atomic_write_text
 from clothfling.config import ABLATIONS, ConfigError, EvalCfg, TrainCfg, ablation_of, with_ablation
+from clothfling.eval.breakdown import has_materials, material_section
 from clothfling.eval.evaluate import (
     EVAL_VERSION,
     FIG_LENGTHS,
@@ -137,8 +138,7 @@ def write_figures(
         lines.append("![Fig. 2](fig2_learning.png)")
     figures.coverage_vs_length(pooled, out / "coverage_vs_length.png")
     lines.append("![coverage vs length](coverage_vs_length.png)")
-    densities = {r["areal_density"] for res in pooled.values() for r in res["per_cloth"]}
-    if len(densities) > 1:  # randomised materials: one figure against density and stiffness
+    if has_materials({m: res["per_cloth"] for m, res in pooled.items()}):  # against density, stiffness
         figures.coverage_vs_material(pooled, out / "coverage_vs_material.png")
         lines.append("![coverage vs material](coverage_vs_material.png)")
     method = "full" if "full" in runs else next(iter(runs))
@@ -228,6 +228,7 @@ def write_report(
     report += [
         "## Coverage vs cloth length (all seeds pooled)",
         *[f"### {m}\n\n{length_table(r)}" for m, r in rows.items()],
+        *material_section({m: r["per_cloth"] for m, r in rows.items()}),
         "## Figures",
         *write_figures(out, {m: next(iter(d.values())) for m, d in runs.items()}, rows, video, showcase),
     ]
