@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -14,6 +17,7 @@ from clothfling.eval.breakdown import (
     material_section,
     material_table,
 )
+from clothfling.eval.results import read_results
 
 
 def row(density: float, cover: float, x: float, fling: bool, shear: float = 5e-3) -> dict:
@@ -83,3 +87,25 @@ def test_the_section_is_absent_for_one_material_and_has_a_table_per_field_otherw
 def test_rows_without_cloths_are_refused():
     with pytest.raises(ValueError, match="no per-cloth rows"):
         breakdown({"full": []}, "areal_density", log=False)
+
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "material_breakdown.py"
+SHIPPED = Path(__file__).resolve().parents[2] / "policies" / "variety-next"
+
+
+def test_the_script_pools_each_methods_seeds_from_their_stored_evals():
+    """Over the shipped lay-down ablation: 3 seeds x 500 cloths per method, and the density table's
+    cells are the bins of the pooled rows read straight from each eval.json."""
+    folders = sorted(SHIPPED.glob("*-s[0-9]"))
+    out = subprocess.run([sys.executable, str(SCRIPT), *map(str, folders)], check=True, capture_output=True)
+    text = out.stdout.decode()
+    rows = {}
+    for d in folders:
+        method = d.name.rsplit("-s", 1)[0]
+        rows.setdefault(method, []).extend(read_results(d / "eval.json")["per_cloth"])
+    assert {len(r) for r in rows.values()} == {1500}
+    header = next(line for line in text.splitlines() if line.startswith("| areal density"))
+    order = [m.strip() for m in header.strip("|").split("|")[1:]]
+    assert sorted(order) == sorted(rows)
+    table = material_table({m: rows[m] for m in order}, "areal_density", "areal density [kg/m²]", log=False)
+    assert table in text
