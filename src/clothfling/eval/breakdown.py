@@ -10,14 +10,17 @@ from __future__ import annotations
 
 import math
 
-MATERIAL_FIELDS = (
-    ("areal_density", "areal density [kg/m²]", False),
-    ("shear_compliance", "shear compliance [m/N]", True),
-    ("bend_compliance", "bend compliance [m/N]", True),
-    ("damping", "damping [1/s]", False),
-    ("friction", "ground friction", False),
-)
-"""Per-cloth material keys of an eval's rows: key, column label, log-spaced bins."""
+from clothfling.config.material import MATERIAL_FIELDS
+
+_AXES = {
+    "areal_density": ("areal density [kg/m²]", False),
+    "shear_compliance": ("shear compliance [m/N]", True),
+    "bend_compliance": ("bend compliance [m/N]", True),
+    "damping": ("damping [1/s]", False),
+    "friction": ("ground friction", False),
+}
+MATERIAL_AXES = tuple((key, *_AXES[key]) for key in MATERIAL_FIELDS)
+"""Per-cloth material keys of an eval's rows (``config.material.MATERIAL_FIELDS``): key, label, log bins."""
 BINS = 3
 
 
@@ -60,11 +63,15 @@ def breakdown(rows_by_method: dict[str, list[dict]], key: str, log: bool, bins: 
     if not every:
         raise ValueError("rows_by_method has no per-cloth rows")
     edges = bin_edges(every, bins, log)
+    binned = {m: [bin_of(r[key], edges) for r in rows] for m, rows in rows_by_method.items()}
     out = []
     for b in range(bins):
-        by_method = {m: [r for r in rows if bin_of(r[key], edges) == b] for m, rows in rows_by_method.items()}
-        if any(by_method.values()):
-            stats = {m: bin_stats(sel) for m, sel in by_method.items() if sel}
+        by_method = {
+            m: [r for r, i in zip(rows, binned[m], strict=True) if i == b]
+            for m, rows in rows_by_method.items()
+        }
+        stats = {m: bin_stats(sel) for m, sel in by_method.items() if sel}
+        if stats:
             out.append({"lo": edges[b], "hi": edges[b + 1], "methods": stats})
     return out
 
@@ -110,6 +117,6 @@ def material_section(rows_by_method: dict[str, list[dict]]) -> list[str]:
         f"(n: cloths over all seeds). {BINS} bins per field spanning the eval cloths (equal-ratio for "
         "the compliances), the same for every method.",
     ]
-    for key, label, log in MATERIAL_FIELDS:
+    for key, label, log in MATERIAL_AXES:
         out.append(material_table(rows_by_method, key, label, log))
     return out

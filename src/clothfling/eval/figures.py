@@ -23,6 +23,7 @@ from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
 from clothfling.atomic import atomic_write_bytes
 from clothfling.config import RobotCfg
+from clothfling.eval import breakdown
 from clothfling.eval.video import ViewArtists, arm_points, draw_frame, view_bounds
 
 FIG2_PANELS: tuple[tuple[str, str], ...] = (
@@ -232,12 +233,8 @@ def _dots_and_bins(ax, x: np.ndarray, cov: np.ndarray, edges: np.ndarray, colour
     ax.errorbar(c, m, yerr=s, color=colour, lw=1.6, capsize=2, label=label)
 
 
-MATERIAL_AXES = (
-    ("areal_density", "areal density [kg/m²]", False),
-    ("shear_compliance", "shear compliance [m/N]", True),
-    ("bend_compliance", "bend compliance [m/N]", True),
-)
-"""Per-cloth material fields of ``coverage_vs_material``: key, axis label, log axis."""
+MATERIAL_AXES = breakdown.MATERIAL_AXES[:3]
+"""Per-cloth material fields of ``coverage_vs_material``: the density and the two compliances."""
 
 
 def coverage_vs_material(results: dict[str, dict], path: str | Path, *, bins: int = 6) -> Path:
